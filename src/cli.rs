@@ -1,0 +1,493 @@
+//! The `swarmloc` command line: argument parsing, file I/O, timing and terminal output around
+//! the pure library. `main.rs` only calls [`main`].
+
+use crate::eval::{evaluate, EvalSummary};
+use crate::format::{to_jsonl, PoseRecord, Record, TruthRecord};
+use crate::io::{read_log, write_atomic, LogError};
+use crate::network::Network;
+use crate::report::{fmt_m, table};
+use crate::robust::RobustKernel;
+use crate::sim::{simulate, SimConfig};
+use crate::solver::{pose_records, solve, SolverConfig, Stage, StageObserver};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(name = "swarmloc", version, about = "Localize UWB swarms from ranges and angles of arrival (Locate3D)")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Simulate a scenario: write a measurement log and its truth.
+    Sim(SimArgs),
+    /// Localize a measurement log; write pose records.
+    Solve(SolveArgs),
+    /// Score poses against truth (median/p90/max 3D, 2D, yaw).
+    Eval(EvalArgs),
+    /// Cramér–Rao lower bound on position RMSE for a log, at the truth.
+    Crlb(CrlbArgs),
+    /// Simulate the building, solve with Locate3D and range-only, evaluate, print the table.
+    Demo(DemoArgs),
+    /// Benchmarks with the issue targets (`core`, `field50`).
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    /// room | building | campus | field50 | city
+    #[arg(long)]
+    pub preset: String,
+    /// TOML file overriding preset fields (see configs/presets/*.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub nodes: Option<usize>,
+    #[arg(long)]
+    pub anchors: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[arg(long)]
+    pub max_neighbors: Option<usize>,
+    /// No NLOS links (Gaussian noise only), e.g. for the Cramér–Rao comparison.
+    #[arg(long)]
+    pub los_only: bool,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub truth: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct SolveArgs {
+    #[arg(long)]
+    pub input: PathBuf,
+    #[arg(long)]
+    pub output: PathBuf,
+    /// Solver TOML (see configs/solver.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Range-only baseline: weighted SMACOF with anchors held, random starts.
+    #[arg(long)]
+    pub range_only: bool,
+    #[arg(long, value_enum)]
+    pub robust: Option<RobustKernel>,
+    /// Skip bad lines (counted by reason) instead of stopping with exit code 2.
+    #[arg(long)]
+    pub skip_bad: bool,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Also list every node's error, worst first.
+    #[arg(long)]
+    pub per_node: bool,
+    #[arg(long)]
+    pub truth: PathBuf,
+    #[arg(long)]
+    pub poses: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long)]
+    pub skip_bad: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CrlbArgs {
+    #[arg(long)]
+    pub input: PathBuf,
+    #[arg(long)]
+    pub truth: PathBuf,
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// IMU roll/pitch standard deviation assumed for attitude records.
+    #[arg(long, default_value_t = 1.0)]
+    pub imu_std_deg: f64,
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long)]
+    pub skip_bad: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    #[arg(long, default_value = "building")]
+    pub preset: String,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// core | field50
+    pub which: String,
+    #[arg(long)]
+    pub json: bool,
+    /// Seeds per scenario.
+    #[arg(long, default_value_t = 5)]
+    pub seeds: u64,
+}
+
+/// Exit code 2 for bad input, 1 for anything else.
+pub fn main() -> std::process::ExitCode {
+    init_tracing();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            let bad_input = e.chain().any(|c| matches!(c.downcast_ref::<LogError>(), Some(LogError::BadInput { .. })));
+            std::process::ExitCode::from(if bad_input { 2 } else { 1 })
+        }
+    }
+}
+
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Sim(a) => cmd_sim(a),
+        Command::Solve(a) => cmd_solve(a),
+        Command::Eval(a) => cmd_eval(a),
+        Command::Crlb(a) => cmd_crlb(a),
+        Command::Demo(a) => cmd_demo(a),
+        Command::Bench(a) => crate::bench::run(&a.which, a.json, a.seeds),
+    }
+}
+
+fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("{}: invalid config", path.display()))
+}
+
+pub fn sim_config(a: &SimArgs) -> Result<SimConfig> {
+    let mut cfg = SimConfig::preset(&a.preset)?;
+    if let Some(p) = &a.config {
+        // a file overrides the preset field by field
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let mut base = toml::Value::try_from(&cfg)?;
+        let over: toml::Value = toml::from_str(&text).with_context(|| format!("{}: invalid TOML", p.display()))?;
+        if let (Some(b), toml::Value::Table(o)) = (base.as_table_mut(), over) {
+            for (k, v) in o {
+                b.insert(k, v);
+            }
+        }
+        cfg = base.try_into().with_context(|| format!("{}: invalid simulation config", p.display()))?;
+    }
+    if let Some(n) = a.nodes {
+        cfg = if a.preset == "city" { cfg.with_city_density(n) } else { SimConfig { nodes: n, ..cfg } };
+    }
+    if let Some(k) = a.anchors {
+        cfg.anchors = k;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    if let Some(k) = a.max_neighbors {
+        cfg.max_neighbors = k;
+    }
+    if a.los_only {
+        cfg = cfg.los_only();
+    }
+    Ok(cfg)
+}
+
+fn cmd_sim(a: SimArgs) -> Result<()> {
+    let cfg = sim_config(&a)?;
+    let t0 = Instant::now();
+    let sc = simulate(&cfg)?;
+    write_atomic(&a.out, &to_jsonl(&sc.records))?;
+    write_atomic(&a.truth, &to_jsonl(&sc.truth()))?;
+    println!(
+        "simulated '{}': {} nodes ({} anchors), {} links ({} LOS, {} NLOS), {} records in {:.1} ms -> {}, {}",
+        a.preset,
+        cfg.nodes,
+        cfg.anchors,
+        sc.los_links + sc.nlos_links,
+        sc.los_links,
+        sc.nlos_links,
+        sc.records.len(),
+        t0.elapsed().as_secs_f64() * 1e3,
+        a.out.display(),
+        a.truth.display()
+    );
+    Ok(())
+}
+
+/// Times stages and prints progress lines once a run has lasted more than two seconds.
+pub struct StageTimer {
+    start: Instant,
+    entered: HashMap<Stage, Instant>,
+    pub totals: HashMap<Stage, Duration>,
+    verbose_after: Duration,
+}
+
+impl StageTimer {
+    pub fn new() -> Self {
+        Self {
+            start: Instant::now(),
+            entered: HashMap::new(),
+            totals: HashMap::new(),
+            verbose_after: Duration::from_secs(2),
+        }
+    }
+    pub fn ms(&self, s: Stage) -> f64 {
+        self.totals.get(&s).map_or(0.0, |d| d.as_secs_f64() * 1e3)
+    }
+}
+
+impl Default for StageTimer {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl StageObserver for StageTimer {
+    fn enter(&mut self, stage: Stage) {
+        self.entered.insert(stage, Instant::now());
+    }
+    fn leave(&mut self, stage: Stage) {
+        if let Some(t) = self.entered.remove(&stage) {
+            *self.totals.entry(stage).or_default() += t.elapsed();
+        }
+    }
+    fn progress(&mut self, component: usize, components: usize, nodes: usize) {
+        if self.start.elapsed() > self.verbose_after {
+            eprintln!(
+                "[{:6.1}s] solving component {}/{} ({} nodes)",
+                self.start.elapsed().as_secs_f64(),
+                component + 1,
+                components,
+                nodes
+            );
+        }
+    }
+}
+
+pub fn solver_config(path: Option<&Path>, range_only: bool, robust: Option<RobustKernel>) -> Result<SolverConfig> {
+    let mut cfg: SolverConfig = match path {
+        Some(p) => load_toml(p)?,
+        None => SolverConfig::default(),
+    };
+    cfg.range_only |= range_only;
+    if let Some(r) = robust {
+        cfg.robust = r;
+    }
+    Ok(cfg)
+}
+
+fn print_skipped(log: &crate::io::LoadedLog) {
+    if !log.skipped.is_empty() {
+        let parts: Vec<String> = log.skipped.iter().map(|(k, v)| format!("{v} {k}")).collect();
+        eprintln!("skipped {} bad lines: {}", log.skipped.values().sum::<usize>(), parts.join(", "));
+    }
+}
+
+fn cmd_solve(a: SolveArgs) -> Result<()> {
+    let cfg = solver_config(a.config.as_deref(), a.range_only, a.robust)?;
+    let t0 = Instant::now();
+    let log = read_log(&a.input, a.skip_bad)?;
+    print_skipped(&log);
+    let parse_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let t_last =
+        log.records.iter().filter_map(|r| if let Record::Range(r) = r { Some(r.t) } else { None }).fold(0.0, f64::max);
+    let t1 = Instant::now();
+    let net = Network::from_records(&log.records, &cfg.measurement);
+    let build_ms = t1.elapsed().as_secs_f64() * 1e3;
+    let mut timer = StageTimer::new();
+    let sol = solve(&net, &cfg, &mut timer);
+    let poses = pose_records(&net, &sol, t_last);
+    let recs: Vec<Record> = poses.into_iter().map(Record::Pose).collect();
+    write_atomic(&a.output, &to_jsonl(&recs))?;
+    let localized = sol.poses.len();
+    if a.json {
+        let stages: serde_json::Map<String, serde_json::Value> =
+            Stage::ALL.iter().map(|s| (format!("{}_ms", s.name()), serde_json::json!(timer.ms(*s)))).collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "nodes": net.node_count(), "localized": localized, "edges": net.edges.len(),
+                "bearings_used": sol.report.bearings_used, "angles_outside_fov": net.stats.angles_outside_fov,
+                "subgraphs": sol.report.components.len(), "unplaced": sol.report.unplaced.len(),
+                "parse_ms": parse_ms, "build_ms": build_ms, "stages": stages,
+                "total_ms": t0.elapsed().as_secs_f64() * 1e3,
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{} nodes, {} edges ({} bearings used, {} angles outside the field of view dropped), {} subgraph(s); localized {}/{}{}",
+        net.node_count(),
+        net.edges.len(),
+        sol.report.bearings_used,
+        net.stats.angles_outside_fov,
+        sol.report.components.len(),
+        localized,
+        net.node_count(),
+        if cfg.range_only { " [range-only]" } else { "" }
+    );
+    for c in &sol.report.components {
+        println!(
+            "  subgraph g{}: {} nodes, {} edges, {} anchors ({}), LM {} iterations, cost {:.1} -> {:.1}",
+            c.id,
+            c.nodes,
+            c.edges,
+            c.anchors,
+            if c.anchored { "world frame" } else { "relative frame" },
+            c.lm_iterations,
+            c.initial_cost,
+            c.final_cost
+        );
+    }
+    if !sol.report.unplaced.is_empty() {
+        println!("  not localized ({}):", sol.report.unplaced.len());
+        for (i, why) in sol.report.unplaced.iter().take(20) {
+            let why = match why {
+                crate::solver::UnplacedReason::NoUsableEdge => "no usable edge".to_string(),
+                crate::solver::UnplacedReason::Underdetermined { placed_neighbours } => format!(
+                    "underdetermined: no angle reaches it and only {placed_neighbours} range(s) to localized nodes"
+                ),
+                crate::solver::UnplacedReason::SolveFailed => "its subgraph could not be solved".into(),
+            };
+            println!("    {}: {why}", net.ids[*i]);
+        }
+        if sol.report.unplaced.len() > 20 {
+            println!("    … and {} more", sol.report.unplaced.len() - 20);
+        }
+    }
+    let mut rows =
+        vec![vec!["parse".to_string(), format!("{parse_ms:.1}")], vec!["build graph".into(), format!("{build_ms:.1}")]];
+    for s in Stage::ALL {
+        rows.push(vec![s.name().into(), format!("{:.1}", timer.ms(s))]);
+    }
+    rows.push(vec!["total".into(), format!("{:.1}", t0.elapsed().as_secs_f64() * 1e3)]);
+    print!("{}", table(&["stage", "ms"], &rows));
+    println!("poses -> {}", a.output.display());
+    Ok(())
+}
+
+fn read_truth(path: &Path, skip_bad: bool) -> Result<Vec<TruthRecord>> {
+    let log = read_log(path, skip_bad)?;
+    print_skipped(&log);
+    let t: Vec<TruthRecord> =
+        log.records.into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    if t.is_empty() {
+        bail!("{}: no truth records", path.display());
+    }
+    Ok(t)
+}
+
+fn read_poses(path: &Path, skip_bad: bool) -> Result<Vec<PoseRecord>> {
+    let log = read_log(path, skip_bad)?;
+    print_skipped(&log);
+    Ok(log.records.into_iter().filter_map(|r| if let Record::Pose(p) = r { Some(p) } else { None }).collect())
+}
+
+pub fn eval_json(s: &EvalSummary) -> serde_json::Value {
+    let num = |v: f64| if v.is_finite() { serde_json::json!(v) } else { serde_json::Value::Null };
+    serde_json::json!({
+        "nodes": s.nodes, "missing": s.missing, "median_3d_m": num(s.median_3d_m), "p90_3d_m": num(s.p90_3d_m),
+        "max_3d_m": num(s.max_3d_m), "median_2d_m": num(s.median_2d_m), "median_yaw_deg": num(s.median_yaw_deg),
+        "rmse_3d_m": num(s.rmse_3d_m), "yaw_nodes": s.yaw_nodes, "subgraphs": s.subgraphs,
+    })
+}
+
+fn cmd_eval(a: EvalArgs) -> Result<()> {
+    let truth = read_truth(&a.truth, a.skip_bad)?;
+    let poses = read_poses(&a.poses, a.skip_bad)?;
+    let (s, mut per) = evaluate(&truth, &poses);
+    if a.json {
+        println!("{}", eval_json(&s));
+        return Ok(());
+    }
+    if a.per_node {
+        per.sort_by(|x, y| y.error_3d_m.total_cmp(&x.error_3d_m));
+        let std: HashMap<&str, Option<f64>> = poses.iter().map(|p| (p.id.as_str(), p.std_m)).collect();
+        let rows: Vec<Vec<String>> = per
+            .iter()
+            .map(|e| {
+                vec![
+                    e.id.clone(),
+                    fmt_m(e.error_3d_m),
+                    fmt_m(e.error_2d_m),
+                    e.yaw_error_deg.map_or("-".into(), |y| format!("{y:.2}")),
+                    std.get(e.id.as_str()).copied().flatten().map_or("-".into(), fmt_m),
+                ]
+            })
+            .collect();
+        print!("{}", table(&["node", "3D m", "2D m", "yaw °", "std_m"], &rows));
+    }
+    let rows = vec![vec![
+        format!("{}/{}", s.nodes - s.missing, s.nodes),
+        fmt_m(s.median_3d_m),
+        fmt_m(s.p90_3d_m),
+        fmt_m(s.max_3d_m),
+        fmt_m(s.median_2d_m),
+        if s.median_yaw_deg.is_finite() { format!("{:.2}", s.median_yaw_deg) } else { "-".into() },
+    ]];
+    print!("{}", table(&["localized", "median 3D m", "p90 3D m", "max 3D m", "median 2D m", "median yaw deg"], &rows));
+    Ok(())
+}
+
+fn cmd_crlb(a: CrlbArgs) -> Result<()> {
+    let cfg = solver_config(a.config.as_deref(), false, None)?;
+    let log = read_log(&a.input, a.skip_bad)?;
+    print_skipped(&log);
+    let net = Network::from_records(&log.records, &cfg.measurement);
+    let truth = read_truth(&a.truth, a.skip_bad)?;
+    let map = truth
+        .iter()
+        .map(|t| {
+            (
+                t.id.clone(),
+                crate::crlb::TruthPose {
+                    position: crate::geometry::Vec3::new(t.x, t.y, t.z),
+                    ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad),
+                },
+            )
+        })
+        .collect();
+    let r = crate::crlb::crlb(&net, &map, a.imu_std_deg.to_radians(), 6000)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!(
+            "Cramér–Rao bound: position RMSE >= {:.3} m over {} nodes ({} parameters); median per-node bound {:.3} m",
+            r.rmse_bound_m, r.nodes, r.parameters, r.median_node_bound_m
+        );
+    }
+    Ok(())
+}
+
+fn cmd_demo(a: DemoArgs) -> Result<()> {
+    let cfg = SimConfig { seed: a.seed, ..SimConfig::preset(&a.preset)? };
+    let rows = crate::bench::compare_methods(&cfg)?;
+    if a.json {
+        println!("{}", serde_json::to_string(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "swarmloc demo: '{}' preset, {} nodes, {} anchors, seed {} — Locate3D joint range+angle vs range-only SMACOF on the same measurements",
+        a.preset, cfg.nodes, cfg.anchors, a.seed
+    );
+    print!("{}", crate::bench::method_table(&rows));
+    Ok(())
+}

@@ -1,0 +1,202 @@
+//! Cramér–Rao lower bound on position error for a measurement log, evaluated at the truth.
+//!
+//! Parameters: every non-anchor node's position, plus roll, pitch, yaw of every node that has
+//! at least one usable bearing of its own (IMU roll/pitch enter as Gaussian priors with
+//! `imu_std_rad`). Measurements: each fused range `N(‖xⱼ − xᵢ‖, σᵣ²)`, each bearing a unit
+//! vector with isotropic tangent noise σ_θ, so its information is `Jᵀ (I − uuᵀ) J / σ_θ²`.
+//! Jacobians by central differences (the bound is evaluated once). Without three anchors the
+//! position error is measured after rigid alignment, so the bound projects the covariance onto
+//! the complement of the rigid-motion directions (the same gauge `eval` removes); the FIM's
+//! pseudo-inverse is taken by dense eigen-decomposition — meant for logs up to a few hundred
+//! nodes.
+
+use crate::geometry::{rotation_from_ypr, Mat3, Vec3};
+use crate::network::Network;
+use nalgebra::{DMatrix, DVector};
+use std::collections::HashMap;
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CrlbReport {
+    pub nodes: usize,
+    pub parameters: usize,
+    /// √(tr Σ_pos / nodes): a lower bound on the 3D position RMSE.
+    pub rmse_bound_m: f64,
+    pub median_node_bound_m: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CrlbError {
+    #[error("node '{0}' of the log has no truth record")]
+    MissingTruth(String),
+    #[error("too many parameters for the dense bound ({0}; limit {1})")]
+    TooLarge(usize, usize),
+}
+
+pub struct TruthPose {
+    pub position: Vec3,
+    pub ypr: (f64, f64, f64),
+}
+
+pub fn crlb(
+    net: &Network,
+    truth: &HashMap<String, TruthPose>,
+    imu_std_rad: f64,
+    max_params: usize,
+) -> Result<CrlbReport, CrlbError> {
+    let n = net.node_count();
+    let mut tp = Vec::with_capacity(n);
+    for id in &net.ids {
+        tp.push(truth.get(id).ok_or_else(|| CrlbError::MissingTruth(id.clone()))?);
+    }
+    let hard = |i: usize| net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0);
+    let mut has_bearing = vec![false; n];
+    for e in &net.edges {
+        has_bearing[e.a] |= e.bearing_ab.is_some();
+        has_bearing[e.b] |= e.bearing_ba.is_some();
+    }
+    let mut pos_idx = vec![usize::MAX; n];
+    let mut rot_idx = vec![usize::MAX; n];
+    let mut np = 0;
+    for i in 0..n {
+        if !hard(i) {
+            pos_idx[i] = np;
+            np += 3;
+        }
+    }
+    let npos = np;
+    for i in 0..n {
+        if has_bearing[i] {
+            rot_idx[i] = np;
+            np += 3;
+        }
+    }
+    if np > max_params {
+        return Err(CrlbError::TooLarge(np, max_params));
+    }
+    let mut f = DMatrix::<f64>::zeros(np, np);
+    let rot = |i: usize, d: &[f64; 3]| {
+        let (y, p, r) = tp[i].ypr;
+        rotation_from_ypr(y + d[2], p + d[1], r + d[0])
+    };
+    for e in &net.edges {
+        let (a, b) = (e.a, e.b);
+        let u = (tp[b].position - tp[a].position).normalize();
+        // range: ∂d/∂x_b = uᵀ
+        let mut rows: Vec<(usize, f64)> = Vec::new();
+        for (node, s) in [(b, 1.0), (a, -1.0)] {
+            if pos_idx[node] != usize::MAX {
+                for k in 0..3 {
+                    rows.push((pos_idx[node] + k, s * u[k]));
+                }
+            }
+        }
+        let w = 1.0 / e.range_std_m.powi(2);
+        for &(p, vp) in &rows {
+            for &(q, vq) in &rows {
+                f[(p, q)] += w * vp * vq;
+            }
+        }
+        for (i, j, bearing) in [(a, b, e.bearing_ab), (b, a, e.bearing_ba)] {
+            let Some(bearing) = bearing else { continue };
+            // measurement h = R_iᵀ (x_j − x_i)/‖·‖ in body frame; numerical Jacobian (3 × k)
+            let h = |xi: Vec3, xj: Vec3, ri: Mat3| ri.transpose() * (xj - xi).normalize();
+            let base_r = rot(i, &[0.0; 3]);
+            let hb = h(tp[i].position, tp[j].position, base_r);
+            let proj = Mat3::identity() - hb * hb.transpose();
+            let mut cols: Vec<(usize, Vec3)> = Vec::new();
+            let eps = 1e-6;
+            for k in 0..3 {
+                let mut dk = Vec3::zeros();
+                dk[k] = eps;
+                if pos_idx[j] != usize::MAX {
+                    let d = (h(tp[i].position, tp[j].position + dk, base_r)
+                        - h(tp[i].position, tp[j].position - dk, base_r))
+                        / (2.0 * eps);
+                    cols.push((pos_idx[j] + k, d));
+                }
+                if pos_idx[i] != usize::MAX {
+                    let d = (h(tp[i].position + dk, tp[j].position, base_r)
+                        - h(tp[i].position - dk, tp[j].position, base_r))
+                        / (2.0 * eps);
+                    cols.push((pos_idx[i] + k, d));
+                }
+                let mut da = [0.0; 3];
+                da[k] = eps;
+                let mut dm = [0.0; 3];
+                dm[k] = -eps;
+                let d = (h(tp[i].position, tp[j].position, rot(i, &da))
+                    - h(tp[i].position, tp[j].position, rot(i, &dm)))
+                    / (2.0 * eps);
+                cols.push((rot_idx[i] + k, d));
+            }
+            let w = 1.0 / bearing.std_rad.powi(2);
+            for (p, jp) in &cols {
+                for (q, jq) in &cols {
+                    f[(*p, *q)] += w * (jp.transpose() * proj * jq)[(0, 0)];
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        if rot_idx[i] != usize::MAX && net.attitude.contains_key(&i) {
+            let w = 1.0 / imu_std_rad.powi(2);
+            f[(rot_idx[i], rot_idx[i])] += w; // roll
+            f[(rot_idx[i] + 1, rot_idx[i] + 1)] += w; // pitch
+        }
+    }
+    // pseudo-inverse (gauge directions have zero information)
+    let eig = f.symmetric_eigen();
+    let max_ev = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let mut inv_d = DVector::<f64>::zeros(np);
+    for k in 0..np {
+        let ev = eig.eigenvalues[k];
+        inv_d[k] = if ev > 1e-9 * max_ev { 1.0 / ev } else { 0.0 };
+    }
+    let cov = &eig.eigenvectors * DMatrix::from_diagonal(&inv_d) * eig.eigenvectors.transpose();
+    let mut cov_pos = cov.view((0, 0), (npos, npos)).into_owned();
+    let anchors = net.anchors.len();
+    if anchors < 3 {
+        // project out rigid motions of the free positions: translations and infinitesimal rotations
+        let m = npos / 3;
+        let centroid =
+            (0..n).filter(|&i| pos_idx[i] != usize::MAX).map(|i| tp[i].position).sum::<Vec3>() / m.max(1) as f64;
+        let mut g = DMatrix::<f64>::zeros(npos, 6);
+        for i in 0..n {
+            if pos_idx[i] == usize::MAX {
+                continue;
+            }
+            let p = tp[i].position - centroid;
+            for k in 0..3 {
+                g[(pos_idx[i] + k, k)] = 1.0;
+            }
+            let rx = Vec3::new(0.0, -p.z, p.y);
+            let ry = Vec3::new(p.z, 0.0, -p.x);
+            let rz = Vec3::new(-p.y, p.x, 0.0);
+            for (c, v) in [(3, rx), (4, ry), (5, rz)] {
+                for k in 0..3 {
+                    g[(pos_idx[i] + k, c)] = v[k];
+                }
+            }
+        }
+        let gtg = g.transpose() * &g;
+        if let Some(inv) = gtg.clone().try_inverse() {
+            let proj = DMatrix::<f64>::identity(npos, npos) - &g * inv * g.transpose();
+            cov_pos = &proj * cov_pos * proj.transpose();
+        }
+    }
+    let m = npos / 3;
+    let per_node: Vec<f64> = (0..m)
+        .map(|k| {
+            (cov_pos[(3 * k, 3 * k)] + cov_pos[(3 * k + 1, 3 * k + 1)] + cov_pos[(3 * k + 2, 3 * k + 2)])
+                .max(0.0)
+                .sqrt()
+        })
+        .collect();
+    let trace: f64 = per_node.iter().map(|v| v * v).sum();
+    Ok(CrlbReport {
+        nodes: m,
+        parameters: np,
+        rmse_bound_m: (trace / m.max(1) as f64).sqrt(),
+        median_node_bound_m: crate::eval::median(&per_node),
+    })
+}

@@ -1,0 +1,25 @@
+//! swarmloc — localization of UWB swarms from peer-to-peer ranges and angles of arrival.
+//!
+//! Data flow: [`format`] (interchange records) → [`network`] (fused edges, angle filter) →
+//! [`orientation`] → [`solver`] (init, joint refinement; [`mds`] for range-only) → poses,
+//! scored by [`eval`] against [`sim`] truth and bounded by [`crlb`].
+//! The math modules are pure: no files, clocks or network.
+
+// Numeric kernels index several parallel arrays by node; iterator chains would hide that.
+#![allow(clippy::needless_range_loop)]
+
+pub mod bench;
+pub mod cli;
+pub mod crlb;
+pub mod eval;
+pub mod format;
+pub mod geometry;
+pub mod io;
+pub mod mds;
+pub mod network;
+pub mod orientation;
+pub mod report;
+pub mod robust;
+pub mod sim;
+pub mod solver;
+pub mod sparse;

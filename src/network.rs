@@ -1,0 +1,297 @@
+//! The measurement graph a solver works on, built from interchange records.
+//!
+//! Nodes are indexed in order of first appearance (the first node fixes the frame when there
+//! are fewer than two anchors). Every unordered pair `{a, b}` becomes one [`Edge`]: the range
+//! is the inverse-variance weighted mean of every report from either end, and each end keeps
+//! its own direction observation ([`Bearing`], body frame of the observer), averaged over
+//! repeated reports. Angles outside `fov − tolerance` are flagged wrong (SPEC: outside the field
+//! of view a radio reports angles pinned near the edge) and dropped, leaving a range-only edge.
+
+use crate::format::{AnchorRecord, Record};
+use crate::geometry::{direction_from_angles, rotation_from_ypr, Mat3, Vec3};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+/// Defaults for fields a log may omit, and the angle filter.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MeasurementDefaults {
+    /// Range standard deviation when a record has none.
+    pub range_std_m: f64,
+    /// Range standard deviation assumed for records flagged `los: false` without their own.
+    pub nlos_range_std_m: f64,
+    /// Angle standard deviation when a record has none.
+    pub angle_std_rad: f64,
+    /// Half field of view of the arrays, azimuth and elevation.
+    pub fov_deg: f64,
+    /// Angles within this margin of the field-of-view edge (or beyond it) are wrong.
+    pub fov_tolerance_deg: f64,
+    /// Drop wrong angles (keep the range). Off only for ablations.
+    pub filter_angles: bool,
+}
+
+impl Default for MeasurementDefaults {
+    fn default() -> Self {
+        Self {
+            range_std_m: 0.10,
+            nlos_range_std_m: 0.5,
+            angle_std_rad: 3f64.to_radians(),
+            fov_deg: 60.0,
+            fov_tolerance_deg: 5.0,
+            filter_angles: true,
+        }
+    }
+}
+
+/// One node's direction observation of a peer, in its own body frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bearing {
+    pub u_body: Vec3,
+    pub std_rad: f64,
+}
+
+/// An undirected edge `a < b` (node indices).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Edge {
+    pub a: usize,
+    pub b: usize,
+    pub range_m: f64,
+    pub range_std_m: f64,
+    /// `Some(false)` when any report flagged the link NLOS.
+    pub los: Option<bool>,
+    /// `a`'s observation of `b`.
+    pub bearing_ab: Option<Bearing>,
+    /// `b`'s observation of `a`.
+    pub bearing_ba: Option<Bearing>,
+    pub reports: usize,
+}
+
+impl Edge {
+    pub fn other(&self, i: usize) -> usize {
+        if i == self.a {
+            self.b
+        } else {
+            self.a
+        }
+    }
+    /// The bearing observed by `i` of the other end.
+    pub fn bearing_from(&self, i: usize) -> Option<Bearing> {
+        if i == self.a {
+            self.bearing_ab
+        } else {
+            self.bearing_ba
+        }
+    }
+    pub fn has_angle(&self) -> bool {
+        self.bearing_ab.is_some() || self.bearing_ba.is_some()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Anchor {
+    pub position: Vec3,
+    /// 0 = hard constraint.
+    pub std_m: f64,
+}
+
+/// Counts of what was dropped while building the graph, for the summary.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct BuildStats {
+    pub range_records: usize,
+    pub angles_total: usize,
+    pub angles_outside_fov: usize,
+    pub angles_incomplete: usize,
+    pub camera_tracks_ignored: usize,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Network {
+    pub ids: Vec<String>,
+    pub index: HashMap<String, usize>,
+    pub edges: Vec<Edge>,
+    /// Anchor per node index.
+    pub anchors: HashMap<usize, Anchor>,
+    /// IMU (roll, pitch) per node index.
+    pub attitude: HashMap<usize, (f64, f64)>,
+    pub stats: BuildStats,
+}
+
+#[derive(Default)]
+struct EdgeAcc {
+    w_sum: f64,
+    wr_sum: f64,
+    reports: usize,
+    nlos: bool,
+    los_seen: bool,
+    dir: [Option<(Vec3, f64, usize)>; 2],
+}
+
+impl Network {
+    pub fn node_count(&self) -> usize {
+        self.ids.len()
+    }
+
+    fn intern(&mut self, id: &str) -> usize {
+        if let Some(&i) = self.index.get(id) {
+            return i;
+        }
+        let i = self.ids.len();
+        self.ids.push(id.to_string());
+        self.index.insert(id.to_string(), i);
+        i
+    }
+
+    /// Adjacency: for each node, the indices of its edges.
+    pub fn adjacency(&self) -> Vec<Vec<usize>> {
+        let mut adj = vec![Vec::new(); self.node_count()];
+        for (k, e) in self.edges.iter().enumerate() {
+            adj[e.a].push(k);
+            adj[e.b].push(k);
+        }
+        adj
+    }
+
+    /// Edges incident to node `i` (linear scan; for small units).
+    pub fn adjacency_of(&self, i: usize) -> impl Iterator<Item = &Edge> + '_ {
+        self.edges.iter().filter(move |e| e.a == i || e.b == i)
+    }
+
+    /// Leveling rotation `Ry(pitch)·Rx(roll)` from the IMU, identity when unknown.
+    pub fn leveling(&self, i: usize) -> Mat3 {
+        self.attitude.get(&i).map_or_else(Mat3::identity, |&(r, p)| rotation_from_ypr(0.0, p, r))
+    }
+
+    pub fn from_records<'a>(recs: impl IntoIterator<Item = &'a Record>, d: &MeasurementDefaults) -> Self {
+        let mut net = Network::default();
+        let mut acc: HashMap<(usize, usize), EdgeAcc> = HashMap::new();
+        let mut order: Vec<(usize, usize)> = Vec::new();
+        let mut att: HashMap<usize, (f64, f64, usize)> = HashMap::new();
+        let fov_limit = (d.fov_deg - d.fov_tolerance_deg).to_radians();
+        for rec in recs {
+            match rec {
+                Record::Range(r) => {
+                    net.stats.range_records += 1;
+                    let i = net.intern(&r.from);
+                    let j = net.intern(&r.to);
+                    let key = (i.min(j), i.max(j));
+                    let e = acc.entry(key).or_insert_with(|| {
+                        order.push(key);
+                        EdgeAcc::default()
+                    });
+                    let std =
+                        r.range_std_m.unwrap_or(if r.los == Some(false) { d.nlos_range_std_m } else { d.range_std_m });
+                    let w = 1.0 / (std * std);
+                    e.w_sum += w;
+                    e.wr_sum += w * r.range_m;
+                    e.reports += 1;
+                    match r.los {
+                        Some(false) => e.nlos = true,
+                        Some(true) => e.los_seen = true,
+                        None => {}
+                    }
+                    match (r.azimuth_rad, r.elevation_rad) {
+                        (Some(az), Some(el)) => {
+                            net.stats.angles_total += 1;
+                            let wrong = az.abs() > fov_limit || el.abs() > fov_limit;
+                            if wrong {
+                                net.stats.angles_outside_fov += 1;
+                            }
+                            if !wrong || !d.filter_angles {
+                                let slot = usize::from(i != key.0);
+                                let std = r.angle_std_rad.unwrap_or(d.angle_std_rad);
+                                let u = direction_from_angles(az, el);
+                                let cur = e.dir[slot].get_or_insert((Vec3::zeros(), 0.0, 0));
+                                cur.0 += u;
+                                cur.1 += 1.0 / (std * std);
+                                cur.2 += 1;
+                            }
+                        }
+                        (None, None) => {}
+                        _ => net.stats.angles_incomplete += 1,
+                    }
+                }
+                Record::Anchor(AnchorRecord { id, x, y, z, std_m }) => {
+                    let i = net.intern(id);
+                    net.anchors.insert(i, Anchor { position: Vec3::new(*x, *y, *z), std_m: std_m.unwrap_or(0.0) });
+                }
+                Record::Attitude(a) => {
+                    let i = net.intern(&a.node);
+                    let s = att.entry(i).or_insert((0.0, 0.0, 0));
+                    s.0 += a.roll_rad;
+                    s.1 += a.pitch_rad;
+                    s.2 += 1;
+                }
+                Record::CameraTrack(_) => net.stats.camera_tracks_ignored += 1,
+                Record::Pose(_) | Record::Truth(_) => {}
+            }
+        }
+        for (i, (r, p, n)) in att {
+            net.attitude.insert(i, (r / n as f64, p / n as f64));
+        }
+        for key in order {
+            let e = &acc[&key];
+            let bearing = |slot: usize| {
+                e.dir[slot].and_then(|(sum, w, n)| {
+                    let norm = sum.norm();
+                    // averaged unit vectors: std shrinks with the number of reports
+                    (norm > 1e-9)
+                        .then(|| Bearing { u_body: sum / norm, std_rad: (n as f64 / w).sqrt() / (n as f64).sqrt() })
+                })
+            };
+            net.edges.push(Edge {
+                a: key.0,
+                b: key.1,
+                range_m: e.wr_sum / e.w_sum,
+                range_std_m: (1.0 / e.w_sum).sqrt(),
+                los: if e.nlos {
+                    Some(false)
+                } else if e.los_seen {
+                    Some(true)
+                } else {
+                    None
+                },
+                bearing_ab: bearing(0),
+                bearing_ba: bearing(1),
+                reports: e.reports,
+            });
+        }
+        net
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::RangeRecord;
+
+    fn range(from: &str, to: &str, r: f64, az: Option<f64>) -> Record {
+        Record::Range(RangeRecord {
+            t: 0.0,
+            from: from.into(),
+            to: to.into(),
+            range_m: r,
+            range_std_m: Some(0.1),
+            azimuth_rad: az,
+            elevation_rad: az.map(|_| 0.0),
+            angle_std_rad: None,
+            los: None,
+        })
+    }
+
+    #[test]
+    fn both_ends_fuse_into_one_edge() {
+        let recs =
+            vec![range("a", "b", 1.0, Some(0.1)), range("b", "a", 1.2, Some(-0.2)), range("b", "c", 2.0, Some(1.2))];
+        let net = Network::from_records(&recs, &MeasurementDefaults::default());
+        assert_eq!(net.ids, vec!["a", "b", "c"]);
+        assert_eq!(net.edges.len(), 2);
+        let e = &net.edges[0];
+        assert!((e.range_m - 1.1).abs() < 1e-12);
+        assert!((e.range_std_m - 0.1 / 2f64.sqrt()).abs() < 1e-12);
+        assert!((e.bearing_ab.unwrap().u_body - direction_from_angles(0.1, 0.0)).norm() < 1e-12);
+        assert!((e.bearing_ba.unwrap().u_body - direction_from_angles(-0.2, 0.0)).norm() < 1e-12);
+        // 1.2 rad ≈ 68.8° is outside the ±60° field of view: dropped, range kept
+        assert!(net.edges[1].bearing_ab.is_none() && net.edges[1].bearing_ba.is_none());
+        assert_eq!(net.stats.angles_outside_fov, 1);
+    }
+}

@@ -1,0 +1,64 @@
+//! Robust kernels for iteratively reweighted least squares.
+//!
+//! For a whitened residual norm `s` (in standard deviations) a kernel ρ(s) replaces s²/2;
+//! IRLS uses the weight `w(s) = ρ'(s)/s`:
+//! * Huber: ρ = s²/2 for s ≤ δ, δ(s − δ/2) beyond; w = min(1, δ/s).
+//! * Pseudo-Huber (as in Fang et al.): ρ = δ²(√(1 + (s/δ)²) − 1); w = 1/√(1 + (s/δ)²).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum RobustKernel {
+    #[default]
+    None,
+    Huber,
+    PseudoHuber,
+}
+
+impl RobustKernel {
+    /// IRLS weight for a whitened residual norm `s` with threshold `delta`.
+    pub fn weight(self, s: f64, delta: f64) -> f64 {
+        match self {
+            Self::None => 1.0,
+            Self::Huber => {
+                if s <= delta {
+                    1.0
+                } else {
+                    delta / s
+                }
+            }
+            Self::PseudoHuber => 1.0 / (1.0 + (s / delta).powi(2)).sqrt(),
+        }
+    }
+    /// ρ(s), the cost that replaces s²/2.
+    pub fn cost(self, s: f64, delta: f64) -> f64 {
+        match self {
+            Self::None => 0.5 * s * s,
+            Self::Huber => {
+                if s <= delta {
+                    0.5 * s * s
+                } else {
+                    delta * (s - 0.5 * delta)
+                }
+            }
+            Self::PseudoHuber => delta * delta * ((1.0 + (s / delta).powi(2)).sqrt() - 1.0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weight_is_derivative_over_s() {
+        for k in [RobustKernel::None, RobustKernel::Huber, RobustKernel::PseudoHuber] {
+            for s in [0.3, 1.0, 2.5, 9.0] {
+                let h = 1e-6;
+                let d = (k.cost(s + h, 1.5) - k.cost(s - h, 1.5)) / (2.0 * h);
+                assert!((d / s - k.weight(s, 1.5)).abs() < 1e-6, "{k:?} at {s}");
+            }
+        }
+    }
+}

@@ -1,0 +1,390 @@
+//! Measurement simulator: node layouts, obstructions, UWB range and AoA noise, packet loss.
+//!
+//! Presets (`configs/presets/*.toml`, embedded; every field can be overridden by a file or flag):
+//! * `room` — 6 nodes in 6 m × 8 m, LOS.
+//! * `building` — 32 nodes on 3 floors 4 m apart in 60 m × 30 m; interior walls and floors make
+//!   links NLOS (positive range bias per obstruction, more spread, noisier angles); no anchors.
+//! * `campus` — 1,000 nodes in 200 m × 200 m × 50 m, 5 anchors.
+//! * `field50` — 50 nodes in 100 m × 100 m (edges-versus-accuracy study).
+//! * `city` — N nodes (default 100,000) at 100,000 per 1,500 m × 1,500 m, 15 anchors.
+//!
+//! Radio model: each node ranges with its `max_neighbors` nearest peers within `radio_range_m`;
+//! both ends of an exchange report independently (each record lost with `packet_loss`). A peer
+//! inside the array's field of view gives azimuth/elevation with Gaussian noise; outside it the
+//! radio reports a wrong angle pinned near the FOV edge (SPEC). Orientations: uniform yaw, small
+//! roll/pitch; `attitude` records give roll/pitch with IMU noise.
+
+use crate::format::{AnchorRecord, AttitudeRecord, RangeRecord, Record, TruthRecord};
+use crate::geometry::{angles_from_direction, rotation_from_ypr, wrap_angle, Mat3, Vec3};
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Exp, Normal};
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    pub nodes: usize,
+    pub anchors: usize,
+    /// Extent of the deployment (x, y, z) in metres.
+    pub area_m: [f64; 3],
+    /// Number of floors; nodes sit `node_height_m` above each floor. 0 = free 3D volume.
+    pub floors: usize,
+    pub floor_height_m: f64,
+    pub node_height_m: f64,
+    /// Interior wall planes x = c and y = c (building preset).
+    pub walls_x_m: Vec<f64>,
+    pub walls_y_m: Vec<f64>,
+    /// Probability that an unobstructed link is NLOS anyway (foliage, bodies, vehicles).
+    pub random_nlos_prob: f64,
+    pub radio_range_m: f64,
+    pub max_neighbors: usize,
+    pub los_range_std_m: f64,
+    /// NLOS: bias ~ Exp(mean) per obstruction, plus Gaussian spread.
+    pub nlos_bias_mean_m: f64,
+    pub nlos_range_std_m: f64,
+    pub aoa_std_deg: f64,
+    pub nlos_aoa_std_deg: f64,
+    pub fov_deg: f64,
+    /// Spread of wrong (outside-FOV) angles below the FOV edge where radios pin them.
+    pub wrong_angle_pin_std_deg: f64,
+    pub packet_loss: f64,
+    pub roll_pitch_std_deg: f64,
+    /// Fraction of nodes with an IMU (attitude records).
+    pub imu_fraction: f64,
+    pub imu_std_deg: f64,
+    /// Radios report `los` (their own LOS/NLOS classification), right with this probability.
+    pub los_detection_accuracy: f64,
+    /// Nodes whose position is known (anchors) are spread over the hull when true.
+    pub anchors_on_hull: bool,
+    /// Floors between two nodes obstruct the link.
+    pub slabs_obstruct: bool,
+    pub seed: u64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            nodes: 6,
+            anchors: 0,
+            area_m: [6.0, 8.0, 2.5],
+            floors: 0,
+            floor_height_m: 4.0,
+            node_height_m: 1.2,
+            walls_x_m: Vec::new(),
+            walls_y_m: Vec::new(),
+            random_nlos_prob: 0.0,
+            radio_range_m: 30.0,
+            max_neighbors: 8,
+            los_range_std_m: 0.10,
+            nlos_bias_mean_m: 0.4,
+            nlos_range_std_m: 0.3,
+            aoa_std_deg: 3.0,
+            nlos_aoa_std_deg: 8.0,
+            fov_deg: 60.0,
+            wrong_angle_pin_std_deg: 2.0,
+            packet_loss: 0.05,
+            roll_pitch_std_deg: 5.0,
+            imu_fraction: 1.0,
+            imu_std_deg: 1.0,
+            los_detection_accuracy: 0.9,
+            anchors_on_hull: true,
+            slabs_obstruct: true,
+            seed: 1,
+        }
+    }
+}
+
+pub const PRESETS: [(&str, &str); 5] = [
+    ("room", include_str!("../configs/presets/room.toml")),
+    ("building", include_str!("../configs/presets/building.toml")),
+    ("campus", include_str!("../configs/presets/campus.toml")),
+    ("field50", include_str!("../configs/presets/field50.toml")),
+    ("city", include_str!("../configs/presets/city.toml")),
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("unknown preset '{0}' (known: room, building, campus, field50, city)")]
+    UnknownPreset(String),
+    #[error("preset '{name}': {source}")]
+    BadPreset { name: String, source: toml::de::Error },
+    #[error("invalid simulation config: {0}")]
+    Invalid(String),
+}
+
+impl SimConfig {
+    pub fn preset(name: &str) -> Result<Self, SimError> {
+        let text = PRESETS.iter().find(|p| p.0 == name).ok_or_else(|| SimError::UnknownPreset(name.into()))?.1;
+        toml::from_str(text).map_err(|source| SimError::BadPreset { name: name.into(), source })
+    }
+
+    /// City preset scaled to `nodes` at constant density (100,000 per 1,500 m × 1,500 m).
+    pub fn with_city_density(mut self, nodes: usize) -> Self {
+        let side = 1500.0 * (nodes as f64 / 100_000.0).sqrt();
+        self.nodes = nodes;
+        self.area_m[0] = side;
+        self.area_m[1] = side;
+        self
+    }
+
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |m: &str| Err(SimError::Invalid(m.into()));
+        if self.nodes < 2 {
+            return bad("nodes must be >= 2");
+        }
+        if self.anchors > self.nodes {
+            return bad("anchors must be <= nodes");
+        }
+        if self.area_m.iter().any(|a| !a.is_finite() || *a < 0.0) {
+            return bad("area_m must be finite and >= 0");
+        }
+        if !(0.0..=1.0).contains(&self.packet_loss) || !(0.0..=1.0).contains(&self.imu_fraction) {
+            return bad("probabilities must be in [0, 1]");
+        }
+        if self.radio_range_m <= 0.0 || self.los_range_std_m < 0.0 || self.aoa_std_deg < 0.0 {
+            return bad("radio_range_m must be > 0 and noise levels >= 0");
+        }
+        Ok(())
+    }
+}
+
+/// A simulated world and its measurements.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub ids: Vec<String>,
+    pub positions: Vec<Vec3>,
+    pub rotations: Vec<Mat3>,
+    pub ypr: Vec<(f64, f64, f64)>,
+    pub is_anchor: Vec<bool>,
+    pub records: Vec<Record>,
+    pub los_links: usize,
+    pub nlos_links: usize,
+}
+
+impl Scenario {
+    pub fn truth(&self) -> Vec<Record> {
+        (0..self.ids.len())
+            .map(|i| {
+                let (yaw, pitch, roll) = self.ypr[i];
+                Record::Truth(TruthRecord {
+                    id: self.ids[i].clone(),
+                    x: self.positions[i].x,
+                    y: self.positions[i].y,
+                    z: self.positions[i].z,
+                    roll_rad: roll,
+                    pitch_rad: pitch,
+                    yaw_rad: yaw,
+                    anchor: self.is_anchor[i],
+                })
+            })
+            .collect()
+    }
+}
+
+/// Node layout only (positions), deterministic in `seed`.
+pub fn layout(cfg: &SimConfig, rng: &mut impl rand::Rng) -> Vec<Vec3> {
+    let [ax, ay, az] = cfg.area_m;
+    let mut pos: Vec<Vec3> = (0..cfg.nodes)
+        .map(|k| {
+            let x = rng.random::<f64>() * ax;
+            let y = rng.random::<f64>() * ay;
+            let z = if cfg.floors > 0 {
+                let f = k % cfg.floors;
+                f as f64 * cfg.floor_height_m + cfg.node_height_m + (rng.random::<f64>() - 0.5) * 0.6
+            } else {
+                cfg.node_height_m.min(az) + rng.random::<f64>() * (az - cfg.node_height_m.min(az))
+            };
+            Vec3::new(x, y, z)
+        })
+        .collect();
+    if cfg.anchors_on_hull && cfg.anchors > 0 {
+        // anchors: corners of the area then its centre, at varied heights
+        let corners = [
+            (0.02, 0.02),
+            (0.98, 0.98),
+            (0.98, 0.02),
+            (0.02, 0.98),
+            (0.5, 0.5),
+            (0.5, 0.02),
+            (0.5, 0.98),
+            (0.02, 0.5),
+            (0.98, 0.5),
+        ];
+        for k in 0..cfg.anchors {
+            let (fx, fy) = if k < corners.len() { corners[k] } else { (rng.random(), rng.random()) };
+            pos[k].x = fx * ax;
+            pos[k].y = fy * ay;
+            if cfg.floors == 0 && az > 0.0 {
+                pos[k].z = az * (0.2 + 0.6 * ((k * 7) % 5) as f64 / 4.0);
+            }
+        }
+    }
+    pos
+}
+
+fn obstructions(cfg: &SimConfig, a: &Vec3, b: &Vec3) -> usize {
+    let crosses = |p: f64, q: f64, c: f64| (p - c) * (q - c) < 0.0;
+    let mut k = 0;
+    for &w in &cfg.walls_x_m {
+        k += usize::from(crosses(a.x, b.x, w));
+    }
+    for &w in &cfg.walls_y_m {
+        k += usize::from(crosses(a.y, b.y, w));
+    }
+    if cfg.floors > 0 && cfg.slabs_obstruct {
+        let fa = (a.z / cfg.floor_height_m).floor();
+        let fb = (b.z / cfg.floor_height_m).floor();
+        k += 2 * (fa - fb).abs() as usize; // a slab counts as two walls
+    }
+    k
+}
+
+/// Simulates one snapshot of measurements.
+pub fn simulate(cfg: &SimConfig) -> Result<Scenario, SimError> {
+    cfg.validate()?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+    let n = cfg.nodes;
+    let positions = layout(cfg, &mut rng);
+    let rp = Normal::new(0.0, cfg.roll_pitch_std_deg.to_radians()).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let ypr: Vec<(f64, f64, f64)> = (0..n)
+        .map(|_| {
+            let yaw = wrap_angle((rng.random::<f64>() * 2.0 - 1.0) * std::f64::consts::PI);
+            (yaw, rp.sample(&mut rng), rp.sample(&mut rng))
+        })
+        .collect();
+    let rotations: Vec<Mat3> = ypr.iter().map(|&(y, p, r)| rotation_from_ypr(y, p, r)).collect();
+    let width = (n.max(2) - 1).to_string().len();
+    let ids: Vec<String> = (0..n).map(|i| format!("n{i:0width$}")).collect();
+    let is_anchor: Vec<bool> = (0..n).map(|i| i < cfg.anchors).collect();
+
+    let pairs = neighbour_pairs(&positions, cfg.radio_range_m, cfg.max_neighbors);
+    let unit = Normal::new(0.0, 1.0).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let bias = Exp::new(1.0 / cfg.nlos_bias_mean_m.max(1e-9)).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let fov = cfg.fov_deg.to_radians();
+    let mut records = Vec::with_capacity(pairs.len() * 2 + 2 * n);
+    for i in 0..n {
+        if is_anchor[i] {
+            records.push(Record::Anchor(AnchorRecord {
+                id: ids[i].clone(),
+                x: positions[i].x,
+                y: positions[i].y,
+                z: positions[i].z,
+                std_m: None,
+            }));
+        }
+    }
+    let imu_std = cfg.imu_std_deg.to_radians();
+    for i in 0..n {
+        if rng.random::<f64>() < cfg.imu_fraction {
+            let (_, p, r) = ypr[i];
+            records.push(Record::Attitude(AttitudeRecord {
+                t: 0.0,
+                node: ids[i].clone(),
+                roll_rad: wrap_angle(r + imu_std * unit.sample(&mut rng)),
+                pitch_rad: (p + imu_std * unit.sample(&mut rng)).clamp(-1.5, 1.5),
+                yaw_rad: None,
+            }));
+        }
+    }
+    let (mut los_links, mut nlos_links) = (0, 0);
+    for (k, &(a, b)) in pairs.iter().enumerate() {
+        let walls = obstructions(cfg, &positions[a], &positions[b]);
+        let nlos = walls > 0 || rng.random::<f64>() < cfg.random_nlos_prob;
+        if nlos {
+            nlos_links += 1;
+        } else {
+            los_links += 1;
+        }
+        let d = (positions[b] - positions[a]).norm();
+        let link_bias: f64 = if nlos { (0..walls.max(1)).map(|_| bias.sample(&mut rng)).sum() } else { 0.0 };
+        for (i, j) in [(a, b), (b, a)] {
+            if rng.random::<f64>() < cfg.packet_loss {
+                continue;
+            }
+            let spread = if nlos { cfg.nlos_range_std_m } else { cfg.los_range_std_m };
+            let range = (d + link_bias + spread * unit.sample(&mut rng)).max(0.05);
+            let u = rotations[i].transpose() * (positions[j] - positions[i]) / d;
+            let (az, el) = angles_from_direction(&u);
+            let (az_m, el_m) = if az.abs() <= fov && el.abs() <= fov {
+                let s = if nlos { cfg.nlos_aoa_std_deg } else { cfg.aoa_std_deg }.to_radians();
+                (wrap_angle(az + s * unit.sample(&mut rng)), (el + s * unit.sample(&mut rng)).clamp(-1.5, 1.5))
+            } else {
+                // outside the field of view: a wrong angle pinned near the edge
+                let (n1, n2) = (unit.sample(&mut rng), unit.sample(&mut rng));
+                let pin =
+                    |x: f64, g: f64| x.signum() * (fov - (cfg.wrong_angle_pin_std_deg.to_radians() * g).abs()).max(0.0);
+                let az_w = if az.abs() > fov { pin(az, n1) } else { az + 10f64.to_radians() * n1 };
+                let el_w = if el.abs() > fov { pin(el, n2) } else { el };
+                (wrap_angle(az_w.clamp(-fov, fov)), el_w.clamp(-fov, fov))
+            };
+            let los_report = if rng.random::<f64>() < cfg.los_detection_accuracy { !nlos } else { nlos };
+            records.push(Record::Range(RangeRecord {
+                t: k as f64 * 1e-3,
+                from: ids[i].clone(),
+                to: ids[j].clone(),
+                range_m: (range * 1e4).round() / 1e4,
+                range_std_m: Some(
+                    if los_report { cfg.los_range_std_m } else { cfg.nlos_range_std_m.max(cfg.los_range_std_m) * 2.0 }
+                        .max(1e-3),
+                ),
+                azimuth_rad: Some(az_m),
+                elevation_rad: Some(el_m),
+                angle_std_rad: Some(
+                    if los_report { cfg.aoa_std_deg } else { cfg.nlos_aoa_std_deg }.max(0.01).to_radians(),
+                ),
+                los: Some(los_report),
+            }));
+        }
+    }
+    Ok(Scenario { ids, positions, rotations, ypr, is_anchor, records, los_links, nlos_links })
+}
+
+/// Unordered pairs: each node with its `k` nearest peers within `range` (grid-bucketed, O(n k)).
+pub fn neighbour_pairs(pos: &[Vec3], range: f64, k: usize) -> Vec<(usize, usize)> {
+    let cell = range.max(1e-6);
+    let key = |p: &Vec3| ((p.x / cell).floor() as i64, (p.y / cell).floor() as i64, (p.z / cell).floor() as i64);
+    let mut grid: std::collections::HashMap<(i64, i64, i64), Vec<usize>> = std::collections::HashMap::new();
+    for (i, p) in pos.iter().enumerate() {
+        grid.entry(key(p)).or_default().push(i);
+    }
+    let mut set = std::collections::BTreeSet::new();
+    for (i, p) in pos.iter().enumerate() {
+        let (cx, cy, cz) = key(p);
+        let mut cand: Vec<(f64, usize)> = Vec::new();
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(v) = grid.get(&(cx + dx, cy + dy, cz + dz)) {
+                        for &j in v {
+                            let d = (pos[j] - p).norm();
+                            if j != i && d <= range {
+                                cand.push((d, j));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        cand.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        for &(_, j) in cand.iter().take(k) {
+            set.insert((i.min(j), i.max(j)));
+        }
+    }
+    set.into_iter().collect()
+}
+
+impl SimConfig {
+    /// The same scenario with Gaussian noise only: no obstructions, no random NLOS.
+    pub fn los_only(mut self) -> Self {
+        self.walls_x_m.clear();
+        self.walls_y_m.clear();
+        self.floors_are_transparent();
+        self.random_nlos_prob = 0.0;
+        self.los_detection_accuracy = 1.0;
+        self
+    }
+    fn floors_are_transparent(&mut self) {
+        // keep the floor layout for node heights, but slabs no longer obstruct
+        self.slabs_obstruct = false;
+    }
+}

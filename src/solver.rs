@@ -1,0 +1,1483 @@
+//! The Locate3D joint range–angle solver.
+//!
+//! **Objective.** With positions `X` and per-node rotations `Rᵢ` (body → world),
+//! `L(X) = Σ wʳ (r̂ − ‖xⱼ − xᵢ‖)² / Σ r̂ + Σ wᶿ (1 − cos θ)`, θ the angle between the measured
+//! direction `Rᵢuᵢⱼ` and the predicted `ûᵢⱼ = (xⱼ − xᵢ)/‖xⱼ − xᵢ‖`. Since `1 − cos θ = ½‖û − Ru‖²`
+//! for unit vectors, the angle term is a least-squares residual on direction vectors. swarmloc
+//! picks the weights that make `L` the Gaussian negative log-likelihood: `wʳ = Σ r̂ / σᵣ²`,
+//! `wᶿ = 2 / σ_θ²` (σ from each record, else the configured defaults), so the normalisation by
+//! `Σ r̂` is kept exactly and cancels; `angle_weight` rescales wᶿ for ablations.
+//!
+//! **Pipeline per connected component.**
+//! 1. [`crate::orientation::yaw_clusters`]: relative yaws from reciprocal angles.
+//! 2. Linear initialisation, no random restarts: every usable bearing gives
+//!    `xⱼ − xᵢ = r̂ · Rz(θ_c) · vᵢⱼ` with `vᵢⱼ` the bearing in its cluster's frame and `(cos θ_c,
+//!    sin θ_c)` one unknown 2-vector per cluster, so the system is linear in positions and
+//!    cluster rotations. Solved by sparse Cholesky with three Huber IRLS passes.
+//! 3. Nodes the angle equations do not reach are placed by multilateration from placed
+//!    neighbours (≥ 3 ranges), else reported as underdetermined — never put at the origin.
+//! 4. Refinement: sparse Levenberg–Marquardt over positions (optional Huber/Pseudo-Huber
+//!    kernel), alternating with per-node rotations by Wahba's problem (block coordinate descent
+//!    on the joint objective). Work per iteration is linear in the number of edges plus one
+//!    sparse factorisation.
+//! 5. Uncertainty: per-node `std_m = √tr Σᵢᵢ` from the Gauss–Newton information matrix
+//!    (exact marginals up to `exact_std_max_nodes`, conditional blocks above).
+//!
+//! Range-only baseline: weighted SMACOF ([`crate::mds`]) with anchors held and random starts,
+//! then the same LM with range residuals only.
+//!
+//! Gauge: hard anchors are fixed; without anchors the component's first node is held at its
+//! initial position (origin) and the first cluster's yaw is 0. `anchored` is true when the
+//! component has ≥ 3 anchors, or ≥ 2 with angle edges.
+
+use crate::geometry::{rot_z, Mat3, Vec3};
+use crate::mds::{smacof, SmacofConfig, StressEdge, StressProblem};
+use crate::network::{Edge, MeasurementDefaults, Network};
+use crate::orientation::{wahba, yaw_clusters, BearingPair};
+use crate::robust::RobustKernel;
+use crate::sparse::SymmetricBuilder;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverConfig {
+    pub measurement: MeasurementDefaults,
+    pub robust: RobustKernel,
+    /// Kernel threshold in standard deviations.
+    pub robust_delta: f64,
+    pub angle_weight: f64,
+    pub max_iterations: usize,
+    /// LM ↔ Wahba alternations.
+    pub outer_rounds: usize,
+    pub range_only: bool,
+    pub smacof: SmacofConfig,
+    pub exact_std_max_nodes: usize,
+    /// Also try a range-only (SMACOF) start when angles do not reach every node of a
+    /// component up to this size; the start that refines to the lower cost wins.
+    pub range_start_max_nodes: usize,
+    /// Angle initialisations grown from this many different seed clusters; the one that
+    /// refines to the lowest cost wins.
+    pub init_seeds: usize,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        Self {
+            measurement: MeasurementDefaults::default(),
+            robust: RobustKernel::Huber,
+            robust_delta: 2.0,
+            angle_weight: 1.0,
+            max_iterations: 50,
+            outer_rounds: 2,
+            range_only: false,
+            smacof: SmacofConfig::default(),
+            exact_std_max_nodes: 1500,
+            range_start_max_nodes: 2000,
+            init_seeds: 3,
+        }
+    }
+}
+
+/// Pipeline stages, for timing and progress reported by the caller.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    Orientation,
+    Init,
+    Refine,
+    Uncertainty,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 4] = [Stage::Orientation, Stage::Init, Stage::Refine, Stage::Uncertainty];
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Orientation => "orientation",
+            Stage::Init => "init",
+            Stage::Refine => "refine",
+            Stage::Uncertainty => "uncertainty",
+        }
+    }
+}
+
+/// Receives stage boundaries and progress; the core never reads a clock itself.
+pub trait StageObserver {
+    fn enter(&mut self, _stage: Stage) {}
+    fn leave(&mut self, _stage: Stage) {}
+    fn progress(&mut self, _component: usize, _components: usize, _nodes: usize) {}
+}
+
+/// An observer that ignores everything.
+pub struct Quiet;
+impl StageObserver for Quiet {}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodePose {
+    pub node: usize,
+    pub position: Vec3,
+    /// Full rotation when the yaw is observable.
+    pub rotation: Option<Mat3>,
+    /// IMU (roll, pitch) when the rotation is unknown.
+    pub roll_pitch: Option<(f64, f64)>,
+    pub std_m: Option<f64>,
+    pub subgraph: usize,
+    pub anchored: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnplacedReason {
+    /// The node appears in the log but has no range edge.
+    NoUsableEdge,
+    /// Reached by fewer than three ranges from placed nodes and by no angle.
+    Underdetermined { placed_neighbours: usize },
+    /// The component's linear system could not be solved.
+    SolveFailed,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct ComponentReport {
+    pub id: usize,
+    pub nodes: usize,
+    pub edges: usize,
+    pub anchors: usize,
+    pub anchored: bool,
+    pub clusters: usize,
+    pub placed_by_angles: usize,
+    pub placed_by_ranges: usize,
+    pub lm_iterations: usize,
+    pub initial_cost: f64,
+    pub final_cost: f64,
+    pub reciprocal_outliers: usize,
+}
+
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SolveReport {
+    pub nodes: usize,
+    pub edges: usize,
+    pub bearings_used: usize,
+    pub components: Vec<ComponentReport>,
+    pub unplaced: Vec<(usize, UnplacedReason)>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct Solution {
+    pub poses: Vec<NodePose>,
+    pub report: SolveReport,
+}
+
+/// Solves every connected component of `net`.
+pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    let n = net.node_count();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], mut x: usize) -> usize {
+        while p[x] != x {
+            p[x] = p[p[x]];
+            x = p[x];
+        }
+        x
+    }
+    for e in &net.edges {
+        let (a, b) = (find(&mut parent, e.a), find(&mut parent, e.b));
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut gid: HashMap<usize, usize> = HashMap::new();
+    let mut degree = vec![0usize; n];
+    for e in &net.edges {
+        degree[e.a] += 1;
+        degree[e.b] += 1;
+    }
+    let mut sol = Solution::default();
+    sol.report.nodes = n;
+    sol.report.edges = net.edges.len();
+    for i in 0..n {
+        if degree[i] == 0 {
+            if let Some(a) = net.anchors.get(&i) {
+                // an anchor with no edges is still a known position
+                sol.poses.push(NodePose {
+                    node: i,
+                    position: a.position,
+                    rotation: None,
+                    roll_pitch: net.attitude.get(&i).copied(),
+                    std_m: Some(a.std_m),
+                    subgraph: usize::MAX,
+                    anchored: true,
+                });
+            } else {
+                sol.report.unplaced.push((i, UnplacedReason::NoUsableEdge));
+            }
+            continue;
+        }
+        let r = find(&mut parent, i);
+        let g = *gid.entry(r).or_insert_with(|| {
+            groups.push(Vec::new());
+            groups.len() - 1
+        });
+        groups[g].push(i);
+    }
+    let total = groups.len();
+    for (k, nodes) in groups.iter().enumerate() {
+        obs.progress(k, total, nodes.len());
+        let local = LocalProblem::new(net, nodes);
+        let (poses, report, unplaced) = local.solve(cfg, k, obs);
+        sol.report.bearings_used += local.bearing_count();
+        sol.poses.extend(poses);
+        sol.report.unplaced.extend(unplaced);
+        sol.report.components.push(report);
+    }
+    // subgraph ids for lone anchors
+    let next = sol.report.components.len();
+    for p in &mut sol.poses {
+        if p.subgraph == usize::MAX {
+            p.subgraph = next;
+        }
+    }
+    sol.poses.sort_by_key(|p| p.node);
+    sol
+}
+
+/// A refined start: final cost, state, held nodes, unplaced-node neighbour counts, nodes placed by ranges.
+type Refined = (f64, State, Vec<bool>, HashMap<usize, usize>, usize);
+
+/// One connected component re-indexed locally (`global[i]` is the network index).
+struct LocalProblem {
+    net: Network,
+    global: Vec<usize>,
+}
+
+struct State {
+    x: Vec<Vec3>,
+    rot: Vec<Option<Mat3>>,
+    placed: Vec<bool>,
+}
+
+impl LocalProblem {
+    fn new(net: &Network, nodes: &[usize]) -> Self {
+        let mut local_of = HashMap::new();
+        for (k, &g) in nodes.iter().enumerate() {
+            local_of.insert(g, k);
+        }
+        let mut sub = Network::default();
+        for &g in nodes {
+            sub.ids.push(net.ids[g].clone());
+        }
+        for e in &net.edges {
+            if let (Some(&a), Some(&b)) = (local_of.get(&e.a), local_of.get(&e.b)) {
+                let mut e2 = e.clone();
+                e2.a = a;
+                e2.b = b;
+                sub.edges.push(e2);
+            }
+        }
+        for (g, a) in &net.anchors {
+            if let Some(&l) = local_of.get(g) {
+                sub.anchors.insert(l, a.clone());
+            }
+        }
+        for (g, a) in &net.attitude {
+            if let Some(&l) = local_of.get(g) {
+                sub.attitude.insert(l, *a);
+            }
+        }
+        Self { net: sub, global: nodes.to_vec() }
+    }
+
+    fn bearing_count(&self) -> usize {
+        self.net.edges.iter().map(|e| usize::from(e.bearing_ab.is_some()) + usize::from(e.bearing_ba.is_some())).sum()
+    }
+
+    fn solve(
+        &self,
+        cfg: &SolverConfig,
+        id: usize,
+        obs: &mut dyn StageObserver,
+    ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
+        let n = self.net.node_count();
+        let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
+        let anchors = self.net.anchors.len();
+        let mut report = ComponentReport {
+            id,
+            nodes: n,
+            edges: self.net.edges.len(),
+            anchors,
+            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
+            ..Default::default()
+        };
+        let mut unplaced = Vec::new();
+        let fixed: Vec<bool> = (0..n).map(|i| self.net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0)).collect();
+
+        // candidate starts: the angle initialisation (completed by SMACOF over ranges) and,
+        // when angles do not reach every node of a small component, a pure range start too
+        let mut starts: Vec<State> = Vec::new();
+        if cfg.range_only {
+            obs.enter(Stage::Init);
+            starts.extend(self.init_smacof(cfg));
+            obs.leave(Stage::Init);
+        } else {
+            obs.enter(Stage::Orientation);
+            let clusters = yaw_clusters(&self.net);
+            report.clusters = clusters.size.len();
+            report.reciprocal_outliers = clusters.outlier_edges;
+            obs.leave(Stage::Orientation);
+            obs.enter(Stage::Init);
+            for rank in 0..cfg.init_seeds.max(1) {
+                if let Some(st) = self.init_linear(&clusters, rank) {
+                    report.placed_by_angles = report.placed_by_angles.max(st.placed.iter().filter(|&&p| p).count());
+                    starts.push(st);
+                }
+            }
+            if report.placed_by_angles < n && n <= cfg.range_start_max_nodes {
+                starts.extend(self.init_smacof(cfg));
+            }
+            obs.leave(Stage::Init);
+        }
+        if starts.is_empty() {
+            unplaced.extend((0..n).map(|i| (self.global[i], UnplacedReason::SolveFailed)));
+            return (Vec::new(), report, unplaced);
+        }
+        let mut best: Option<Refined> = None;
+        for (k, mut st) in starts.into_iter().enumerate() {
+            obs.enter(Stage::Init);
+            let before = st.placed.iter().filter(|&&p| p).count();
+            let weak = self.place_by_ranges(&mut st, cfg);
+            let by_ranges = st.placed.iter().filter(|&&p| p).count() - before;
+            obs.leave(Stage::Init);
+            // gauge: hard anchors, else the first placed node
+            let mut hold = fixed.clone();
+            if !hold.iter().any(|&h| h) {
+                if let Some(first) = (0..n).find(|&i| st.placed[i]) {
+                    hold[first] = true;
+                }
+            }
+            obs.enter(Stage::Refine);
+            let rounds = if has_angles { cfg.outer_rounds.max(1) } else { 1 };
+            let mut final_cost = f64::INFINITY;
+            for round in 0..rounds {
+                if has_angles {
+                    self.update_rotations(&mut st, cfg, true);
+                }
+                let lm = self.levenberg_marquardt(&mut st, &hold, cfg);
+                tracing::debug!(start = k, round, initial = lm.0, final_cost = lm.1, iterations = lm.2, "LM round");
+                if round == 0 && k == 0 {
+                    report.initial_cost = lm.0;
+                }
+                final_cost = lm.1;
+                report.lm_iterations += lm.2;
+            }
+            if has_angles && st.rot.iter().zip(&st.placed).any(|(r, &p)| p && r.is_none()) {
+                self.update_rotations(&mut st, cfg, true);
+                final_cost = self.cost(&st, &hold, cfg);
+            }
+            obs.leave(Stage::Refine);
+            // compare starts on equal terms: placed count first, then cost
+            let placed_now = st.placed.iter().filter(|&&p| p).count();
+            let better = match &best {
+                None => true,
+                Some((c, b, ..)) => {
+                    let pb = b.placed.iter().filter(|&&p| p).count();
+                    placed_now > pb || (placed_now == pb && final_cost < *c)
+                }
+            };
+            if better {
+                best = Some((final_cost, st, hold, weak, by_ranges));
+            }
+        }
+        let Some((final_cost, st, hold, weak, by_ranges)) = best else {
+            return (Vec::new(), report, unplaced);
+        };
+        report.final_cost = final_cost;
+        report.placed_by_ranges = by_ranges;
+        obs.enter(Stage::Uncertainty);
+        let std = self.uncertainty(&st, &hold, cfg);
+        obs.leave(Stage::Uncertainty);
+
+        let mut poses = Vec::new();
+        for i in 0..n {
+            if !st.placed[i] {
+                unplaced.push((
+                    self.global[i],
+                    UnplacedReason::Underdetermined { placed_neighbours: weak.get(&i).copied().unwrap_or(0) },
+                ));
+                continue;
+            }
+            poses.push(NodePose {
+                node: self.global[i],
+                position: st.x[i],
+                rotation: if has_angles { st.rot[i] } else { None },
+                roll_pitch: self.net.attitude.get(&i).copied(),
+                std_m: std[i],
+                subgraph: id,
+                anchored: report.anchored,
+            });
+        }
+        (poses, report, unplaced)
+    }
+
+    /// Incremental linear initialisation on displacement vectors (see module docs).
+    ///
+    /// Units are the usable orientation clusters (unknown yaw as a (cos, sin) 2-vector) and the
+    /// remaining nodes (no rotation unknown; their own bearings wait for the refinement). The
+    /// seed unit fixes the frame; a unit joins once it has enough link equations to the placed
+    /// set to be rigid with it (two, or one for a rotation-free node), solved by a small sparse
+    /// least squares with Cauchy reweighting. A unit whose solved 2-vector is far from unit
+    /// length (a sign of a wrong angle or a non-rigid joint) waits for more links.
+    fn init_linear(&self, cl: &crate::orientation::YawClusters, seed_rank: usize) -> Option<State> {
+        let net = &self.net;
+        let n = net.node_count();
+        let nc = cl.size.len();
+        let mut outgoing = vec![0usize; n];
+        for e in &net.edges {
+            outgoing[e.a] += usize::from(e.bearing_ab.is_some());
+            outgoing[e.b] += usize::from(e.bearing_ba.is_some());
+        }
+        let usable_cluster: Vec<bool> = (0..nc).map(|c| cl.size[c] >= 2).collect();
+        let usable = |i: usize| usable_cluster[cl.cluster_of[i]] || outgoing[i] >= 2;
+        // unit of each node: its cluster if usable, else its own unit
+        let mut unit_of = vec![usize::MAX; n];
+        let mut units: Vec<Vec<usize>> = Vec::new();
+        let mut unit_rot: Vec<bool> = Vec::new();
+        let mut cluster_unit: HashMap<usize, usize> = HashMap::new();
+        for i in 0..n {
+            if usable(i) {
+                let c = cl.cluster_of[i];
+                let u = *cluster_unit.entry(c).or_insert_with(|| {
+                    units.push(Vec::new());
+                    unit_rot.push(true);
+                    units.len() - 1
+                });
+                unit_of[i] = u;
+                units[u].push(i);
+            } else {
+                unit_of[i] = units.len();
+                units.push(vec![i]);
+                unit_rot.push(false);
+            }
+        }
+        let mut eqs = Vec::new();
+        for e in &net.edges {
+            for (i, j, b) in [(e.a, e.b, e.bearing_ab), (e.b, e.a, e.bearing_ba)] {
+                let Some(b) = b else { continue };
+                if !usable(i) {
+                    continue;
+                }
+                let v = rot_z(cl.yaw_rad[i]) * net.leveling(i) * b.u_body;
+                let std = (e.range_std_m.powi(2) + (e.range_m * b.std_rad).powi(2)).sqrt();
+                eqs.push(LinEq { i, j, v, r: e.range_m, std });
+            }
+        }
+        let mut eqs_of = vec![Vec::new(); n];
+        for (k, q) in eqs.iter().enumerate() {
+            eqs_of[q.i].push(k);
+            eqs_of[q.j].push(k);
+        }
+        let nu = units.len();
+        // seed candidates: the first node's cluster, then the largest clusters
+        let mut seeds: Vec<usize> = Vec::new();
+        if unit_rot[unit_of[0]] && units[unit_of[0]].len() >= 2 {
+            seeds.push(unit_of[0]);
+        }
+        let mut by_size: Vec<usize> = (0..nu).filter(|&u| unit_rot[u] && !seeds.contains(&u)).collect();
+        by_size.sort_by_key(|&u| (std::cmp::Reverse(units[u].len()), u));
+        seeds.extend(by_size);
+        let seed = *seeds.get(seed_rank)?;
+        let mut x = vec![Vec3::zeros(); n];
+        let mut placed = vec![false; n];
+        let mut theta = vec![0.0f64; nu]; // yaw of each unit's frame
+        let mut done = vec![false; nu];
+        // seed: first node at the origin, yaw 0
+        let seed_fixed = units[seed][0];
+        placed[seed_fixed] = true;
+        let res = solve_unit(
+            &eqs,
+            &eqs_of,
+            &units[seed],
+            unit_of.as_slice(),
+            seed,
+            false,
+            &x,
+            &placed,
+            &theta,
+            &unit_rot,
+            Some(seed_fixed),
+        )?;
+        for (&i, p) in units[seed].iter().zip(&res.0) {
+            x[i] = *p;
+            placed[i] = true;
+        }
+        done[seed] = true;
+        let mut rejected = (0usize, 0usize, 0usize); // singular, not rigid, failed checks
+        let mut links = vec![0usize; nu];
+        let mut tried_at = vec![0usize; nu];
+        let mut heap = std::collections::BinaryHeap::new();
+        let bump = |node: usize,
+                    links: &mut Vec<usize>,
+                    heap: &mut std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>,
+                    placed: &[bool],
+                    done: &[bool]| {
+            for &k in &eqs_of[node] {
+                let q = &eqs[k];
+                let other = if q.i == node { q.j } else { q.i };
+                let u = unit_of[other];
+                if done[u] || placed[other] {
+                    continue;
+                }
+                // an equation measured by a placed node needs that node's yaw: it has one
+                // exactly when it belongs to a rotation unit
+                if q.i == node && !unit_rot[unit_of[node]] {
+                    continue;
+                }
+                links[u] += 1;
+                heap.push((links[u], std::cmp::Reverse(u)));
+            }
+        };
+        for &i in &units[seed] {
+            bump(i, &mut links, &mut heap, &placed, &done);
+        }
+        while let Some((count, std::cmp::Reverse(u))) = heap.pop() {
+            if done[u] || count != links[u] || count <= tried_at[u] {
+                continue;
+            }
+            tried_at[u] = count;
+            let attempt = if unit_rot[u] && count < 2 {
+                register_by_ranges(net, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta, &unit_rot)
+            } else {
+                solve_unit(&eqs, &eqs_of, &units[u], &unit_of, u, unit_rot[u], &x, &placed, &theta, &unit_rot, None)
+            };
+            let Some((pos, th, ok)) = attempt else {
+                rejected.0 += 1;
+                continue;
+            };
+            if !ok {
+                if pos.is_empty() {
+                    rejected.1 += 1;
+                } else {
+                    rejected.2 += 1;
+                }
+                continue;
+            }
+            theta[u] = th;
+            done[u] = true;
+            for (&i, p) in units[u].iter().zip(&pos) {
+                x[i] = *p;
+                placed[i] = true;
+            }
+            for &i in &units[u] {
+                bump(i, &mut links, &mut heap, &placed, &done);
+            }
+        }
+        let mut rot = vec![None; n];
+        for i in 0..n {
+            if placed[i] && unit_rot[unit_of[i]] {
+                rot[i] = Some(rot_z(theta[unit_of[i]] + cl.yaw_rad[i]) * net.leveling(i));
+            }
+        }
+        tracing::debug!(
+            singular = rejected.0,
+            not_rigid = rejected.1,
+            failed_checks = rejected.2,
+            "incremental init rejections"
+        );
+        tracing::debug!(
+            units = nu,
+            placed = placed.iter().filter(|&&p| p).count(),
+            equations = eqs.len(),
+            "incremental init"
+        );
+        // peg the frame to the anchors: yaw + translation with ≥ 2, translation with 1
+        let anchored: Vec<usize> = (0..n).filter(|i| placed[*i] && net.anchors.contains_key(i)).collect();
+        if !anchored.is_empty() {
+            let from: Vec<Vec3> = anchored.iter().map(|&i| x[i]).collect();
+            let to: Vec<Vec3> = anchored.iter().map(|&i| net.anchors[&i].position).collect();
+            let m = if anchored.len() >= 2 {
+                crate::geometry::kabsch(&from, &to, None, true)
+            } else {
+                crate::geometry::RigidMotion { rotation: Mat3::identity(), translation: to[0] - from[0] }
+            };
+            for i in 0..n {
+                if placed[i] {
+                    x[i] = m.apply(&x[i]);
+                    rot[i] = rot[i].map(|r| m.rotation * r);
+                }
+            }
+            for &i in &anchored {
+                x[i] = net.anchors[&i].position;
+            }
+        }
+        Some(State { x, rot, placed })
+    }
+
+    /// Range-only start: SMACOF with anchors held.
+    fn init_smacof(&self, cfg: &SolverConfig) -> Option<State> {
+        let n = self.net.node_count();
+        let edges = self
+            .net
+            .edges
+            .iter()
+            .map(|e| StressEdge { i: e.a, j: e.b, delta: e.range_m, weight: 1.0 / e.range_std_m.powi(2) })
+            .collect();
+        let fixed = (0..n).map(|i| self.net.anchors.get(&i).map(|a| a.position)).collect();
+        let p = StressProblem { n, dims: 3, edges, fixed, heights: None };
+        let r = smacof(&p, &cfg.smacof, &[]).ok()?;
+        let mut deg = vec![0usize; n];
+        for e in &self.net.edges {
+            deg[e.a] += 1;
+            deg[e.b] += 1;
+        }
+        let placed = (0..n).map(|i| deg[i] >= 3 || self.net.anchors.contains_key(&i)).collect();
+        Some(State { x: r.positions, rot: vec![None; n], placed })
+    }
+
+    /// Places the nodes the angle equations did not reach: weighted SMACOF over the range
+    /// edges with the already placed nodes held fixed and random starts for the others. A node
+    /// with fewer than three ranges (and no angle) stays unplaced. Returns, for nodes left
+    /// unplaced, how many range neighbours they have.
+    fn place_by_ranges(&self, st: &mut State, cfg: &SolverConfig) -> HashMap<usize, usize> {
+        let n = self.net.node_count();
+        let adj = self.net.adjacency();
+        let missing: Vec<usize> = (0..n).filter(|&i| !st.placed[i]).collect();
+        if !missing.is_empty() {
+            let edges = self
+                .net
+                .edges
+                .iter()
+                .map(|e| StressEdge { i: e.a, j: e.b, delta: e.range_m, weight: 1.0 / e.range_std_m.powi(2) })
+                .collect();
+            let fixed: Vec<Option<Vec3>> = (0..n)
+                .map(|i| if st.placed[i] { Some(st.x[i]) } else { self.net.anchors.get(&i).map(|a| a.position) })
+                .collect();
+            let p = StressProblem { n, dims: 3, edges, fixed, heights: None };
+            if let Ok(r) = smacof(&p, &cfg.smacof, &[]) {
+                for &i in &missing {
+                    if adj[i].len() >= 3 || self.net.anchors.contains_key(&i) {
+                        st.x[i] = r.positions[i];
+                        st.placed[i] = true;
+                    }
+                }
+            }
+        }
+        let mut weak = HashMap::new();
+        for i in 0..n {
+            if !st.placed[i] {
+                weak.insert(i, adj[i].len());
+            }
+        }
+        weak
+    }
+
+    /// Variable layout of the joint problem: a 3-vector per free position, and per node with
+    /// a rotation and bearings either a yaw (roll/pitch known or too few bearings) or a
+    /// 3-vector on SO(3) (`R ← R·exp([φ]×)`). With fewer than two anchors the first such
+    /// node's rotation is held (rotation gauge).
+    fn layout(&self, st: &State, hold: &[bool]) -> Layout {
+        let n = self.net.node_count();
+        let mut bearings = vec![0usize; n];
+        for e in &self.net.edges {
+            bearings[e.a] += usize::from(e.bearing_ab.is_some());
+            bearings[e.b] += usize::from(e.bearing_ba.is_some());
+        }
+        let mut lay = Layout { pos: vec![usize::MAX; n], rot: vec![usize::MAX; n], rot_full: vec![false; n], nv: 0 };
+        for i in 0..n {
+            if st.placed[i] && !hold[i] {
+                lay.pos[i] = lay.nv;
+                lay.nv += 3;
+            }
+        }
+        let mut gauge_held = self.net.anchors.len() >= 2;
+        for i in 0..n {
+            if !st.placed[i] || st.rot[i].is_none() || bearings[i] == 0 {
+                continue;
+            }
+            if !gauge_held {
+                gauge_held = true;
+                continue;
+            }
+            lay.rot[i] = lay.nv;
+            lay.rot_full[i] = !self.net.attitude.contains_key(&i) && bearings[i] >= 3;
+            lay.nv += if lay.rot_full[i] { 3 } else { 1 };
+        }
+        lay
+    }
+
+    /// Robust cost at `st`; with `acc`, also the Gauss–Newton system `H`, gradient `g`, the
+    /// diagonal of `H` and the per-node 3×3 position blocks.
+    fn assemble(&self, st: &State, lay: &Layout, cfg: &SolverConfig, mut acc: Option<&mut Accum>) -> f64 {
+        let kernel = cfg.robust;
+        let delta = cfg.robust_delta;
+        let mut cost = 0.0;
+        for e in &self.net.edges {
+            if !st.placed[e.a] || !st.placed[e.b] {
+                continue;
+            }
+            let v = st.x[e.b] - st.x[e.a];
+            let d = v.norm().max(1e-9);
+            let u = v / d;
+            let res = (d - e.range_m) / e.range_std_m;
+            cost += kernel.cost(res.abs(), delta);
+            if let Some(acc) = acc.as_deref_mut() {
+                let w = kernel.weight(res.abs(), delta);
+                let jb = u / e.range_std_m;
+                let mut blocks: Vec<JBlock> = Vec::with_capacity(2);
+                for (node, sign) in [(e.b, 1.0), (e.a, -1.0)] {
+                    if lay.pos[node] != usize::MAX {
+                        blocks.push(JBlock::row(lay.pos[node], Some(node), &(jb * sign)));
+                    }
+                }
+                acc.add(&blocks, &[res, 0.0, 0.0], 1, w);
+            }
+            if cfg.range_only {
+                continue;
+            }
+            for (i, j, b) in [(e.a, e.b, e.bearing_ab), (e.b, e.a, e.bearing_ba)] {
+                let (Some(b), Some(r)) = (b, st.rot[i]) else { continue };
+                let v = st.x[j] - st.x[i];
+                let d = v.norm().max(1e-9);
+                let uhat = v / d;
+                let sig = b.std_rad / cfg.angle_weight.max(1e-12).sqrt();
+                let m = r * b.u_body;
+                let err = (uhat - m) / sig;
+                let s = err.norm();
+                cost += kernel.cost(s, delta);
+                if let Some(acc) = acc.as_deref_mut() {
+                    let w = kernel.weight(s, delta);
+                    let jp = (Mat3::identity() - uhat * uhat.transpose()) / (d * sig);
+                    let mut blocks: Vec<JBlock> = Vec::with_capacity(3);
+                    if lay.pos[j] != usize::MAX {
+                        blocks.push(JBlock::mat(lay.pos[j], Some(j), &jp, 3));
+                    }
+                    if lay.pos[i] != usize::MAX {
+                        blocks.push(JBlock::mat(lay.pos[i], Some(i), &(-jp), 3));
+                    }
+                    if lay.rot[i] != usize::MAX {
+                        if lay.rot_full[i] {
+                            // ∂(R exp([φ]×) u)/∂φ = −R [u]×, so ∂err/∂φ = R [u]× / σ
+                            let jr = r * b.u_body.cross_matrix() / sig;
+                            blocks.push(JBlock::mat(lay.rot[i], None, &jr, 3));
+                        } else {
+                            // ∂(Rz(δψ) R u)/∂δψ = e_z × m
+                            let jr = Vec3::new(m.y, -m.x, 0.0) / sig;
+                            let mut mm = Mat3::zeros();
+                            mm.set_column(0, &jr);
+                            blocks.push(JBlock::mat(lay.rot[i], None, &mm, 1));
+                        }
+                    }
+                    acc.add(&blocks, &[err.x, err.y, err.z], 3, w);
+                }
+            }
+        }
+        for (i, a) in &self.net.anchors {
+            if lay.pos[*i] == usize::MAX || a.std_m == 0.0 {
+                continue;
+            }
+            let res = (st.x[*i] - a.position) / a.std_m;
+            let s = res.norm();
+            cost += kernel.cost(s, delta);
+            if let Some(acc) = acc.as_deref_mut() {
+                let w = kernel.weight(s, delta);
+                let blocks = [JBlock::mat(lay.pos[*i], Some(*i), &(Mat3::identity() / a.std_m), 3)];
+                acc.add(&blocks, &[res.x, res.y, res.z], 3, w);
+            }
+        }
+        cost
+    }
+
+    fn cost(&self, st: &State, hold: &[bool], cfg: &SolverConfig) -> f64 {
+        let lay = self.layout(st, hold);
+        self.assemble(st, &lay, cfg, None)
+    }
+
+    fn apply_step(&self, st: &mut State, lay: &Layout, step: &[f64]) {
+        for i in 0..self.net.node_count() {
+            if lay.pos[i] != usize::MAX {
+                let s = lay.pos[i];
+                st.x[i] += Vec3::new(step[s], step[s + 1], step[s + 2]);
+            }
+            if lay.rot[i] != usize::MAX {
+                let s = lay.rot[i];
+                if let Some(r) = st.rot[i] {
+                    st.rot[i] = Some(if lay.rot_full[i] {
+                        r * nalgebra::Rotation3::new(Vec3::new(step[s], step[s + 1], step[s + 2])).into_inner()
+                    } else {
+                        rot_z(step[s]) * r
+                    });
+                }
+            }
+        }
+    }
+
+    /// Marquardt-damped Gauss–Newton on positions and rotations jointly.
+    /// Returns (initial cost, final cost, iterations).
+    fn levenberg_marquardt(&self, st: &mut State, hold: &[bool], cfg: &SolverConfig) -> (f64, f64, usize) {
+        let lay = self.layout(st, hold);
+        let nv = lay.nv;
+        let mut cost = self.assemble(st, &lay, cfg, None);
+        let initial = cost;
+        if nv == 0 {
+            return (cost, cost, 0);
+        }
+        let mut lambda = 1e-3;
+        let mut iters = 0;
+        for _ in 0..cfg.max_iterations {
+            iters += 1;
+            let mut acc = Accum::new(nv, self.net.node_count(), self.net.edges.len());
+            self.assemble(st, &lay, cfg, Some(&mut acc));
+            let mean_diag = acc.diag.iter().sum::<f64>() / nv as f64;
+            let mut improved = false;
+            for _attempt in 0..10 {
+                let mut hd = acc.h.clone();
+                for (v, &dv) in acc.diag.iter().enumerate() {
+                    hd.add(v, v, lambda * dv.max(1e-6 * mean_diag) + 1e-12);
+                }
+                let Ok(ch) = hd.factor() else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let step = ch.solve(&acc.g.iter().map(|v| -v).collect::<Vec<_>>());
+                let (old_x, old_r) = (st.x.clone(), st.rot.clone());
+                self.apply_step(st, &lay, &step);
+                let new_cost = self.assemble(st, &lay, cfg, None);
+                if new_cost.is_finite() && new_cost < cost {
+                    let rel = (cost - new_cost) / cost.max(1e-300);
+                    cost = new_cost;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    improved = rel > 1e-9;
+                    break;
+                }
+                st.x = old_x;
+                st.rot = old_r;
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+        (initial, cost, iters)
+    }
+
+    /// Wahba update of every node's rotation from its own bearings at the current positions.
+    fn update_rotations(&self, st: &mut State, cfg: &SolverConfig, only_missing: bool) {
+        let n = self.net.node_count();
+        let mut pairs: Vec<Vec<BearingPair>> = vec![Vec::new(); n];
+        for e in &self.net.edges {
+            for (i, j, b) in [(e.a, e.b, e.bearing_ab), (e.b, e.a, e.bearing_ba)] {
+                let Some(b) = b else { continue };
+                if !st.placed[i] || !st.placed[j] {
+                    continue;
+                }
+                let d = (st.x[j] - st.x[i]).normalize();
+                pairs[i].push(BearingPair { u_body: b.u_body, d_world: d, weight: 1.0 / b.std_rad.powi(2) });
+            }
+        }
+        for i in 0..n {
+            if pairs[i].is_empty() || (only_missing && st.rot[i].is_some()) {
+                continue;
+            }
+            let lev = self.net.attitude.contains_key(&i).then(|| self.net.leveling(i));
+            // two robust passes: reweight bearings by their residual
+            let mut r = wahba(&pairs[i], lev.as_ref());
+            for _ in 0..2 {
+                let Some(cur) = r else { break };
+                let reweighted: Vec<BearingPair> = pairs[i]
+                    .iter()
+                    .map(|p| {
+                        let s = (cur * p.u_body - p.d_world).norm() * p.weight.sqrt();
+                        BearingPair {
+                            weight: p.weight * RobustKernel::Huber.weight(s, cfg.robust_delta.max(1.0)),
+                            ..*p
+                        }
+                    })
+                    .collect();
+                r = wahba(&reweighted, lev.as_ref());
+            }
+            if r.is_some() {
+                st.rot[i] = r;
+            }
+        }
+    }
+
+    /// Per-node 1-sigma 3D uncertainty √tr Σᵢᵢ (rotations marginalised).
+    fn uncertainty(&self, st: &State, hold: &[bool], cfg: &SolverConfig) -> Vec<Option<f64>> {
+        let n = self.net.node_count();
+        let lay = self.layout(st, hold);
+        let nv = lay.nv;
+        let mut out = vec![None; n];
+        for i in 0..n {
+            if hold[i] && st.placed[i] {
+                out[i] = Some(self.net.anchors.get(&i).map_or(0.0, |a| a.std_m));
+            }
+        }
+        if nv == 0 {
+            return out;
+        }
+        let mut acc = Accum::new(nv, n, self.net.edges.len());
+        self.assemble(st, &lay, cfg, Some(&mut acc));
+        let exact = nv / 3 <= cfg.exact_std_max_nodes;
+        if exact {
+            let mut h = acc.h.clone();
+            for v in 0..nv {
+                h.add(v, v, 1e-12);
+            }
+            if let Ok(ch) = h.factor() {
+                let cols: Vec<usize> =
+                    (0..n).filter(|&i| lay.pos[i] != usize::MAX).flat_map(|i| lay.pos[i]..lay.pos[i] + 3).collect();
+                let mut var = vec![0.0; nv];
+                for chunk in cols.chunks(64) {
+                    let rhs: Vec<Vec<f64>> = chunk
+                        .iter()
+                        .map(|&c| {
+                            let mut e = vec![0.0; nv];
+                            e[c] = 1.0;
+                            e
+                        })
+                        .collect();
+                    for (k, col) in ch.solve_many(&rhs).into_iter().enumerate() {
+                        var[chunk[k]] = col[chunk[k]];
+                    }
+                }
+                for i in 0..n {
+                    if lay.pos[i] != usize::MAX {
+                        let s = lay.pos[i];
+                        let t = var[s] + var[s + 1] + var[s + 2];
+                        out[i] = (t.is_finite() && t >= 0.0).then(|| t.sqrt());
+                    }
+                }
+                return out;
+            }
+        }
+        for i in 0..n {
+            if lay.pos[i] != usize::MAX {
+                out[i] = acc.pos_blocks[i].try_inverse().map(|c| c.trace().max(0.0).sqrt());
+            }
+        }
+        out
+    }
+}
+
+/// Pose records for a solution, stamped `t`.
+pub fn pose_records(net: &Network, sol: &Solution, t: f64) -> Vec<crate::format::PoseRecord> {
+    sol.poses
+        .iter()
+        .map(|p| {
+            let (yaw, pitch, roll) = match (p.rotation, p.roll_pitch) {
+                (Some(r), _) => {
+                    let (y, pi, ro) = crate::geometry::ypr_from_rotation(&r);
+                    (Some(y), Some(pi), Some(ro))
+                }
+                (None, Some((r, pi))) => (None, Some(pi), Some(r)),
+                (None, None) => (None, None, None),
+            };
+            crate::format::PoseRecord {
+                t,
+                id: net.ids[p.node].clone(),
+                x: p.position.x,
+                y: p.position.y,
+                z: p.position.z,
+                roll_rad: roll,
+                pitch_rad: pitch,
+                yaw_rad: yaw,
+                std_m: p.std_m.filter(|s| s.is_finite()),
+                subgraph: format!("g{}", p.subgraph),
+                anchored: p.anchored,
+            }
+        })
+        .collect()
+}
+
+/// One bearing equation `xⱼ − xᵢ = r · Rz(θ_unit(i)) · v` (v in the measuring unit's frame).
+struct LinEq {
+    i: usize,
+    j: usize,
+    v: Vec3,
+    r: f64,
+    std: f64,
+}
+
+/// Solves one unit's node positions (and its yaw, when `with_rot`) against the placed nodes.
+/// Returns positions in `nodes` order, the unit yaw, and whether the result passed the checks.
+#[allow(clippy::too_many_arguments)]
+fn solve_unit(
+    eqs: &[LinEq],
+    eqs_of: &[Vec<usize>],
+    nodes: &[usize],
+    unit_of: &[usize],
+    unit: usize,
+    with_rot: bool,
+    x: &[Vec3],
+    placed: &[bool],
+    theta: &[f64],
+    unit_rot: &[bool],
+    hold: Option<usize>,
+) -> Option<(Vec<Vec3>, f64, bool)> {
+    let mut slot: HashMap<usize, usize> = HashMap::new();
+    let mut nv = 0;
+    for &i in nodes {
+        if Some(i) != hold {
+            slot.insert(i, nv);
+            nv += 3;
+        }
+    }
+    let rot_var = if with_rot {
+        nv += 2;
+        Some(nv - 2)
+    } else {
+        None
+    };
+    // equations inside the unit or between it and placed nodes
+    let mut mine: Vec<usize> = nodes.iter().flat_map(|&i| eqs_of[i].iter().copied()).collect();
+    mine.sort_unstable();
+    mine.dedup();
+    mine.retain(|&k| {
+        let q = &eqs[k];
+        let ok = |v: usize| unit_of[v] == unit || placed[v];
+        // a placed measuring node must have a known yaw
+        ok(q.i) && ok(q.j) && (unit_of[q.i] == unit || unit_rot[unit_of[q.i]])
+    });
+    if mine.is_empty() && nodes.len() > 1 {
+        return None;
+    }
+    if hold.is_none() {
+        // rigidity of the unit against the placed set (yaw + translation + scale)
+        let own_links = mine.iter().filter(|&&k| unit_of[eqs[k].i] == unit && unit_of[eqs[k].j] != unit).count();
+        let mut incoming: Vec<usize> = mine.iter().filter(|&&k| unit_of[eqs[k].i] != unit).map(|&k| eqs[k].j).collect();
+        incoming.sort_unstable();
+        incoming.dedup();
+        let rigid = if with_rot {
+            own_links >= 2 || (own_links >= 1 && !incoming.is_empty()) || incoming.len() >= 2
+        } else {
+            !incoming.is_empty()
+        };
+        if !rigid {
+            return Some((Vec::new(), 0.0, false));
+        }
+    }
+    let known = |v: usize| -> Vec3 {
+        if Some(v) == hold {
+            Vec3::zeros()
+        } else {
+            x[v]
+        }
+    };
+    let mut w = vec![1.0; mine.len()];
+    let mut ab = (1.0f64, 0.0f64);
+    let mut sol = vec![0.0; nv];
+    for pass in 0..6 {
+        let mut h = SymmetricBuilder::new(nv);
+        let mut g = vec![0.0; nv];
+        let mut prior = 0.0;
+        for (kk, &k) in mine.iter().enumerate() {
+            let q = &eqs[k];
+            let wk = w[kk] / (q.std * q.std);
+            prior += q.r * q.r * wk;
+            // measuring unit's rotation: unknown for our unit, known (θ) for a placed one
+            let own = unit_of[q.i] == unit;
+            let (c, s_) = if own { (1.0, 0.0) } else { (theta[unit_of[q.i]].cos(), theta[unit_of[q.i]].sin()) };
+            for d in 0..3 {
+                let mut terms: Vec<(usize, f64)> = Vec::with_capacity(4);
+                let mut rhs = 0.0;
+                for (node, sign) in [(q.j, 1.0), (q.i, -1.0)] {
+                    match slot.get(&node) {
+                        Some(&sv) => terms.push((sv + d, sign)),
+                        None => rhs -= sign * known(node)[d],
+                    }
+                }
+                let (ca, cb) = match d {
+                    0 => (q.v.x, -q.v.y),
+                    1 => (q.v.y, q.v.x),
+                    _ => (0.0, 0.0),
+                };
+                if d == 2 {
+                    rhs += q.r * q.v.z;
+                } else if let (true, Some(rv)) = (own, rot_var) {
+                    terms.push((rv, -q.r * ca));
+                    terms.push((rv + 1, -q.r * cb));
+                } else {
+                    rhs += q.r * (c * ca + s_ * cb);
+                }
+                for (ta, &(va, cva)) in terms.iter().enumerate() {
+                    g[va] += wk * cva * rhs;
+                    for &(vb, cvb) in &terms[..=ta] {
+                        h.add(va, vb, wk * cva * cvb);
+                    }
+                }
+            }
+        }
+        if let Some(rv) = rot_var {
+            // keep (cos, sin) near unit length once a direction is known
+            let pw = if pass == 0 { 1e-6 } else { 0.5 * prior / mine.len().max(1) as f64 };
+            let norm = ab.0.hypot(ab.1).max(1e-12);
+            h.add(rv, rv, pw);
+            h.add(rv + 1, rv + 1, pw);
+            g[rv] += pw * ab.0 / norm;
+            g[rv + 1] += pw * ab.1 / norm;
+        }
+        for v in 0..nv {
+            h.add(v, v, 1e-9);
+        }
+        sol = h.factor().ok()?.solve(&g);
+        if let Some(rv) = rot_var {
+            ab = (sol[rv], sol[rv + 1]);
+        }
+        let pos = |v: usize| -> Vec3 {
+            match slot.get(&v) {
+                Some(&sv) => Vec3::new(sol[sv], sol[sv + 1], sol[sv + 2]),
+                None => known(v),
+            }
+        };
+        let th_own = ab.1.atan2(ab.0);
+        let resid: Vec<f64> = mine
+            .iter()
+            .map(|&k| {
+                let q = &eqs[k];
+                let th = if unit_of[q.i] == unit { th_own } else { theta[unit_of[q.i]] };
+                ((pos(q.j) - pos(q.i)) - rot_z(th) * q.v * q.r).norm() / q.std
+            })
+            .collect();
+        let scale = (1.4826 * crate::eval::median(&resid)).max(1.0);
+        for (kk, s) in resid.iter().enumerate() {
+            w[kk] = 1.0 / (1.0 + (s / (2.5 * scale)).powi(2));
+        }
+    }
+    let pos: Vec<Vec3> = nodes
+        .iter()
+        .map(|&v| match slot.get(&v) {
+            Some(&sv) => Vec3::new(sol[sv], sol[sv + 1], sol[sv + 2]),
+            None => known(v),
+        })
+        .collect();
+    let norm = ab.0.hypot(ab.1);
+    let ok = !with_rot || (0.7..1.4).contains(&norm);
+    let finite = pos.iter().all(|p| p.iter().all(|c| c.is_finite()));
+    Some((pos, ab.1.atan2(ab.0), ok && finite))
+}
+
+/// Variable layout of the joint refinement.
+struct Layout {
+    pos: Vec<usize>,
+    rot: Vec<usize>,
+    rot_full: Vec<bool>,
+    nv: usize,
+}
+
+/// A Jacobian block: rows × `cols` entries at columns `start..start+cols`.
+struct JBlock {
+    start: usize,
+    cols: usize,
+    node: Option<usize>,
+    j: Mat3,
+}
+
+impl JBlock {
+    fn row(start: usize, node: Option<usize>, v: &Vec3) -> Self {
+        let mut j = Mat3::zeros();
+        j.set_row(0, &v.transpose());
+        Self { start, cols: 3, node, j }
+    }
+    fn mat(start: usize, node: Option<usize>, m: &Mat3, cols: usize) -> Self {
+        Self { start, cols, node, j: *m }
+    }
+}
+
+/// Normal-equation accumulator.
+struct Accum {
+    h: SymmetricBuilder,
+    g: Vec<f64>,
+    diag: Vec<f64>,
+    pos_blocks: Vec<Mat3>,
+}
+
+impl Accum {
+    fn new(nv: usize, nodes: usize, edges: usize) -> Self {
+        Self {
+            h: SymmetricBuilder::with_capacity(nv, edges * 60),
+            g: vec![0.0; nv],
+            diag: vec![0.0; nv],
+            pos_blocks: vec![Mat3::zeros(); nodes],
+        }
+    }
+    /// Adds `w · JᵀJ` and `w · Jᵀe` for one residual of `rows` rows.
+    fn add(&mut self, blocks: &[JBlock], e: &[f64; 3], rows: usize, w: f64) {
+        for (ia, a) in blocks.iter().enumerate() {
+            for c in 0..a.cols {
+                let mut gv = 0.0;
+                for r in 0..rows {
+                    gv += a.j[(r, c)] * e[r];
+                }
+                self.g[a.start + c] += w * gv;
+            }
+            for b in &blocks[..=ia] {
+                for ca in 0..a.cols {
+                    let cb_max = if std::ptr::eq(a, b) { ca + 1 } else { b.cols };
+                    for cb in 0..cb_max {
+                        let mut v = 0.0;
+                        for r in 0..rows {
+                            v += a.j[(r, ca)] * b.j[(r, cb)];
+                        }
+                        if v != 0.0 {
+                            self.h.add(a.start + ca, b.start + cb, w * v);
+                        }
+                        if std::ptr::eq(a, b) && ca == cb {
+                            self.diag[a.start + ca] += w * v;
+                        }
+                    }
+                }
+            }
+            if let Some(node) = a.node {
+                if a.cols == 3 {
+                    let jt = a.j.rows(0, rows).into_owned();
+                    self.pos_blocks[node] += w * jt.transpose() * jt;
+                }
+            }
+        }
+    }
+}
+
+/// Registers a rotation unit that has a single bearing link to the placed set: the link fixes
+/// the unit up to its yaw θ about that link, `x_m(θ) = c + Rz(θ) w_m`, and a 1° grid search
+/// over θ of the range residuals to placed nodes (at least two) picks the yaw.
+#[allow(clippy::too_many_arguments)]
+fn register_by_ranges(
+    net: &Network,
+    eqs: &[LinEq],
+    eqs_of: &[Vec<usize>],
+    nodes: &[usize],
+    unit_of: &[usize],
+    unit: usize,
+    x: &[Vec3],
+    placed: &[bool],
+    theta: &[f64],
+    unit_rot: &[bool],
+) -> Option<(Vec<Vec3>, f64, bool)> {
+    // unit shape in its own frame (yaw 0), first node at the origin
+    let shape = if nodes.len() > 1 {
+        let none = vec![false; placed.len()];
+        solve_unit(eqs, eqs_of, nodes, unit_of, unit, false, x, &none, theta, unit_rot, Some(nodes[0]))?.0
+    } else {
+        vec![Vec3::zeros()]
+    };
+    let local: HashMap<usize, usize> = nodes.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+    // the single link
+    let link = nodes.iter().flat_map(|&i| eqs_of[i].iter().copied()).find(|&k| {
+        let q = &eqs[k];
+        let inside = |v: usize| unit_of[v] == unit;
+        (inside(q.i) && !inside(q.j) && placed[q.j])
+            || (!inside(q.i) && placed[q.i] && unit_rot[unit_of[q.i]] && inside(q.j))
+    })?;
+    let q = &eqs[link];
+    // x_m(θ) = c + Rz(θ) w_m
+    let (c, w): (Vec3, Vec<Vec3>) = if unit_of[q.i] == unit {
+        let k = local[&q.i];
+        (x[q.j], shape.iter().map(|s| s - shape[k] - q.v * q.r).collect())
+    } else {
+        let k = local[&q.j];
+        let pk = x[q.i] + rot_z(theta[unit_of[q.i]]) * q.v * q.r;
+        (pk, shape.iter().map(|s| s - shape[k]).collect())
+    };
+    let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
+        .iter()
+        .flat_map(|&i| net.adjacency_of(i).map(move |e| (i, e)))
+        .filter(|(i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
+        .map(|(i, e)| (local[&i], x[e.other(i)], e.range_m, 1.0 / e.range_std_m.powi(2)))
+        .collect();
+    if ranges.len() < 2 {
+        return Some((Vec::new(), 0.0, false));
+    }
+    let cost = |th: f64| -> f64 {
+        let r = rot_z(th);
+        ranges.iter().map(|(m, p, d, wt)| wt * (((c + r * w[*m]) - p).norm() - d).powi(2)).sum()
+    };
+    let mut best = (f64::INFINITY, 0.0);
+    for step in 0..360 {
+        let th = (step as f64).to_radians();
+        let v = cost(th);
+        if v < best.0 {
+            best = (v, th);
+        }
+    }
+    // golden-section refinement within ±1°
+    let (mut lo, mut hi) = (best.1 - 1f64.to_radians(), best.1 + 1f64.to_radians());
+    for _ in 0..30 {
+        let m1 = lo + 0.382 * (hi - lo);
+        let m2 = lo + 0.618 * (hi - lo);
+        if cost(m1) < cost(m2) {
+            hi = m2;
+        } else {
+            lo = m1;
+        }
+    }
+    let th = 0.5 * (lo + hi);
+    let r = rot_z(th);
+    Some((w.iter().map(|wm| c + r * wm).collect(), th, true))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{simulate, SimConfig};
+
+    fn clean(preset: &str) -> SimConfig {
+        SimConfig {
+            los_range_std_m: 1e-4,
+            aoa_std_deg: 1e-4,
+            packet_loss: 0.0,
+            imu_std_deg: 0.0,
+            roll_pitch_std_deg: 0.0,
+            wrong_angle_pin_std_deg: 0.0,
+            nlos_bias_mean_m: 1e-9,
+            nlos_range_std_m: 1e-4,
+            nlos_aoa_std_deg: 1e-4,
+            ..SimConfig::preset(preset).unwrap()
+        }
+    }
+
+    /// Max error of the placed nodes after rigid alignment, and how many were placed.
+    fn init_error(cfg: &SimConfig) -> (f64, usize) {
+        let sc = simulate(cfg).unwrap();
+        let d = MeasurementDefaults { fov_tolerance_deg: 0.5, ..Default::default() };
+        let net = Network::from_records(&sc.records, &d);
+        let lp = LocalProblem::new(&net, &(0..net.node_count()).collect::<Vec<_>>());
+        let cl = yaw_clusters(&lp.net);
+        let st = lp.init_linear(&cl, 0).unwrap();
+        let idx: Vec<usize> = (0..net.node_count()).filter(|&i| st.placed[i]).collect();
+        let truth_of = |i: usize| sc.positions[sc.ids.iter().position(|s| *s == net.ids[i]).unwrap()];
+        let from: Vec<Vec3> = idx.iter().map(|&i| st.x[i]).collect();
+        let to: Vec<Vec3> = idx.iter().map(|&i| truth_of(i)).collect();
+        let m = crate::geometry::kabsch(&from, &to, None, false);
+        let err = idx.iter().map(|&i| (m.apply(&st.x[i]) - truth_of(i)).norm()).fold(0.0, f64::max);
+        (err, idx.len())
+    }
+
+    #[test]
+    fn linear_init_is_exact_without_noise() {
+        for preset in ["room", "field50", "building"] {
+            let (err, placed) = init_error(&clean(preset));
+            assert!(placed >= 3, "{preset}: placed {placed}");
+            assert!(err < 1e-2, "{preset}: max init error {err} m over {placed} nodes");
+        }
+    }
+
+    /// The assembled gradient equals the numerical gradient of the cost (robust kernel off),
+    /// for positions, yaw-only and full SO(3) rotation variables.
+    #[test]
+    fn jacobians_match_numerical_differentiation() {
+        let mut cfg = SimConfig::preset("room").unwrap();
+        cfg.imu_fraction = 0.5;
+        cfg.seed = 4;
+        let sc = simulate(&cfg).unwrap();
+        let net =
+            Network::from_records(&sc.records, &MeasurementDefaults { filter_angles: false, ..Default::default() });
+        let lp = LocalProblem::new(&net, &(0..net.node_count()).collect::<Vec<_>>());
+        let scfg = SolverConfig { robust: RobustKernel::None, ..Default::default() };
+        // a state near (not at) the truth
+        let n = net.node_count();
+        let mut st = State {
+            x: (0..n).map(|i| sc.positions[i] + Vec3::new(0.1 * i as f64, -0.05, 0.07)).collect(),
+            rot: sc.rotations.iter().map(|r| Some(rot_z(0.05) * r)).collect(),
+            placed: vec![true; n],
+        };
+        let mut hold = vec![false; n];
+        hold[0] = true;
+        let lay = lp.layout(&st, &hold);
+        assert!(
+            lay.rot_full.iter().any(|&f| f) && lay.rot.iter().zip(&lay.rot_full).any(|(&r, &f)| r != usize::MAX && !f)
+        );
+        let mut acc = Accum::new(lay.nv, n, net.edges.len());
+        lp.assemble(&st, &lay, &scfg, Some(&mut acc));
+        let h = 1e-6;
+        for v in 0..lay.nv {
+            let mut step = vec![0.0; lay.nv];
+            step[v] = h;
+            let mut plus = State { x: st.x.clone(), rot: st.rot.clone(), placed: st.placed.clone() };
+            lp.apply_step(&mut plus, &lay, &step);
+            step[v] = -h;
+            lp.apply_step(&mut st, &lay, &step);
+            let num = (lp.assemble(&plus, &lay, &scfg, None) - lp.assemble(&st, &lay, &scfg, None)) / (2.0 * h);
+            step[v] = h;
+            lp.apply_step(&mut st, &lay, &step);
+            let ana = acc.g[v];
+            assert!((num - ana).abs() <= 1e-4 * (1.0 + ana.abs()), "variable {v}: numerical {num} vs analytic {ana}");
+        }
+    }
+
+    fn range(from: &str, to: &str, r: f64) -> crate::format::Record {
+        crate::format::Record::Range(crate::format::RangeRecord {
+            t: 0.0,
+            from: from.into(),
+            to: to.into(),
+            range_m: r,
+            range_std_m: Some(0.01),
+            azimuth_rad: None,
+            elevation_rad: None,
+            angle_std_rad: None,
+            los: None,
+        })
+    }
+
+    /// Two separate triangles-plus and a lone node: two subgraphs, each localised in its own
+    /// frame; the lone node and a node with two ranges are reported, never put at the origin.
+    #[test]
+    fn disconnected_graphs_are_reported() {
+        let sq = |p: &str| {
+            let v = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)];
+            let mut recs = Vec::new();
+            for i in 0..4 {
+                for j in i + 1..4 {
+                    let d = f64::hypot(v[i].0 - v[j].0, v[i].1 - v[j].1);
+                    recs.push(range(&format!("{p}{i}"), &format!("{p}{j}"), d));
+                }
+            }
+            recs
+        };
+        let mut recs = sq("a");
+        recs.extend(sq("b"));
+        recs.push(range("a0", "c", 2.0)); // c: one range only
+        recs.push(range("a1", "c", 3.0));
+        recs.push(crate::format::Record::Attitude(crate::format::AttitudeRecord {
+            t: 0.0,
+            node: "lonely".into(),
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: None,
+        }));
+        let net = Network::from_records(&recs, &MeasurementDefaults::default());
+        let sol = solve(&net, &SolverConfig { range_only: true, ..Default::default() }, &mut Quiet);
+        assert_eq!(sol.report.components.len(), 2);
+        assert_eq!(sol.poses.len(), 8);
+        let why: HashMap<&str, &UnplacedReason> =
+            sol.report.unplaced.iter().map(|(i, w)| (net.ids[*i].as_str(), w)).collect();
+        assert_eq!(why["lonely"], &UnplacedReason::NoUsableEdge);
+        assert_eq!(why["c"], &UnplacedReason::Underdetermined { placed_neighbours: 2 });
+        let subgraphs: std::collections::BTreeSet<usize> = sol.poses.iter().map(|p| p.subgraph).collect();
+        assert_eq!(subgraphs.len(), 2);
+    }
+
+    /// Orientation recovery: with IMU roll/pitch the solver's yaw matches the truth.
+    #[test]
+    fn recovers_orientation_on_a_small_network() {
+        let cfg = SimConfig { nodes: 12, max_neighbors: 11, radio_range_m: 50.0, ..SimConfig::preset("room").unwrap() };
+        let sc = simulate(&cfg).unwrap();
+        let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
+        let sol = solve(&net, &SolverConfig::default(), &mut Quiet);
+        let poses = pose_records(&net, &sol, 0.0);
+        let truth: Vec<_> = sc
+            .truth()
+            .into_iter()
+            .filter_map(|r| if let crate::format::Record::Truth(t) = r { Some(t) } else { None })
+            .collect();
+        let (s, _) = crate::eval::evaluate(&truth, &poses);
+        assert!(s.yaw_nodes >= 8, "{s:?}");
+        assert!(s.median_yaw_deg < 3.0, "{s:?}");
+        assert!(s.median_3d_m < 0.3, "{s:?}");
+    }
+
+    #[test]
+    fn repeated_solves_are_bit_identical() {
+        let sc = simulate(&SimConfig::preset("field50").unwrap()).unwrap();
+        let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
+        let a = solve(&net, &SolverConfig::default(), &mut Quiet);
+        let b = solve(&net, &SolverConfig::default(), &mut Quiet);
+        assert_eq!(a.poses, b.poses);
+    }
+}

@@ -1,0 +1,114 @@
+//! Sparse symmetric positive-definite systems `H x = b`, assembled from triplets and solved by
+//! faer's supernodal sparse Cholesky (AMD ordering). Only the lower triangle is stored.
+
+use faer::linalg::solvers::Solve;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Mat, Side};
+
+/// Accumulates the lower triangle of a symmetric matrix; duplicates are summed.
+#[derive(Clone, Debug, Default)]
+pub struct SymmetricBuilder {
+    n: usize,
+    entries: Vec<Triplet<usize, usize, f64>>,
+}
+
+/// Why a factorisation failed (matrix not positive definite: an unconstrained gauge).
+#[derive(Debug, thiserror::Error)]
+pub enum SparseError {
+    #[error("sparse matrix assembly failed: {0}")]
+    Assembly(String),
+    #[error("matrix is not positive definite (an unconstrained degree of freedom)")]
+    NotPositiveDefinite,
+}
+
+impl SymmetricBuilder {
+    pub fn new(n: usize) -> Self {
+        Self { n, entries: Vec::new() }
+    }
+    pub fn with_capacity(n: usize, cap: usize) -> Self {
+        Self { n, entries: Vec::with_capacity(cap) }
+    }
+    pub fn dim(&self) -> usize {
+        self.n
+    }
+    /// Adds `v` at `(r, c)` and, implicitly, at `(c, r)`.
+    pub fn add(&mut self, r: usize, c: usize, v: f64) {
+        let (r, c) = if r >= c { (r, c) } else { (c, r) };
+        self.entries.push(Triplet::new(r, c, v));
+    }
+    /// Adds a dense symmetric `k×k` block `m` at rows/cols `idx` (only `m`'s lower part read).
+    pub fn add_block(&mut self, idx: &[usize], m: &[f64]) {
+        let k = idx.len();
+        for a in 0..k {
+            for b in 0..=a {
+                self.add(idx[a], idx[b], m[a * k + b]);
+            }
+        }
+    }
+    pub fn factor(&self) -> Result<Cholesky, SparseError> {
+        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(self.n, self.n, &self.entries)
+            .map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
+        let symbolic =
+            SymbolicLlt::try_new(mat.symbolic(), Side::Lower).map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
+        let llt = Llt::try_new_with_symbolic(symbolic, mat.as_ref(), Side::Lower)
+            .map_err(|_| SparseError::NotPositiveDefinite)?;
+        Ok(Cholesky { llt, n: self.n })
+    }
+}
+
+/// A factorised SPD matrix.
+pub struct Cholesky {
+    llt: Llt<usize, f64>,
+    n: usize,
+}
+
+impl Cholesky {
+    pub fn solve(&self, b: &[f64]) -> Vec<f64> {
+        let mut rhs = Mat::<f64>::from_fn(self.n, 1, |i, _| b[i]);
+        self.llt.solve_in_place(rhs.as_mut());
+        (0..self.n).map(|i| rhs[(i, 0)]).collect()
+    }
+    /// Solves for several right-hand sides at once (column-major `n × k`).
+    pub fn solve_many(&self, cols: &[Vec<f64>]) -> Vec<Vec<f64>> {
+        let k = cols.len();
+        let mut rhs = Mat::<f64>::from_fn(self.n, k, |i, j| cols[j][i]);
+        self.llt.solve_in_place(rhs.as_mut());
+        (0..k).map(|j| (0..self.n).map(|i| rhs[(i, j)]).collect()).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn solves_small_spd_system() {
+        // path Laplacian + identity
+        let mut b = SymmetricBuilder::new(3);
+        for i in 0..3 {
+            b.add(i, i, 1.0);
+        }
+        for (i, j) in [(0, 1), (1, 2)] {
+            b.add(i, i, 1.0);
+            b.add(j, j, 1.0);
+            b.add(j, i, -1.0);
+        }
+        let x_true = [1.0, -2.0, 0.5];
+        // H = [[2,-1,0],[-1,3,-1],[0,-1,2]]
+        let rhs = [2.0 * 1.0 + 2.0, -1.0 - 6.0 - 0.5, 2.0 + 1.0];
+        let x = b.factor().unwrap().solve(&rhs);
+        for i in 0..3 {
+            assert!((x[i] - x_true[i]).abs() < 1e-12, "{x:?}");
+        }
+    }
+
+    #[test]
+    fn singular_is_an_error_not_a_panic() {
+        let mut b = SymmetricBuilder::new(2);
+        b.add(0, 0, 1.0);
+        b.add(1, 1, 1.0);
+        b.add(1, 0, -1.0);
+        assert!(b.factor().is_err());
+    }
+}

@@ -1,0 +1,149 @@
+//! End-to-end tests of the `swarmloc` binary on small simulated scenarios (fixed seeds).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarmloc"))
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("swarmloc-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("spawn swarmloc");
+    assert!(
+        out.status.success(),
+        "{:?} failed:\n{}\n{}",
+        cmd,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn sim(dir: &Path, preset: &str, seed: u64, extra: &[&str]) -> (PathBuf, PathBuf) {
+    let (m, t) = (dir.join("meas.jsonl"), dir.join("truth.jsonl"));
+    run(bin()
+        .args(["sim", "--preset", preset, "--seed", &seed.to_string(), "--out"])
+        .arg(&m)
+        .arg("--truth")
+        .arg(&t)
+        .args(extra));
+    (m, t)
+}
+
+fn solve_eval(dir: &Path, m: &Path, t: &Path, flags: &[&str]) -> serde_json::Value {
+    let p = dir.join("poses.jsonl");
+    run(bin().args(["solve", "--input"]).arg(m).arg("--output").arg(&p).args(flags));
+    let out = run(bin().args(["eval", "--json", "--truth"]).arg(t).arg("--poses").arg(&p));
+    serde_json::from_slice(&out.stdout).expect("eval --json prints one JSON object")
+}
+
+#[test]
+fn room_is_localized_accurately_with_both_methods() {
+    let d = tmpdir("room");
+    let (m, t) = sim(&d, "room", 1, &[]);
+    let e = solve_eval(&d, &m, &t, &[]);
+    for k in ["nodes", "missing", "median_3d_m", "p90_3d_m", "max_3d_m", "median_2d_m", "median_yaw_deg"] {
+        assert!(e.get(k).is_some(), "eval --json lacks {k}: {e}");
+    }
+    assert_eq!(e["missing"], 0);
+    assert!(e["median_3d_m"].as_f64().unwrap() < 0.3, "{e}");
+    assert!(e["median_yaw_deg"].as_f64().unwrap() < 5.0, "{e}");
+    let r = solve_eval(&d, &m, &t, &["--range-only"]);
+    assert!(r["median_3d_m"].as_f64().unwrap() < 0.5, "{r}");
+}
+
+#[test]
+fn field50_los_beats_range_only() {
+    let d = tmpdir("field50");
+    let (m, t) = sim(&d, "field50", 2, &["--los-only"]);
+    let e = solve_eval(&d, &m, &t, &["--robust", "pseudo-huber"]);
+    let r = solve_eval(&d, &m, &t, &["--range-only"]);
+    assert_eq!(e["missing"], 0);
+    assert!(e["median_3d_m"].as_f64().unwrap() < 1.0, "{e}");
+    assert!(e["median_3d_m"].as_f64().unwrap() < r["median_3d_m"].as_f64().unwrap(), "locate3d {e} vs range-only {r}");
+}
+
+#[test]
+fn bad_input_is_an_error_with_file_line_field_and_exit_code_2() {
+    let d = tmpdir("bad");
+    let (m, _) = sim(&d, "room", 3, &[]);
+    let mut text = std::fs::read_to_string(&m).unwrap();
+    text.push_str("{\"type\":\"range\",\"t\":0,\"from\":\"n0\",\"to\":\"n1\",\"range_m\":-2}\n");
+    text.push_str("not json\n");
+    let bad = d.join("bad.jsonl");
+    std::fs::write(&bad, &text).unwrap();
+    let lines = text.lines().count();
+    let p = d.join("poses.jsonl");
+    let out = bin().args(["solve", "--input"]).arg(&bad).arg("--output").arg(&p).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("bad.jsonl:{}: field 'range_m': must be > 0", lines - 1)), "{err}");
+    assert!(err.contains(&format!("bad.jsonl:{lines}: malformed JSON")), "{err}");
+    assert!(!p.exists(), "nothing partial is written");
+    // --skip-bad keeps the good lines and counts the bad ones by reason
+    let out = run(bin().args(["solve", "--skip-bad", "--input"]).arg(&bad).arg("--output").arg(&p));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("skipped 2 bad lines") && err.contains("1 malformed json") && err.contains("1 non-positive value"),
+        "{err}"
+    );
+    assert!(p.exists());
+}
+
+#[test]
+fn garbage_bytes_never_panic() {
+    let d = tmpdir("garbage");
+    let g = d.join("g.jsonl");
+    let bytes: Vec<u8> = (0..4000u32).map(|i| (i.wrapping_mul(2654435761) >> 13) as u8).collect();
+    std::fs::write(&g, bytes).unwrap();
+    for skip in [false, true] {
+        let mut c = bin();
+        c.args(["solve", "--input"]).arg(&g).arg("--output").arg(d.join("p.jsonl"));
+        if skip {
+            c.arg("--skip-bad");
+        }
+        let out = c.output().unwrap();
+        let code = out.status.code();
+        assert!(code == Some(2) || code == Some(0), "exit {code:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    }
+}
+
+#[test]
+fn unknown_preset_and_missing_file_are_clear_errors() {
+    let d = tmpdir("errors");
+    let out = bin()
+        .args(["sim", "--preset", "moon", "--out"])
+        .arg(d.join("m"))
+        .arg("--truth")
+        .arg(d.join("t"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown preset 'moon'"));
+    let out =
+        bin().args(["solve", "--input"]).arg(d.join("absent.jsonl")).arg("--output").arg(d.join("p")).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("absent.jsonl"));
+}
+
+#[test]
+fn crlb_bounds_the_error_on_a_los_scenario() {
+    let d = tmpdir("crlb");
+    let (m, t) = sim(&d, "room", 5, &["--los-only", "--nodes", "10"]);
+    let out = run(bin().args(["crlb", "--json", "--input"]).arg(&m).arg("--truth").arg(&t));
+    let c: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let bound = c["rmse_bound_m"].as_f64().unwrap();
+    assert!(bound > 0.0 && bound < 0.2, "{c}");
+    let e = solve_eval(&d, &m, &t, &["--robust", "none"]);
+    let rmse = e["rmse_3d_m"].as_f64().unwrap();
+    assert!(rmse >= 0.5 * bound, "an estimate cannot beat the bound by much on one draw: {rmse} vs {bound}");
+    assert!(rmse < 4.0 * bound, "{rmse} vs bound {bound}");
+}

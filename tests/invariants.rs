@@ -1,0 +1,61 @@
+//! Invariants of the solver, checked with proptest.
+
+use proptest::prelude::*;
+use swarmloc::format::Record;
+use swarmloc::geometry::{rot_z, Vec3};
+use swarmloc::network::{MeasurementDefaults, Network};
+use swarmloc::sim::{simulate, SimConfig};
+use swarmloc::solver::{solve, Quiet, SolverConfig};
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 6, ..ProptestConfig::default() })]
+
+    /// Moving the whole scene rigidly (a yaw and a translation: z stays up, so IMU roll/pitch
+    /// and every body-frame measurement are unchanged; only the anchors' world coordinates
+    /// move) moves the solution the same way.
+    #[test]
+    fn rigid_motion_of_the_scene_moves_the_solution(yaw in -3.1f64..3.1, tx in -500.0f64..500.0, ty in -500.0f64..500.0, tz in -20.0f64..20.0, seed in 1u64..50) {
+        let cfg = SimConfig { nodes: 10, anchors: 3, max_neighbors: 9, seed, ..SimConfig::preset("room").unwrap() };
+        let sc = simulate(&cfg).unwrap();
+        let r = rot_z(yaw);
+        let t = Vec3::new(tx, ty, tz);
+        let moved: Vec<Record> = sc.records.iter().map(|rec| match rec {
+            Record::Anchor(a) => {
+                let p = r * Vec3::new(a.x, a.y, a.z) + t;
+                Record::Anchor(swarmloc::format::AnchorRecord { x: p.x, y: p.y, z: p.z, ..a.clone() })
+            }
+            other => other.clone(),
+        }).collect();
+        let d = MeasurementDefaults::default();
+        let cfg = SolverConfig::default();
+        let a = solve(&Network::from_records(&sc.records, &d), &cfg, &mut Quiet);
+        let b = solve(&Network::from_records(&moved, &d), &cfg, &mut Quiet);
+        prop_assert_eq!(a.poses.len(), b.poses.len());
+        for (pa, pb) in a.poses.iter().zip(&b.poses) {
+            let want = r * pa.position + t;
+            prop_assert!((want - pb.position).norm() < 1e-3, "node {}: {:?} vs {:?}", pa.node, want, pb.position);
+        }
+    }
+
+    /// Record order does not change the result beyond round-off.
+    #[test]
+    fn input_order_does_not_change_the_result(seed in 1u64..50, rot in 1usize..40) {
+        let cfg = SimConfig { nodes: 10, anchors: 3, max_neighbors: 9, seed, ..SimConfig::preset("room").unwrap() };
+        let sc = simulate(&cfg).unwrap();
+        // anchors first keeps node indices (and so the gauge) comparable
+        let (anchors, mut rest): (Vec<Record>, Vec<Record>) = sc.records.iter().cloned().partition(|r| matches!(r, Record::Anchor(_)));
+        let k = rot % rest.len();
+        rest.rotate_left(k);
+        let shuffled: Vec<Record> = anchors.into_iter().chain(rest).collect();
+        let d = MeasurementDefaults::default();
+        let a = solve(&Network::from_records(&sc.records, &d), &SolverConfig::default(), &mut Quiet);
+        let nb = Network::from_records(&shuffled, &d);
+        let b = solve(&nb, &SolverConfig::default(), &mut Quiet);
+        let na = Network::from_records(&sc.records, &d);
+        for pa in &a.poses {
+            let id = &na.ids[pa.node];
+            let pb = b.poses.iter().find(|p| &nb.ids[p.node] == id).unwrap();
+            prop_assert!((pa.position - pb.position).norm() < 1e-3, "{}: {:?} vs {:?}", id, pa.position, pb.position);
+        }
+    }
+}
