@@ -36,6 +36,60 @@ pub enum Command {
     Demo(DemoArgs),
     /// Benchmarks with the issue targets (`core`, `field50`).
     Bench(BenchArgs),
+    /// Anchor self-localisation from inter-anchor ranging samples (weighted SMACOF).
+    Selfloc(SelflocCmd),
+}
+
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct SelflocCmd {
+    #[command(subcommand)]
+    pub sub: Option<SelflocSub>,
+    #[command(flatten)]
+    pub args: Option<SelflocArgs>,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum SelflocSub {
+    /// Propose which anchors to survey: boundary, well connected, clean links.
+    Suggest {
+        #[arg(long)]
+        samples: PathBuf,
+        #[arg(long, default_value_t = 4)]
+        count: usize,
+        #[arg(long, default_value_t = 3)]
+        min_samples: usize,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct SelflocArgs {
+    /// Ranging samples: selfloc TSV (`node anchor dist [error]`) or an interchange log.
+    #[arg(long)]
+    pub samples: PathBuf,
+    /// Deployment TSV (`node x y z`): positions of the `--known` ids, heights, and the truth
+    /// for the per-anchor error table.
+    #[arg(long)]
+    pub deployment: Option<PathBuf>,
+    /// `ID,ID,…` (positions from --deployment) or `ID=x,y,z`; repeatable.
+    #[arg(long, num_args = 1..)]
+    pub known: Vec<String>,
+    /// Every anchor's height is known (from --deployment): solve in 2D on projected ranges.
+    #[arg(long)]
+    pub known_heights: bool,
+    #[arg(long, default_value_t = 2)]
+    pub dims: usize,
+    #[arg(long)]
+    pub output: PathBuf,
+    #[arg(long, default_value_t = 3)]
+    pub min_samples: usize,
+    #[arg(long, default_value_t = 128)]
+    pub starts: usize,
+    /// Robust reweighting passes (0 = the paper's plain SMACOF).
+    #[arg(long, default_value_t = 8)]
+    pub robust_passes: usize,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -170,6 +224,13 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Crlb(a) => cmd_crlb(a),
         Command::Demo(a) => cmd_demo(a),
         Command::Bench(a) => crate::bench::run(&a.which, a.json, a.seeds),
+        Command::Selfloc(c) => match (c.sub, c.args) {
+            (Some(SelflocSub::Suggest { samples, count, min_samples }), _) => {
+                cmd_selfloc_suggest(&samples, count, min_samples)
+            }
+            (None, Some(a)) => cmd_selfloc(a),
+            (None, None) => bail!("selfloc needs --samples and --output (or the `suggest` subcommand)"),
+        },
     }
 }
 
@@ -489,5 +550,170 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         a.preset, cfg.nodes, cfg.anchors, a.seed
     );
     print!("{}", crate::bench::method_table(&rows));
+    Ok(())
+}
+
+fn read_samples(path: &Path) -> Result<Vec<crate::selfloc::Sample>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let name = path.display().to_string();
+    if text.trim_start().starts_with('{') {
+        // an interchange log: its range records are the samples
+        let log = read_log(path, false)?;
+        return Ok(log
+            .records
+            .into_iter()
+            .filter_map(|r| {
+                if let Record::Range(r) = r {
+                    Some(crate::selfloc::Sample { a: r.from, b: r.to, dist_m: r.range_m })
+                } else {
+                    None
+                }
+            })
+            .collect());
+    }
+    Ok(crate::selfloc::parse_samples(&name, &text)?)
+}
+
+fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
+    use crate::geometry::Vec3;
+    use std::collections::BTreeMap;
+    let t0 = Instant::now();
+    let samples = read_samples(&a.samples)?;
+    let deployment: Option<BTreeMap<String, Vec3>> = match &a.deployment {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(crate::selfloc::parse_deployment(&p.display().to_string(), &text)?)
+        }
+        None => None,
+    };
+    let mut known = BTreeMap::new();
+    for item in &a.known {
+        if let Some((id, xyz)) = item.split_once('=') {
+            let v: Vec<f64> = xyz
+                .split(',')
+                .map(|c| c.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("--known {item}: expected ID=x,y,z"))?;
+            if v.len() != 3 || v.iter().any(|c| !c.is_finite()) {
+                bail!("--known {item}: expected ID=x,y,z");
+            }
+            known.insert(id.to_string(), Vec3::new(v[0], v[1], v[2]));
+        } else {
+            let dep = deployment
+                .as_ref()
+                .with_context(|| format!("--known {item}: ids need --deployment for their positions"))?;
+            for id in item.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+                let p = dep.get(id).with_context(|| format!("--known {id}: not in the deployment file"))?;
+                known.insert(id.to_string(), *p);
+            }
+        }
+    }
+    if a.dims != 2 && a.dims != 3 {
+        bail!("--dims must be 2 or 3");
+    }
+    if a.known_heights && deployment.is_none() {
+        bail!("--known-heights needs --deployment (the heights come from it)");
+    }
+    let cfg = crate::selfloc::SelflocConfig {
+        dims: a.dims,
+        min_samples: a.min_samples,
+        robust_passes: a.robust_passes,
+        smacof: crate::mds::SmacofConfig { starts: a.starts, ..crate::selfloc::SelflocConfig::default().smacof },
+        ..Default::default()
+    };
+    let (links, dropped) = crate::selfloc::aggregate(&samples, cfg.min_samples);
+    let heights = if a.known_heights { deployment.as_ref() } else { None };
+    let res = crate::selfloc::solve(&links, &known, heights, &cfg)?;
+    let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let recs: Vec<Record> = res
+        .ids
+        .iter()
+        .zip(&res.positions)
+        .zip(&res.known)
+        .map(|((id, p), &k)| {
+            Record::Anchor(crate::format::AnchorRecord {
+                id: id.clone(),
+                x: p.x,
+                y: p.y,
+                z: p.z,
+                std_m: k.then_some(0.0),
+            })
+        })
+        .collect();
+    write_atomic(&a.output, &to_jsonl(&recs))?;
+    // per-anchor error against the deployment (2D error when solving in 2D)
+    let mut errs: Vec<(String, f64)> = Vec::new();
+    if let Some(dep) = &deployment {
+        for ((id, p), &k) in res.ids.iter().zip(&res.positions).zip(&res.known) {
+            if let (Some(t), false) = (dep.get(id), k) {
+                let d = p - t;
+                errs.push((id.clone(), if a.dims == 2 { d.xy().norm() } else { d.norm() }));
+            }
+        }
+    }
+    let e: Vec<f64> = errs.iter().map(|e| e.1).collect();
+    let mean = e.iter().sum::<f64>() / e.len().max(1) as f64;
+    let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / e.len().max(1) as f64).sqrt();
+    let mut sorted = e.clone();
+    sorted.sort_by(f64::total_cmp);
+    let p90 = crate::eval::percentile(&sorted, 0.9);
+    let max = sorted.last().copied().unwrap_or(f64::NAN);
+    let distrusted: Vec<&crate::selfloc::LinkResidual> = res.residuals.iter().filter(|r| r.distrusted).collect();
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "anchors": res.ids.len(), "known": known.len(), "links": links.len(), "links_dropped": dropped,
+                "samples": samples.len(), "stress": res.stress, "mean_error_m": if e.is_empty() { None } else { Some(mean) },
+                "std_error_m": if e.is_empty() { None } else { Some(sd) }, "p90_error_m": if e.is_empty() { None } else { Some(p90) },
+                "max_error_m": if e.is_empty() { None } else { Some(max) }, "distrusted_links": distrusted.len(), "time_ms": solve_ms,
+            })
+        );
+        return Ok(());
+    }
+    println!(
+        "{} samples -> {} links ({} dropped with < {} samples); {} anchors, {} known; {}D; {} starts; stress {:.3}; {:.1} ms",
+        samples.len(),
+        links.len(),
+        dropped,
+        cfg.min_samples,
+        res.ids.len(),
+        known.len(),
+        a.dims,
+        a.starts,
+        res.stress,
+        solve_ms
+    );
+    if !errs.is_empty() {
+        let rows: Vec<Vec<String>> = errs.iter().map(|(id, v)| vec![id.clone(), fmt_m(*v)]).collect();
+        print!("{}", table(&["anchor", "error m"], &rows));
+        println!(
+            "mean {:.3} m, std {:.3} m, p90 {:.3} m, max {:.3} m over {} estimated anchors",
+            mean,
+            sd,
+            p90,
+            max,
+            e.len()
+        );
+    }
+    if distrusted.is_empty() {
+        println!("no link distrusted (all residuals within 3 robust scales)");
+    } else {
+        println!("distrusted links (residual beyond 3 robust scales; NLOS suspects):");
+        for r in distrusted {
+            println!("  {}-{}: residual {:+.3} m, weight {:.2}", r.a, r.b, r.residual_m, r.weight);
+        }
+    }
+    println!("anchors -> {}", a.output.display());
+    Ok(())
+}
+
+fn cmd_selfloc_suggest(samples: &Path, count: usize, min_samples: usize) -> Result<()> {
+    let s = read_samples(samples)?;
+    let (links, _) = crate::selfloc::aggregate(&s, min_samples);
+    let picks = crate::selfloc::suggest(&links, count, &crate::selfloc::SelflocConfig::default())?;
+    println!("survey these {} anchors (on the boundary, well connected, clean links):", picks.len());
+    let rows: Vec<Vec<String>> = picks.iter().map(|(id, sc)| vec![id.clone(), format!("{sc:.2}")]).collect();
+    print!("{}", table(&["anchor", "score"], &rows));
     Ok(())
 }

@@ -20,6 +20,7 @@ pub mod network;
 pub mod orientation;
 pub mod report;
 pub mod robust;
+pub mod selfloc;
 pub mod sim;
 pub mod solver;
 pub mod sparse;
