@@ -88,6 +88,9 @@ pub struct SelflocArgs {
     /// Robust reweighting passes (0 = the paper's plain SMACOF).
     #[arg(long, default_value_t = 8)]
     pub robust_passes: usize,
+    /// The paper's uniform link weights instead of count/spread weights.
+    #[arg(long)]
+    pub uniform_weights: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -183,8 +186,11 @@ pub struct DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// core | field50
+    /// core | field50 | selfloc
     pub which: String,
+    /// Deployment TSV for `bench selfloc` (the 38-anchor PLANT layout).
+    #[arg(long, default_value = "../shared/data/selfloc-plant/deployment.tsv")]
+    pub deployment: PathBuf,
     #[arg(long)]
     pub json: bool,
     /// Seeds per scenario.
@@ -223,7 +229,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => cmd_eval(a),
         Command::Crlb(a) => cmd_crlb(a),
         Command::Demo(a) => cmd_demo(a),
-        Command::Bench(a) => crate::bench::run(&a.which, a.json, a.seeds),
+        Command::Bench(a) => crate::bench::run(&a.which, a.json, a.seeds, &a.deployment),
         Command::Selfloc(c) => match (c.sub, c.args) {
             (Some(SelflocSub::Suggest { samples, count, min_samples }), _) => {
                 cmd_selfloc_suggest(&samples, count, min_samples)
@@ -618,6 +624,7 @@ fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
         dims: a.dims,
         min_samples: a.min_samples,
         robust_passes: a.robust_passes,
+        spread_weighting: !a.uniform_weights,
         smacof: crate::mds::SmacofConfig { starts: a.starts, ..crate::selfloc::SelflocConfig::default().smacof },
         ..Default::default()
     };

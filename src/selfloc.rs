@@ -7,6 +7,8 @@
 //! 2. **Solve**: weighted SMACOF ([`crate::mds`], shared with the core's range-only mode) with
 //!    the surveyed anchors held fixed and many random starts in parallel; the lowest stress
 //!    wins. In 2D with known heights each slant distance is projected, `δₕ = √(δ² − Δz²)`.
+//!    Beyond the paper, links are weighted `n / (MAD² + σ₀²)` by their sample count and spread
+//!    (`--uniform-weights` restores the paper's uniform weights).
 //! 3. **Robust reweighting** (beyond the paper): iteratively reweighted SMACOF, warm-started
 //!    from the best start, with Huber weights on residuals scaled by a robust (MAD) scale, so
 //!    NLOS-corrupted links lose their pull. Links whose final residual exceeds 3 robust scales
@@ -149,6 +151,11 @@ pub struct SelflocConfig {
     pub robust_passes: usize,
     /// Huber threshold in robust scales.
     pub robust_delta: f64,
+    /// Weight links by their sample count and spread, `n / (MAD² + σ₀²)`, instead of uniformly.
+    pub spread_weighting: bool,
+    /// σ₀: a floor for the spread (a typical DS-TWR ranging σ), so a link whose few samples
+    /// agree by chance does not dominate.
+    pub spread_floor_m: f64,
 }
 
 impl Default for SelflocConfig {
@@ -159,6 +166,8 @@ impl Default for SelflocConfig {
             smacof: SmacofConfig { starts: 128, max_iterations: 300, tolerance: 1e-6, seed: 1 },
             robust_passes: 8,
             robust_delta: 1.5,
+            spread_weighting: true,
+            spread_floor_m: 0.1,
         }
     }
 }
@@ -232,9 +241,10 @@ pub fn solve(
                 Some(z) => (l.dist_m.powi(2) - (z[i] - z[j]).powi(2)).max(1e-6).sqrt(),
                 None => l.dist_m,
             };
-            StressEdge { i, j, delta, weight: 1.0 }
+            StressEdge { i, j, delta, weight: link_weight(l, cfg) }
         })
         .collect();
+    let base_w: Vec<f64> = edges.iter().map(|e| e.weight).collect();
     let fixed: Vec<Option<Vec3>> = ids.iter().map(|id| known.get(id).copied()).collect();
     let mut problem = StressProblem { n: ids.len(), dims: cfg.dims, edges: edges.clone(), fixed, heights: z.clone() };
     let best = smacof(&problem, &cfg.smacof, &[])?;
@@ -247,8 +257,8 @@ pub fn solve(
     for _ in 0..cfg.robust_passes {
         let r: Vec<f64> = edges.iter().map(|e| resid(&x, e)).collect();
         scale = (1.4826 * crate::eval::median(&r.iter().map(|v| v.abs()).collect::<Vec<_>>())).max(0.02);
-        for (e, rv) in edges.iter_mut().zip(&r) {
-            e.weight = RobustKernel::Huber.weight(rv.abs() / scale, cfg.robust_delta);
+        for ((e, rv), w0) in edges.iter_mut().zip(&r).zip(&base_w) {
+            e.weight = w0 * RobustKernel::Huber.weight(rv.abs() / scale, cfg.robust_delta);
         }
         problem.edges = edges.clone();
         let warm = smacof(&problem, &SmacofConfig { starts: 0, ..cfg.smacof.clone() }, std::slice::from_ref(&x))?;
@@ -271,6 +281,15 @@ pub fn solve(
     let stress = problem.stress(&x);
     let known_flags = ids.iter().map(|id| known.contains_key(id)).collect();
     Ok(SelflocResult { ids, positions: x, known: known_flags, stress, residuals, unreached: Vec::new() })
+}
+
+/// Link weight: uniform (the paper) or, with `spread_weighting`, `n / (MAD² + σ₀²)`.
+fn link_weight(l: &Link, cfg: &SelflocConfig) -> f64 {
+    if cfg.spread_weighting {
+        l.samples as f64 / (l.mad_m.powi(2) + cfg.spread_floor_m.powi(2))
+    } else {
+        1.0
+    }
 }
 
 /// Orders "10" after "9": numeric ids compare as numbers.

@@ -1,9 +1,9 @@
 //! Anchor self-localisation on the real PLANT dataset (Corbalán et al.), read from
 //! `../shared/data/selfloc-plant/` beside the checkout; skipped with a message when absent.
 //!
-//! Issue 5's targets are mean ≤ 0.25 m and max ≤ 0.5 m with anchors 10, 14, 22, 34 known (2D,
-//! known heights). Measured: mean 0.269 m, max 0.501 m — not met yet, so this test guards the
-//! achieved level (a regression bound), and checks that the paper's plain SMACOF is reproduced.
+//! Issue 5's targets: mean ≤ 0.25 m and max ≤ 0.5 m with anchors 10, 14, 22, 34 known (2D,
+//! known heights). Also checks that the paper's plain method (uniform weights, no robust
+//! reweighting) is reproduced: mean 0.44 m in the paper.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -45,7 +45,7 @@ fn plant_robust_selfloc_accuracy() {
     }
     let r = selfloc(&[]);
     let (mean, max) = (r["mean_error_m"].as_f64().unwrap(), r["max_error_m"].as_f64().unwrap());
-    assert!(mean <= 0.30 && max <= 0.55, "regression: {r}");
+    assert!(mean <= 0.25 && max <= 0.5, "{r}");
     assert_eq!(r["links"], 102);
 }
 
@@ -55,7 +55,7 @@ fn plant_plain_smacof_reproduces_the_paper() {
         return;
     }
     // the paper: mean 0.44 m, sigma 0.23 m, p90 0.72 m, max about 1 m
-    let r = selfloc(&["--robust-passes", "0"]);
+    let r = selfloc(&["--robust-passes", "0", "--uniform-weights"]);
     let mean = r["mean_error_m"].as_f64().unwrap();
     assert!((0.35..=0.55).contains(&mean), "{r}");
 }
