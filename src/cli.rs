@@ -38,6 +38,38 @@ pub enum Command {
     Bench(BenchArgs),
     /// Anchor self-localisation from inter-anchor ranging samples (weighted SMACOF).
     Selfloc(SelflocCmd),
+    /// Track a moving tag against anchors: graph optimisation next to EKF and multilateration.
+    Track(TrackArgs),
+    /// Fit the UWB range calibration d = a·r + b from (raw range, true distance) samples.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrackArgs {
+    #[arg(long, value_enum, default_value = "uav-circle")]
+    pub preset: crate::tracking::TrackPreset,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 60.0)]
+    pub duration_s: f64,
+    #[arg(long, default_value_t = 33.0)]
+    pub rate_hz: f64,
+    #[arg(long, default_value_t = 0.05)]
+    pub range_std_m: f64,
+    /// Tracker TOML (window, iterations, speed/acceleration bounds, …).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// TSV with a header `range  distance` (raw range, true distance), one sample per row.
+    #[arg(long)]
+    pub samples: PathBuf,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -91,6 +123,9 @@ pub struct SelflocArgs {
     /// The paper's uniform link weights instead of count/spread weights.
     #[arg(long)]
     pub uniform_weights: bool,
+    /// Print the per-link report (samples, median, spread, residual, weight).
+    #[arg(long)]
+    pub links: bool,
     #[arg(long)]
     pub json: bool,
 }
@@ -237,6 +272,8 @@ pub fn run(cli: Cli) -> Result<()> {
             (None, Some(a)) => cmd_selfloc(a),
             (None, None) => bail!("selfloc needs --samples and --output (or the `suggest` subcommand)"),
         },
+        Command::Track(a) => cmd_track(a),
+        Command::Calibrate(a) => cmd_calibrate(a),
     }
 }
 
@@ -674,6 +711,9 @@ fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
                 "samples": samples.len(), "stress": res.stress, "mean_error_m": if e.is_empty() { None } else { Some(mean) },
                 "std_error_m": if e.is_empty() { None } else { Some(sd) }, "p90_error_m": if e.is_empty() { None } else { Some(p90) },
                 "max_error_m": if e.is_empty() { None } else { Some(max) }, "distrusted_links": distrusted.len(), "time_ms": solve_ms,
+                "per_link": links.iter().zip(&res.residuals).map(|(l, r)| serde_json::json!({
+                    "a": l.a, "b": l.b, "samples": l.samples, "median_m": l.dist_m, "mad_m": l.mad_m,
+                    "residual_m": r.residual_m, "weight": r.weight, "distrusted": r.distrusted })).collect::<Vec<_>>(),
             })
         );
         return Ok(());
@@ -691,6 +731,24 @@ fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
         res.stress,
         solve_ms
     );
+    if a.links {
+        let rows: Vec<Vec<String>> = links
+            .iter()
+            .zip(&res.residuals)
+            .map(|(l, r)| {
+                vec![
+                    format!("{}-{}", l.a, l.b),
+                    l.samples.to_string(),
+                    fmt_m(l.dist_m),
+                    fmt_m(l.mad_m),
+                    format!("{:+.3}", r.residual_m),
+                    format!("{:.2}", r.weight),
+                    if r.distrusted { "distrusted".into() } else { String::new() },
+                ]
+            })
+            .collect();
+        print!("{}", table(&["link", "samples", "median m", "MAD m", "residual m", "weight", ""], &rows));
+    }
     if !errs.is_empty() {
         let rows: Vec<Vec<String>> = errs.iter().map(|(id, v)| vec![id.clone(), fmt_m(*v)]).collect();
         print!("{}", table(&["anchor", "error m"], &rows));
@@ -722,5 +780,70 @@ fn cmd_selfloc_suggest(samples: &Path, count: usize, min_samples: usize) -> Resu
     println!("survey these {} anchors (on the boundary, well connected, clean links):", picks.len());
     let rows: Vec<Vec<String>> = picks.iter().map(|(id, sc)| vec![id.clone(), format!("{sc:.2}")]).collect();
     print!("{}", table(&["anchor", "score"], &rows));
+    Ok(())
+}
+
+fn cmd_track(a: TrackArgs) -> Result<()> {
+    let cfg: crate::tracking::TrackerConfig = match &a.config {
+        Some(p) => load_toml(p)?,
+        None => Default::default(),
+    };
+    if !(a.duration_s > 2.0 && a.rate_hz > 0.0 && a.range_std_m >= 0.0) {
+        bail!("need --duration-s > 2, --rate-hz > 0, --range-std-m >= 0");
+    }
+    let sc = crate::tracking::simulate_track(a.preset, a.seed, a.duration_s, a.rate_hz, a.range_std_m);
+    let t0 = Instant::now();
+    let (methods, (ca, cb)) = crate::tracking::run_track(&sc, &cfg, 2.0);
+    let per_update_us = t0.elapsed().as_secs_f64() * 1e6 / sc.ranges.len().max(1) as f64;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({ "preset": format!("{:?}", a.preset), "updates": sc.ranges.len(), "calibration": { "a": ca, "b": cb },
+                "us_per_update_all_methods": per_update_us, "methods": methods })
+        );
+        return Ok(());
+    }
+    println!(
+        "{:?}: {} ranges at {} Hz over {} s, σ {} m; calibration d = {:.4}·r {:+.4} m; {:.0} µs per update (all three methods)",
+        a.preset, sc.ranges.len(), a.rate_hz, a.duration_s, a.range_std_m, ca, cb, per_update_us
+    );
+    let rows: Vec<Vec<String>> = methods
+        .iter()
+        .map(|m| {
+            vec![
+                m.name.clone(),
+                format!("{:.1}", 100.0 * m.mean_abs_x_m),
+                format!("{:.1}", 100.0 * m.mean_abs_y_m),
+                format!("{:.1}", 100.0 * m.mean_abs_z_m),
+                format!("{:.1}", 100.0 * m.p75_3d_m),
+            ]
+        })
+        .collect();
+    print!("{}", table(&["method", "mean |x| cm", "mean |y| cm", "mean |z| cm", "p75 3D cm"], &rows));
+    Ok(())
+}
+
+fn cmd_calibrate(a: CalibrateArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.samples).with_context(|| format!("reading {}", a.samples.display()))?;
+    let name = a.samples.display().to_string();
+    let mut pairs = Vec::new();
+    for (line, row) in crate::selfloc::parse_tsv(&name, &text, &["range", "distance"])? {
+        let num = |i: usize, col: &str| -> Result<f64> {
+            row[i]
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .with_context(|| format!("{name}:{line}: column '{col}': not a finite number: {:?}", row[i]))
+        };
+        pairs.push((num(0, "range")?, num(1, "distance")?));
+    }
+    let (ca, cb) = crate::tracking::fit_calibration(&pairs)
+        .with_context(|| format!("{name}: need two or more distinct ranges"))?;
+    let rms = (pairs.iter().map(|(r, d)| (ca * r + cb - d).powi(2)).sum::<f64>() / pairs.len() as f64).sqrt();
+    if a.json {
+        println!("{}", serde_json::json!({ "a": ca, "b": cb, "samples": pairs.len(), "rms_residual_m": rms }));
+    } else {
+        println!("d = {ca:.5}·r {cb:+.5} m from {} samples (RMS residual {rms:.4} m)", pairs.len());
+    }
     Ok(())
 }

@@ -24,3 +24,4 @@ pub mod selfloc;
 pub mod sim;
 pub mod solver;
 pub mod sparse;
+pub mod tracking;

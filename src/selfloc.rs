@@ -196,7 +196,7 @@ pub struct SelflocResult {
 pub enum SelflocError {
     #[error("need at least {need} known anchors for a {dims}D solve, got {got}")]
     TooFewKnown { need: usize, got: usize, dims: usize },
-    #[error("known anchor '{0}' has no ranging link")]
+    #[error("known anchor '{0}' has no kept ranging link (a link needs at least --min-samples samples)")]
     KnownWithoutLinks(String),
     #[error("--known-heights needs a height for '{0}' (from the deployment file)")]
     MissingHeight(String),

@@ -147,3 +147,80 @@ fn crlb_bounds_the_error_on_a_los_scenario() {
     assert!(rmse >= 0.5 * bound, "an estimate cannot beat the bound by much on one draw: {rmse} vs {bound}");
     assert!(rmse < 4.0 * bound, "{rmse} vs bound {bound}");
 }
+
+#[test]
+fn track_prints_the_three_methods_as_json() {
+    let out = run(bin().args(["track", "--preset", "uav-rectangle", "--duration-s", "12", "--json"]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    let names: Vec<&str> = last["methods"].as_array().unwrap().iter().map(|m| m["name"].as_str().unwrap()).collect();
+    assert_eq!(&names[..3], &["graph", "ekf", "multilateration"]);
+    for m in last["methods"].as_array().unwrap() {
+        for k in ["mean_abs_x_m", "mean_abs_y_m", "mean_abs_z_m", "p75_3d_m"] {
+            assert!(m[k].as_f64().unwrap() > 0.0, "{m}");
+        }
+    }
+}
+
+#[test]
+fn calibrate_fits_the_line_and_reports_bad_rows() {
+    let d = tmpdir("calib");
+    let f = d.join("cal.tsv");
+    let mut text = String::from("range\tdistance\n");
+    for i in 1..30 {
+        let r = i as f64 * 0.3;
+        text.push_str(&format!("{r}\t{}\n", 1.01 * r - 0.03));
+    }
+    std::fs::write(&f, &text).unwrap();
+    let out = run(bin().args(["calibrate", "--json", "--samples"]).arg(&f));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!((v["a"].as_f64().unwrap() - 1.01).abs() < 1e-9 && (v["b"].as_f64().unwrap() + 0.03).abs() < 1e-9, "{v}");
+    text.push_str("2.0\tfar\n");
+    std::fs::write(&f, &text).unwrap();
+    let out = bin().args(["calibrate", "--samples"]).arg(&f).output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cal.tsv:31: column 'distance'"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn selfloc_names_a_bad_tsv_row_and_solves_an_interchange_log() {
+    let d = tmpdir("selfloc");
+    let f = d.join("rng.tsv");
+    std::fs::write(&f, "node\tanchor\tdist\n1\t2\t5.0\n1\t3\t-4\n").unwrap();
+    let out = bin()
+        .args(["selfloc", "--samples"])
+        .arg(&f)
+        .args(["--known", "1=0,0,0", "--known", "2=5,0,0", "--output"])
+        .arg(d.join("a.jsonl"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("rng.tsv:3: column 'dist': must be > 0"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // a simulated room as an interchange log: its range records are the samples
+    let (m, t) = sim(&d, "room", 2, &["--los-only"]);
+    let truth = std::fs::read_to_string(&t).unwrap();
+    let known: Vec<String> = truth
+        .lines()
+        .take(3)
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            format!("{}={},{},{}", v["id"].as_str().unwrap(), v["x"], v["y"], v["z"])
+        })
+        .collect();
+    let out_file = d.join("anchors.jsonl");
+    let mut c = bin();
+    c.args(["selfloc", "--dims", "3", "--min-samples", "1", "--samples"]).arg(&m).arg("--output").arg(&out_file);
+    for k in &known {
+        c.args(["--known", k]);
+    }
+    run(&mut c);
+    assert_eq!(std::fs::read_to_string(&out_file).unwrap().lines().count(), 6);
+}
