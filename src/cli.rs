@@ -99,8 +99,8 @@ pub struct SelflocArgs {
     /// Ranging samples: selfloc TSV (`node anchor dist [error]`) or an interchange log.
     #[arg(long)]
     pub samples: PathBuf,
-    /// Deployment TSV (`node x y z`): positions of the `--known` ids, heights, and the truth
-    /// for the per-anchor error table.
+    /// Deployment TSV (`node x y z`) or interchange truth/anchor records: positions of the
+    /// `--known` ids, heights, and the truth for the per-anchor error table.
     #[arg(long)]
     pub deployment: Option<PathBuf>,
     /// `ID,ID,…` (positions from --deployment) or `ID=x,y,z`; repeatable.
@@ -625,7 +625,22 @@ fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
     let deployment: Option<BTreeMap<String, Vec3>> = match &a.deployment {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(crate::selfloc::parse_deployment(&p.display().to_string(), &text)?)
+            if text.trim_start().starts_with('{') {
+                // interchange truth (or anchor) records
+                let log = read_log(p, false)?;
+                Some(
+                    log.records
+                        .into_iter()
+                        .filter_map(|r| match r {
+                            Record::Truth(t) => Some((t.id, Vec3::new(t.x, t.y, t.z))),
+                            Record::Anchor(a) => Some((a.id, Vec3::new(a.x, a.y, a.z))),
+                            _ => None,
+                        })
+                        .collect(),
+                )
+            } else {
+                Some(crate::selfloc::parse_deployment(&p.display().to_string(), &text)?)
+            }
         }
         None => None,
     };

@@ -152,11 +152,46 @@ impl GraphTracker {
         self.poses.iter().map(|(t, p, _)| (*t, *p)).collect()
     }
 
+    /// Window cost with the current robust weights (for LM step acceptance).
+    fn cost(&self, robust: bool) -> f64 {
+        let m = self.poses.len();
+        let sig_r = self.cfg.range_std_m;
+        let mut c = 0.0;
+        for (_, p, o) in &self.poses {
+            let res = ((p - self.anchors[o.anchor]).norm() - o.range_m) / sig_r;
+            c += if robust {
+                RobustKernel::PseudoHuber.cost(res.abs(), self.cfg.pseudo_huber_delta)
+            } else {
+                0.5 * res * res
+            };
+        }
+        for k in 0..m.saturating_sub(1) {
+            let dt = (self.poses[k + 1].0 - self.poses[k].0).max(1e-4);
+            c += 0.5 * (self.poses[k + 1].1 - self.poses[k].1).norm_squared() / (self.cfg.max_speed_mps * dt).powi(2);
+        }
+        for k in 1..m.saturating_sub(1) {
+            let dt = 0.5 * (self.poses[k + 1].0 - self.poses[k - 1].0).max(1e-4);
+            let e = self.poses[k + 1].1 - 2.0 * self.poses[k].1 + self.poses[k - 1].1;
+            c += 0.5 * e.norm_squared() / (self.cfg.max_accel_mps2.powi(2) * (2.0 / 3.0) * dt.powi(3));
+        }
+        if let (Some((mean, vel)), true) = (self.prior, m >= 2) {
+            c += 0.5 * self.cfg.window as f64 * (self.poses[0].1 - mean).norm_squared() / (sig_r * sig_r);
+            let dt = (self.poses[1].0 - self.poses[0].0).max(1e-4);
+            let span = (self.poses[m - 1].0 - self.poses[0].0).max(dt);
+            let ev = (self.poses[1].1 - self.poses[0].1) - vel * dt;
+            c += 0.5 * ev.norm_squared() / (self.cfg.max_accel_mps2 * span * dt).powi(2);
+        }
+        c
+    }
+
+    /// Levenberg–Marquardt on the window's positions: a step is kept only if it lowers the
+    /// cost; λ adapts (÷3 on success, ×10 on failure).
     fn optimise(&mut self, iterations: usize) {
         let m = self.poses.len();
         let nv = 3 * m;
         let sig_r = self.cfg.range_std_m;
         let delta = self.cfg.pseudo_huber_delta;
+        let mut lambda = 1e-3;
         for it in 0..iterations {
             let mut h = DMatrix::<f64>::zeros(nv, nv);
             let mut g = DVector::<f64>::zeros(nv);
@@ -233,15 +268,34 @@ impl GraphTracker {
                     }
                 }
             }
-            for v in 0..nv {
-                h[(v, v)] += 1e-9 + 1e-3 * h[(v, v)];
+            let robust = it > 0;
+            let before = self.cost(robust);
+            let mut accepted = false;
+            for _ in 0..4 {
+                let mut hd = h.clone();
+                for v in 0..nv {
+                    hd[(v, v)] += 1e-9 + lambda * h[(v, v)];
+                }
+                let Some(ch) = hd.cholesky() else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let step = ch.solve(&(-&g));
+                let old: Vec<Vec3> = self.poses.iter().map(|p| p.1).collect();
+                for (k, pose) in self.poses.iter_mut().enumerate() {
+                    pose.1 += Vec3::new(step[3 * k], step[3 * k + 1], step[3 * k + 2]);
+                }
+                if self.cost(robust) <= before {
+                    lambda = (lambda / 3.0).max(1e-9);
+                    accepted = step.norm() > 1e-7;
+                    break;
+                }
+                for (pose, o) in self.poses.iter_mut().zip(old) {
+                    pose.1 = o;
+                }
+                lambda *= 10.0;
             }
-            let Some(ch) = h.cholesky() else { return };
-            let step = ch.solve(&(-g));
-            for (k, pose) in self.poses.iter_mut().enumerate() {
-                pose.1 += Vec3::new(step[3 * k], step[3 * k + 1], step[3 * k + 2]);
-            }
-            if step.norm() < 1e-7 {
+            if !accepted {
                 break;
             }
         }
