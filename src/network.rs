@@ -28,6 +28,10 @@ pub struct MeasurementDefaults {
     pub fov_tolerance_deg: f64,
     /// Drop wrong angles (keep the range). Off only for ablations.
     pub filter_angles: bool,
+    /// Expected positive bias of ranges the radio flags NLOS (`los: false`), subtracted.
+    pub nlos_bias_m: f64,
+    /// Their standard deviation is multiplied by this (the bias varies from link to link).
+    pub nlos_std_scale: f64,
 }
 
 impl Default for MeasurementDefaults {
@@ -39,6 +43,8 @@ impl Default for MeasurementDefaults {
             fov_deg: 60.0,
             fov_tolerance_deg: 5.0,
             filter_angles: true,
+            nlos_bias_m: 0.0,
+            nlos_std_scale: 1.0,
         }
     }
 }
@@ -151,11 +157,6 @@ impl Network {
         adj
     }
 
-    /// Edges incident to node `i` (linear scan; for small units).
-    pub fn adjacency_of(&self, i: usize) -> impl Iterator<Item = &Edge> + '_ {
-        self.edges.iter().filter(move |e| e.a == i || e.b == i)
-    }
-
     /// Leveling rotation `Ry(pitch)·Rx(roll)` from the IMU, identity when unknown.
     pub fn leveling(&self, i: usize) -> Mat3 {
         self.attitude.get(&i).map_or_else(Mat3::identity, |&(r, p)| rotation_from_ypr(0.0, p, r))
@@ -178,11 +179,16 @@ impl Network {
                         order.push(key);
                         EdgeAcc::default()
                     });
-                    let std =
-                        r.range_std_m.unwrap_or(if r.los == Some(false) { d.nlos_range_std_m } else { d.range_std_m });
+                    let nlos = r.los == Some(false);
+                    let mut std = r.range_std_m.unwrap_or(if nlos { d.nlos_range_std_m } else { d.range_std_m });
+                    let mut range = r.range_m;
+                    if nlos {
+                        std *= d.nlos_std_scale;
+                        range = (range - d.nlos_bias_m).max(0.5 * range);
+                    }
                     let w = 1.0 / (std * std);
                     e.w_sum += w;
-                    e.wr_sum += w * r.range_m;
+                    e.wr_sum += w * range;
                     e.reports += 1;
                     match r.los {
                         Some(false) => e.nlos = true,

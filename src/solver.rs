@@ -61,6 +61,8 @@ pub struct SolverConfig {
     pub init_seeds: usize,
     /// Sweeps of per-node relocation (fixes grossly misplaced nodes) after refinement.
     pub relocation_sweeps: usize,
+    /// LM stops when an accepted step lowers the cost by less than this fraction.
+    pub relative_tolerance: f64,
 }
 
 impl Default for SolverConfig {
@@ -74,10 +76,11 @@ impl Default for SolverConfig {
             outer_rounds: 2,
             range_only: false,
             smacof: SmacofConfig::default(),
-            exact_std_max_nodes: 1500,
+            exact_std_max_nodes: 300,
             range_start_max_nodes: 2000,
             init_seeds: 3,
             relocation_sweeps: 3,
+            relative_tolerance: 1e-7,
         }
     }
 }
@@ -517,7 +520,7 @@ impl LocalProblem {
             &x,
             &placed,
             &theta,
-            &unit_rot,
+            &vec![true; nu],
             Some(seed_fixed),
         )?;
         for (&i, p) in units[seed].iter().zip(&res.0) {
@@ -526,6 +529,28 @@ impl LocalProblem {
         }
         done[seed] = true;
         let mut rejected = (0usize, 0usize, 0usize); // singular, not rigid, failed checks
+                                                     // whose yaw is known: a placed measuring node's bearings are usable only then
+        let mut yaw_known = vec![false; nu];
+        yaw_known[seed] = unit_rot[seed];
+        let adj = net.adjacency();
+        let mut range_links = vec![0usize; n];
+        let mut range_queue: std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)> =
+            std::collections::BinaryHeap::new();
+        let bump_ranges = |node: usize,
+                           range_links: &mut Vec<usize>,
+                           q: &mut std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>,
+                           placed: &[bool]| {
+            for &k in &adj[node] {
+                let w = net.edges[k].other(node);
+                if placed[w] {
+                    continue;
+                }
+                range_links[w] += 1;
+                if range_links[w] >= 4 && units[unit_of[w]].len() == 1 {
+                    q.push((range_links[w], std::cmp::Reverse(w)));
+                }
+            }
+        };
         let mut links = vec![0usize; nu];
         let mut tried_at = vec![0usize; nu];
         let mut heap = std::collections::BinaryHeap::new();
@@ -533,7 +558,8 @@ impl LocalProblem {
                     links: &mut Vec<usize>,
                     heap: &mut std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>,
                     placed: &[bool],
-                    done: &[bool]| {
+                    done: &[bool],
+                    yaw_known: &[bool]| {
             for &k in &eqs_of[node] {
                 let q = &eqs[k];
                 let other = if q.i == node { q.j } else { q.i };
@@ -543,7 +569,7 @@ impl LocalProblem {
                 }
                 // an equation measured by a placed node needs that node's yaw: it has one
                 // exactly when it belongs to a rotation unit
-                if q.i == node && !unit_rot[unit_of[node]] {
+                if q.i == node && !yaw_known[unit_of[node]] {
                     continue;
                 }
                 links[u] += 1;
@@ -551,17 +577,60 @@ impl LocalProblem {
             }
         };
         for &i in &units[seed] {
-            bump(i, &mut links, &mut heap, &placed, &done);
+            bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
+            bump_ranges(i, &mut range_links, &mut range_queue, &placed);
         }
-        while let Some((count, std::cmp::Reverse(u))) = heap.pop() {
+        let mut by_ranges = 0usize;
+        loop {
+            let Some((count, std::cmp::Reverse(u))) = heap.pop() else {
+                // no bearing registration left: place a lone node from ≥ 4 ranges, then go on
+                let Some((rc, std::cmp::Reverse(w))) = range_queue.pop() else { break };
+                if placed[w] || rc != range_links[w] {
+                    continue;
+                }
+                let nb: Vec<(Vec3, f64, f64)> = adj[w]
+                    .iter()
+                    .map(|&k| &net.edges[k])
+                    .filter(|e| placed[e.other(w)])
+                    .map(|e| (x[e.other(w)], e.range_m, e.range_std_m))
+                    .collect();
+                let (p, rms) = multilaterate(&nb);
+                if rms > 3.0 {
+                    continue;
+                }
+                x[w] = p;
+                placed[w] = true;
+                let u = unit_of[w];
+                done[u] = true;
+                by_ranges += 1;
+                if unit_rot[u] {
+                    // yaw from its own bearings to placed nodes, if any
+                    let (mut sn, mut cs) = (0.0, 0.0);
+                    for &k in &eqs_of[w] {
+                        let q = &eqs[k];
+                        if q.i == w && placed[q.j] {
+                            let d = (x[q.j] - p).normalize();
+                            sn += q.v.x * d.y - q.v.y * d.x;
+                            cs += q.v.x * d.x + q.v.y * d.y;
+                        }
+                    }
+                    if sn != 0.0 || cs != 0.0 {
+                        theta[u] = sn.atan2(cs);
+                        yaw_known[u] = true;
+                    }
+                }
+                bump(w, &mut links, &mut heap, &placed, &done, &yaw_known);
+                bump_ranges(w, &mut range_links, &mut range_queue, &placed);
+                continue;
+            };
             if done[u] || count != links[u] || count <= tried_at[u] {
                 continue;
             }
             tried_at[u] = count;
             let attempt = if unit_rot[u] && count < 2 {
-                register_by_ranges(net, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta, &unit_rot)
+                register_by_ranges(net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta, &yaw_known)
             } else {
-                solve_unit(&eqs, &eqs_of, &units[u], &unit_of, u, unit_rot[u], &x, &placed, &theta, &unit_rot, None)
+                solve_unit(&eqs, &eqs_of, &units[u], &unit_of, u, unit_rot[u], &x, &placed, &theta, &yaw_known, None)
             };
             let Some((pos, th, ok)) = attempt else {
                 rejected.0 += 1;
@@ -577,17 +646,20 @@ impl LocalProblem {
             }
             theta[u] = th;
             done[u] = true;
+            yaw_known[u] = unit_rot[u];
             for (&i, p) in units[u].iter().zip(&pos) {
                 x[i] = *p;
                 placed[i] = true;
             }
             for &i in &units[u] {
-                bump(i, &mut links, &mut heap, &placed, &done);
+                bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
+                bump_ranges(i, &mut range_links, &mut range_queue, &placed);
             }
         }
+        tracing::debug!(by_ranges, "incremental init: nodes placed by multilateration");
         let mut rot = vec![None; n];
         for i in 0..n {
-            if placed[i] && unit_rot[unit_of[i]] {
+            if placed[i] && yaw_known[unit_of[i]] {
                 rot[i] = Some(rot_z(theta[unit_of[i]] + cl.yaw_rad[i]) * net.leveling(i));
             }
         }
@@ -836,6 +908,7 @@ impl LocalProblem {
         }
         let mut lambda = 1e-3;
         let mut iters = 0;
+        let mut symbolic = None;
         for _ in 0..cfg.max_iterations {
             iters += 1;
             let mut acc = Accum::new(nv, self.net.node_count(), self.net.edges.len());
@@ -847,7 +920,7 @@ impl LocalProblem {
                 for (v, &dv) in acc.diag.iter().enumerate() {
                     hd.add(v, v, lambda * dv.max(1e-6 * mean_diag) + 1e-12);
                 }
-                let Ok(ch) = hd.factor() else {
+                let Ok(ch) = hd.factor_cached(&mut symbolic) else {
                     lambda *= 10.0;
                     continue;
                 };
@@ -858,8 +931,8 @@ impl LocalProblem {
                 if new_cost.is_finite() && new_cost < cost {
                     let rel = (cost - new_cost) / cost.max(1e-300);
                     cost = new_cost;
-                    lambda = (lambda / 3.0).max(1e-9);
-                    improved = rel > 1e-9;
+                    lambda = (lambda / 10.0).max(1e-9);
+                    improved = rel > cfg.relative_tolerance;
                     break;
                 }
                 st.x = old_x;
@@ -1277,6 +1350,44 @@ fn solve_unit(
     Some((pos, ab.1.atan2(ab.0), ok && finite))
 }
 
+/// Gauss–Newton multilateration from `(neighbour position, range, σ)`: starts at the
+/// weighted centroid offset up and down (the mirror ambiguity of near-planar neighbours) and
+/// sideways; returns the best position and its RMS whitened residual.
+fn multilaterate(nb: &[(Vec3, f64, f64)]) -> (Vec3, f64) {
+    let c = nb.iter().map(|p| p.0).sum::<Vec3>() / nb.len().max(1) as f64;
+    let spread = nb.iter().map(|p| p.1).sum::<f64>() / nb.len().max(1) as f64;
+    let mut best = (c, f64::INFINITY);
+    for off in
+        [Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 0.0, -1.0), Vec3::new(1.0, 0.0, 0.2), Vec3::new(-0.5, 0.8, -0.2)]
+    {
+        let mut x = c + off * (0.5 * spread);
+        for _ in 0..30 {
+            let mut h = Mat3::identity() * 1e-9;
+            let mut g = Vec3::zeros();
+            for (p, r, s) in nb {
+                let v = x - p;
+                let d = v.norm().max(1e-9);
+                let u = v / d;
+                let w = 1.0 / (s * s);
+                h += w * u * u.transpose();
+                g += w * u * (d - r);
+            }
+            let Some(hi) = (h + Mat3::identity() * (1e-6 * h.trace())).try_inverse() else { break };
+            let step = hi * g;
+            x -= step;
+            if step.norm() < 1e-7 {
+                break;
+            }
+        }
+        let rms = (nb.iter().map(|(p, r, s)| (((x - p).norm() - r) / s).powi(2)).sum::<f64>() / nb.len().max(1) as f64)
+            .sqrt();
+        if rms < best.1 {
+            best = (x, rms);
+        }
+    }
+    best
+}
+
 /// Variable layout of the joint refinement.
 struct Layout {
     pos: Vec<usize>,
@@ -1339,9 +1450,9 @@ impl Accum {
                         for r in 0..rows {
                             v += a.j[(r, ca)] * b.j[(r, cb)];
                         }
-                        if v != 0.0 {
-                            self.h.add(a.start + ca, b.start + cb, w * v);
-                        }
+                        // always added, zero or not: a stable pattern lets LM reuse the symbolic
+                        // factorisation
+                        self.h.add(a.start + ca, b.start + cb, w * v);
                         if std::ptr::eq(a, b) && ca == cb {
                             self.diag[a.start + ca] += w * v;
                         }
@@ -1364,6 +1475,7 @@ impl Accum {
 #[allow(clippy::too_many_arguments)]
 fn register_by_ranges(
     net: &Network,
+    adj: &[Vec<usize>],
     eqs: &[LinEq],
     eqs_of: &[Vec<usize>],
     nodes: &[usize],
@@ -1401,7 +1513,7 @@ fn register_by_ranges(
     };
     let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
         .iter()
-        .flat_map(|&i| net.adjacency_of(i).map(move |e| (i, e)))
+        .flat_map(|&i| adj[i].iter().map(move |&k| (i, &net.edges[k])))
         .filter(|(i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
         .map(|(i, e)| (local[&i], x[e.other(i)], e.range_m, 1.0 / e.range_std_m.powi(2)))
         .collect();
@@ -1412,13 +1524,25 @@ fn register_by_ranges(
         let r = rot_z(th);
         ranges.iter().map(|(m, p, d, wt)| wt * (((c + r * w[*m]) - p).norm() - d).powi(2)).sum()
     };
+    let grid: Vec<f64> = (0..360).map(|step| cost((step as f64).to_radians())).collect();
     let mut best = (f64::INFINITY, 0.0);
-    for step in 0..360 {
-        let th = (step as f64).to_radians();
-        let v = cost(th);
+    for (step, &v) in grid.iter().enumerate() {
         if v < best.0 {
-            best = (v, th);
+            best = (v, (step as f64).to_radians());
         }
+    }
+    // refuse an ambiguous yaw: another local minimum (≥ 20° away) almost as good
+    let best_step = (best.1.to_degrees().round() as usize) % 360;
+    let rival = (0..360)
+        .filter(|&k| {
+            let far =
+                (k as i64 - best_step as i64).rem_euclid(360).min((best_step as i64 - k as i64).rem_euclid(360)) >= 20;
+            far && grid[k] <= grid[(k + 359) % 360] && grid[k] <= grid[(k + 1) % 360]
+        })
+        .map(|k| grid[k])
+        .fold(f64::INFINITY, f64::min);
+    if rival < 2.0 * best.0 + 1.0 {
+        return Some((Vec::new(), 0.0, false));
     }
     // golden-section refinement within ±1°
     let (mut lo, mut hi) = (best.1 - 1f64.to_radians(), best.1 + 1f64.to_radians());

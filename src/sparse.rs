@@ -47,14 +47,34 @@ impl SymmetricBuilder {
         }
     }
     pub fn factor(&self) -> Result<Cholesky, SparseError> {
+        self.factor_cached(&mut None)
+    }
+
+    /// Like [`factor`](Self::factor), reusing the symbolic analysis (ordering, elimination
+    /// tree) from `cache` when the sparsity pattern is unchanged, and storing it otherwise.
+    pub fn factor_cached(&self, cache: &mut Option<SymbolicCache>) -> Result<Cholesky, SparseError> {
         let mat = SparseColMat::<usize, f64>::try_new_from_triplets(self.n, self.n, &self.entries)
             .map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
-        let symbolic =
-            SymbolicLlt::try_new(mat.symbolic(), Side::Lower).map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
+        let sym = mat.symbolic();
+        let hit = cache.as_ref().is_some_and(|c| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx());
+        if !hit {
+            let symbolic =
+                SymbolicLlt::try_new(sym, Side::Lower).map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
+            *cache = Some(SymbolicCache { col_ptr: sym.col_ptr().to_vec(), row_idx: sym.row_idx().to_vec(), symbolic });
+        }
+        let symbolic = cache.as_ref().map(|c| c.symbolic.clone()).ok_or(SparseError::NotPositiveDefinite)?;
         let llt = Llt::try_new_with_symbolic(symbolic, mat.as_ref(), Side::Lower)
             .map_err(|_| SparseError::NotPositiveDefinite)?;
         Ok(Cholesky { llt, n: self.n })
     }
+}
+
+/// The symbolic analysis of a sparsity pattern, reusable while the pattern stays the same.
+#[derive(Clone, Debug)]
+pub struct SymbolicCache {
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    symbolic: SymbolicLlt<usize>,
 }
 
 /// A factorised SPD matrix.
