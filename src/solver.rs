@@ -533,12 +533,16 @@ impl LocalProblem {
         let mut yaw_known = vec![false; nu];
         yaw_known[seed] = unit_rot[seed];
         let adj = net.adjacency();
+        type Queue = std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>;
         let mut range_links = vec![0usize; n];
-        let mut range_queue: std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)> =
-            std::collections::BinaryHeap::new();
+        let mut unit_range_links = vec![0usize; nu];
+        let mut range_queue = Queue::new();
+        let mut unit_range_queue = Queue::new();
         let bump_ranges = |node: usize,
                            range_links: &mut Vec<usize>,
-                           q: &mut std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>,
+                           unit_range_links: &mut Vec<usize>,
+                           q: &mut Queue,
+                           uq: &mut Queue,
                            placed: &[bool]| {
             for &k in &adj[node] {
                 let w = net.edges[k].other(node);
@@ -546,11 +550,18 @@ impl LocalProblem {
                     continue;
                 }
                 range_links[w] += 1;
-                if range_links[w] >= 4 && units[unit_of[w]].len() == 1 {
-                    q.push((range_links[w], std::cmp::Reverse(w)));
+                let u = unit_of[w];
+                unit_range_links[u] += 1;
+                if units[u].len() == 1 {
+                    if range_links[w] >= 4 {
+                        q.push((range_links[w], std::cmp::Reverse(w)));
+                    }
+                } else if unit_range_links[u] >= 4 {
+                    uq.push((unit_range_links[u], std::cmp::Reverse(u)));
                 }
             }
         };
+        let mut unit_range_tried = vec![0usize; nu];
         let mut links = vec![0usize; nu];
         let mut tried_at = vec![0usize; nu];
         let mut heap = std::collections::BinaryHeap::new();
@@ -578,13 +589,45 @@ impl LocalProblem {
         };
         for &i in &units[seed] {
             bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
-            bump_ranges(i, &mut range_links, &mut range_queue, &placed);
+            bump_ranges(i, &mut range_links, &mut unit_range_links, &mut range_queue, &mut unit_range_queue, &placed);
         }
         let mut by_ranges = 0usize;
         loop {
             let Some((count, std::cmp::Reverse(u))) = heap.pop() else {
-                // no bearing registration left: place a lone node from ≥ 4 ranges, then go on
-                let Some((rc, std::cmp::Reverse(w))) = range_queue.pop() else { break };
+                // no bearing registration left: place a lone node from ≥ 4 ranges, or register
+                // a whole cluster rigidly by its ranges, then go on
+                let Some((rc, std::cmp::Reverse(w))) = range_queue.pop() else {
+                    let Some((uc, std::cmp::Reverse(u))) = unit_range_queue.pop() else { break };
+                    if done[u] || uc != unit_range_links[u] || uc <= unit_range_tried[u] {
+                        continue;
+                    }
+                    unit_range_tried[u] = uc;
+                    let Some((pos, th)) =
+                        register_unit_by_ranges(net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta)
+                    else {
+                        continue;
+                    };
+                    theta[u] = th;
+                    done[u] = true;
+                    yaw_known[u] = unit_rot[u];
+                    by_ranges += units[u].len();
+                    for (&i, p) in units[u].iter().zip(&pos) {
+                        x[i] = *p;
+                        placed[i] = true;
+                    }
+                    for &i in &units[u] {
+                        bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
+                        bump_ranges(
+                            i,
+                            &mut range_links,
+                            &mut unit_range_links,
+                            &mut range_queue,
+                            &mut unit_range_queue,
+                            &placed,
+                        );
+                    }
+                    continue;
+                };
                 if placed[w] || rc != range_links[w] {
                     continue;
                 }
@@ -620,7 +663,14 @@ impl LocalProblem {
                     }
                 }
                 bump(w, &mut links, &mut heap, &placed, &done, &yaw_known);
-                bump_ranges(w, &mut range_links, &mut range_queue, &placed);
+                bump_ranges(
+                    w,
+                    &mut range_links,
+                    &mut unit_range_links,
+                    &mut range_queue,
+                    &mut unit_range_queue,
+                    &placed,
+                );
                 continue;
             };
             if done[u] || count != links[u] || count <= tried_at[u] {
@@ -653,7 +703,14 @@ impl LocalProblem {
             }
             for &i in &units[u] {
                 bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
-                bump_ranges(i, &mut range_links, &mut range_queue, &placed);
+                bump_ranges(
+                    i,
+                    &mut range_links,
+                    &mut unit_range_links,
+                    &mut range_queue,
+                    &mut unit_range_queue,
+                    &placed,
+                );
             }
         }
         tracing::debug!(by_ranges, "incremental init: nodes placed by multilateration");
@@ -1348,6 +1405,76 @@ fn solve_unit(
     let ok = !with_rot || (0.7..1.4).contains(&norm);
     let finite = pos.iter().all(|p| p.iter().all(|c| c.is_finite()));
     Some((pos, ab.1.atan2(ab.0), ok && finite))
+}
+
+/// Registers a multi-node unit with no bearing link by its ranges to placed nodes: its shape
+/// (from its internal bearing equations, yaw 0) is rotated by θ and translated by c, and for
+/// each θ on a 10° grid (then 1° around the best) c is a multilateration from the virtual
+/// anchors `pⱼ − Rz(θ) wₘ`. Needs ≥ 4 ranges from ≥ 2 of its nodes; refuses an ambiguous θ
+/// or a poor fit.
+#[allow(clippy::too_many_arguments)]
+fn register_unit_by_ranges(
+    net: &Network,
+    adj: &[Vec<usize>],
+    eqs: &[LinEq],
+    eqs_of: &[Vec<usize>],
+    nodes: &[usize],
+    unit_of: &[usize],
+    unit: usize,
+    x: &[Vec3],
+    placed: &[bool],
+    theta: &[f64],
+) -> Option<(Vec<Vec3>, f64)> {
+    let none = vec![false; placed.len()];
+    let all = vec![true; theta.len()];
+    let shape = solve_unit(eqs, eqs_of, nodes, unit_of, unit, false, x, &none, theta, &all, Some(nodes[0]))?.0;
+    let local: HashMap<usize, usize> = nodes.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+    let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
+        .iter()
+        .flat_map(|&i| adj[i].iter().map(move |&k| (i, &net.edges[k])))
+        .filter(|(i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
+        .map(|(i, e)| (local[&i], x[e.other(i)], e.range_m, e.range_std_m))
+        .collect();
+    let mut distinct: Vec<usize> = ranges.iter().map(|r| r.0).collect();
+    distinct.sort_unstable();
+    distinct.dedup();
+    if ranges.len() < 4 || distinct.len() < 2 {
+        return None;
+    }
+    let fit = |th: f64| -> (Vec3, f64) {
+        let r = rot_z(th);
+        let virt: Vec<(Vec3, f64, f64)> = ranges.iter().map(|(m, p, d, s)| (p - r * shape[*m], *d, *s)).collect();
+        multilaterate(&virt)
+    };
+    let coarse: Vec<(f64, Vec3, f64)> = (0..36)
+        .map(|k| {
+            let th = (10.0 * k as f64).to_radians();
+            let (c, rms) = fit(th);
+            (th, c, rms)
+        })
+        .collect();
+    let best_k = (0..36).min_by(|&a, &b| coarse[a].2.total_cmp(&coarse[b].2))?;
+    let rival = (0..36)
+        .filter(|&k| {
+            let dk = (k as i64 - best_k as i64).rem_euclid(36).min((best_k as i64 - k as i64).rem_euclid(36));
+            dk >= 3 && coarse[k].2 <= coarse[(k + 35) % 36].2 && coarse[k].2 <= coarse[(k + 1) % 36].2
+        })
+        .map(|k| coarse[k].2)
+        .fold(f64::INFINITY, f64::min);
+    let mut best = coarse[best_k];
+    for d in -9..=9 {
+        let th = best.0 + (d as f64).to_radians();
+        let (c, rms) = fit(th);
+        if rms < best.2 {
+            best = (th, c, rms);
+        }
+    }
+    // whitened RMS: both the fit and its margin over the rival must be convincing
+    if best.2 > 3.0 || rival.powi(2) < 2.0 * best.2.powi(2) + 1.0 {
+        return None;
+    }
+    let r = rot_z(best.0);
+    Some((shape.iter().map(|w| best.1 + r * w).collect(), best.0))
 }
 
 /// Gauss–Newton multilateration from `(neighbour position, range, σ)`: starts at the
