@@ -63,6 +63,10 @@ pub struct SolverConfig {
     pub relocation_sweeps: usize,
     /// LM stops when an accepted step lowers the cost by less than this fraction.
     pub relative_tolerance: f64,
+    /// LM iterations used to screen candidate starts before the best is refined fully.
+    pub screen_iterations: usize,
+    /// Skip the range-only candidate when angles already place this fraction of the nodes.
+    pub range_start_skip_fraction: f64,
 }
 
 impl Default for SolverConfig {
@@ -81,6 +85,8 @@ impl Default for SolverConfig {
             init_seeds: 3,
             relocation_sweeps: 3,
             relative_tolerance: 1e-7,
+            screen_iterations: 30,
+            range_start_skip_fraction: 0.9,
         }
     }
 }
@@ -336,7 +342,9 @@ impl LocalProblem {
                     starts.push(st);
                 }
             }
-            if report.placed_by_angles < n && n <= cfg.range_start_max_nodes {
+            let coverage = report.placed_by_angles as f64 / n.max(1) as f64;
+            if report.placed_by_angles < n && coverage < cfg.range_start_skip_fraction && n <= cfg.range_start_max_nodes
+            {
                 starts.extend(self.init_smacof(cfg));
             }
             obs.leave(Stage::Init);
@@ -345,6 +353,9 @@ impl LocalProblem {
             unplaced.extend((0..n).map(|i| (self.global[i], UnplacedReason::SolveFailed)));
             return (Vec::new(), report, unplaced);
         }
+        // screen every start with a short LM, then refine the best one fully
+        let screen_cfg = SolverConfig { max_iterations: cfg.screen_iterations, relocation_sweeps: 0, ..cfg.clone() };
+        let several = starts.len() > 1;
         let mut best: Option<Refined> = None;
         for (k, mut st) in starts.into_iter().enumerate() {
             obs.enter(Stage::Init);
@@ -360,37 +371,11 @@ impl LocalProblem {
                 }
             }
             obs.enter(Stage::Refine);
-            let rounds = if has_angles { cfg.outer_rounds.max(1) } else { 1 };
-            let mut final_cost = f64::INFINITY;
-            for round in 0..rounds {
-                if has_angles {
-                    self.update_rotations(&mut st, cfg, true);
-                }
-                let lm = self.levenberg_marquardt(&mut st, &hold, cfg);
-                tracing::debug!(start = k, round, initial = lm.0, final_cost = lm.1, iterations = lm.2, "LM round");
-                if round == 0 && k == 0 {
-                    report.initial_cost = lm.0;
-                }
-                final_cost = lm.1;
-                report.lm_iterations += lm.2;
-            }
-            for _sweep in 0..cfg.relocation_sweeps {
-                let moved = self.relocate(&mut st, &hold, cfg);
-                tracing::debug!(start = k, moved, "relocation sweep");
-                if moved == 0 {
-                    break;
-                }
-                if has_angles {
-                    self.update_rotations(&mut st, cfg, true);
-                }
-                let lm = self.levenberg_marquardt(&mut st, &hold, cfg);
-                final_cost = lm.1;
-                report.lm_iterations += lm.2;
-            }
-            if has_angles && st.rot.iter().zip(&st.placed).any(|(r, &p)| p && r.is_none()) {
-                self.update_rotations(&mut st, cfg, true);
-                final_cost = self.cost(&st, &hold, cfg);
-            }
+            let cost = if several {
+                self.refine(&mut st, &hold, &screen_cfg, has_angles, k, &mut report)
+            } else {
+                self.refine(&mut st, &hold, cfg, has_angles, k, &mut report)
+            };
             obs.leave(Stage::Refine);
             // compare starts on equal terms: placed count first, then cost
             let placed_now = st.placed.iter().filter(|&&p| p).count();
@@ -398,11 +383,18 @@ impl LocalProblem {
                 None => true,
                 Some((c, b, ..)) => {
                     let pb = b.placed.iter().filter(|&&p| p).count();
-                    placed_now > pb || (placed_now == pb && final_cost < *c)
+                    placed_now > pb || (placed_now == pb && cost < *c)
                 }
             };
             if better {
-                best = Some((final_cost, st, hold, weak, by_ranges));
+                best = Some((cost, st, hold, weak, by_ranges));
+            }
+        }
+        if several {
+            if let Some((cost, st, hold, ..)) = best.as_mut() {
+                obs.enter(Stage::Refine);
+                *cost = self.refine(st, hold, cfg, has_angles, usize::MAX, &mut report);
+                obs.leave(Stage::Refine);
             }
         }
         let Some((final_cost, st, hold, weak, by_ranges)) = best else {
@@ -562,6 +554,8 @@ impl LocalProblem {
             }
         };
         let mut unit_range_tried = vec![0usize; nu];
+        let mut deferred: Vec<(usize, usize)> = Vec::new();
+        let mut relaxed: std::collections::HashSet<usize> = std::collections::HashSet::new();
         let mut links = vec![0usize; nu];
         let mut tried_at = vec![0usize; nu];
         let mut heap = std::collections::BinaryHeap::new();
@@ -597,7 +591,17 @@ impl LocalProblem {
                 // no bearing registration left: place a lone node from ≥ 4 ranges, or register
                 // a whole cluster rigidly by its ranges, then go on
                 let Some((rc, std::cmp::Reverse(w))) = range_queue.pop() else {
-                    let Some((uc, std::cmp::Reverse(u))) = unit_range_queue.pop() else { break };
+                    let Some((uc, std::cmp::Reverse(u))) = unit_range_queue.pop() else {
+                        // nothing unambiguous left: take the best-linked deferred unit with its
+                        // best yaw, then resume strict growth
+                        deferred.retain(|&(_, u)| !done[u]);
+                        deferred.sort_unstable();
+                        let Some((_, u)) = deferred.pop() else { break };
+                        relaxed.insert(u);
+                        tried_at[u] = 0;
+                        heap.push((links[u], std::cmp::Reverse(u)));
+                        continue;
+                    };
                     if done[u] || uc != unit_range_links[u] || uc <= unit_range_tried[u] {
                         continue;
                     }
@@ -677,8 +681,24 @@ impl LocalProblem {
                 continue;
             }
             tried_at[u] = count;
+            let mut ambiguous = false;
             let attempt = if unit_rot[u] && count < 2 {
-                register_by_ranges(net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta, &yaw_known)
+                let strict = !relaxed.remove(&u);
+                register_by_ranges(
+                    net,
+                    &adj,
+                    &eqs,
+                    &eqs_of,
+                    &units[u],
+                    &unit_of,
+                    u,
+                    &x,
+                    &placed,
+                    &theta,
+                    &yaw_known,
+                    strict,
+                    &mut ambiguous,
+                )
             } else {
                 solve_unit(&eqs, &eqs_of, &units[u], &unit_of, u, unit_rot[u], &x, &placed, &theta, &yaw_known, None)
             };
@@ -686,6 +706,9 @@ impl LocalProblem {
                 rejected.0 += 1;
                 continue;
             };
+            if ambiguous {
+                deferred.push((count, u));
+            }
             if !ok {
                 if pos.is_empty() {
                     rejected.1 += 1;
@@ -1001,6 +1024,51 @@ impl LocalProblem {
             }
         }
         (initial, cost, iters)
+    }
+
+    /// Joint LM rounds (filling in unknown rotations before each), then relocation sweeps.
+    /// Returns the final cost.
+    fn refine(
+        &self,
+        st: &mut State,
+        hold: &[bool],
+        cfg: &SolverConfig,
+        has_angles: bool,
+        k: usize,
+        report: &mut ComponentReport,
+    ) -> f64 {
+        let rounds = if has_angles { cfg.outer_rounds.max(1) } else { 1 };
+        let mut final_cost = f64::INFINITY;
+        for round in 0..rounds {
+            if has_angles {
+                self.update_rotations(st, cfg, true);
+            }
+            let lm = self.levenberg_marquardt(st, hold, cfg);
+            tracing::debug!(start = k, round, initial = lm.0, final_cost = lm.1, iterations = lm.2, "LM round");
+            if round == 0 && report.initial_cost == 0.0 {
+                report.initial_cost = lm.0;
+            }
+            final_cost = lm.1;
+            report.lm_iterations += lm.2;
+        }
+        for _sweep in 0..cfg.relocation_sweeps {
+            let moved = self.relocate(st, hold, cfg);
+            tracing::debug!(start = k, moved, "relocation sweep");
+            if moved == 0 {
+                break;
+            }
+            if has_angles {
+                self.update_rotations(st, cfg, true);
+            }
+            let lm = self.levenberg_marquardt(st, hold, cfg);
+            final_cost = lm.1;
+            report.lm_iterations += lm.2;
+        }
+        if has_angles && st.rot.iter().zip(&st.placed).any(|(r, &p)| p && r.is_none()) {
+            self.update_rotations(st, cfg, true);
+            final_cost = self.cost(st, hold, cfg);
+        }
+        final_cost
     }
 
     /// Local cost of node `i` at position `p`: its ranges and the bearings its neighbours
@@ -1612,6 +1680,8 @@ fn register_by_ranges(
     placed: &[bool],
     theta: &[f64],
     unit_rot: &[bool],
+    strict: bool,
+    ambiguous: &mut bool,
 ) -> Option<(Vec<Vec3>, f64, bool)> {
     // unit shape in its own frame (yaw 0), first node at the origin
     let shape = if nodes.len() > 1 {
@@ -1668,7 +1738,8 @@ fn register_by_ranges(
         })
         .map(|k| grid[k])
         .fold(f64::INFINITY, f64::min);
-    if rival < 2.0 * best.0 + 1.0 {
+    if strict && rival < 2.0 * best.0 + 1.0 {
+        *ambiguous = true;
         return Some((Vec::new(), 0.0, false));
     }
     // golden-section refinement within ±1°
