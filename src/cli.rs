@@ -236,6 +236,7 @@ pub struct BenchArgs {
 /// Exit code 2 for bad input, 1 for anything else.
 pub fn main() -> std::process::ExitCode {
     init_tracing();
+    crate::sparse::use_sequential_factorisation();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

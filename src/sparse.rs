@@ -3,7 +3,7 @@
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat, Triplet};
 use faer::{Mat, Side};
 
 /// Accumulates the lower triangle of a symmetric matrix; duplicates are summed.
@@ -53,28 +53,48 @@ impl SymmetricBuilder {
     /// Like [`factor`](Self::factor), reusing the symbolic analysis (ordering, elimination
     /// tree) from `cache` when the sparsity pattern is unchanged, and storing it otherwise.
     pub fn factor_cached(&self, cache: &mut Option<SymbolicCache>) -> Result<Cholesky, SparseError> {
-        let mat = SparseColMat::<usize, f64>::try_new_from_triplets(self.n, self.n, &self.entries)
-            .map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
-        let sym = mat.symbolic();
-        let hit = cache.as_ref().is_some_and(|c| c.col_ptr == sym.col_ptr() && c.row_idx == sym.row_idx());
+        let assembly = |e: String| SparseError::Assembly(e);
+        // the same sequence of (row, col) as last time: reuse pattern, sort order and analysis
+        let hit = cache.as_ref().is_some_and(|c| {
+            c.pairs.len() == self.entries.len()
+                && c.pairs.iter().zip(&self.entries).all(|(p, t)| p.0 == t.row && p.1 == t.col)
+        });
         if !hit {
+            let idx: Vec<Pair<usize, usize>> = self.entries.iter().map(|t| Pair::new(t.row, t.col)).collect();
+            let (pattern, argsort) = SymbolicSparseColMat::<usize>::try_new_from_indices(self.n, self.n, &idx)
+                .map_err(|e| assembly(format!("{e:?}")))?;
             let symbolic =
-                SymbolicLlt::try_new(sym, Side::Lower).map_err(|e| SparseError::Assembly(format!("{e:?}")))?;
-            *cache = Some(SymbolicCache { col_ptr: sym.col_ptr().to_vec(), row_idx: sym.row_idx().to_vec(), symbolic });
+                SymbolicLlt::try_new(pattern.as_ref(), Side::Lower).map_err(|e| assembly(format!("{e:?}")))?;
+            *cache = Some(SymbolicCache {
+                pairs: self.entries.iter().map(|t| (t.row, t.col)).collect(),
+                pattern,
+                argsort,
+                symbolic,
+            });
         }
-        let symbolic = cache.as_ref().map(|c| c.symbolic.clone()).ok_or(SparseError::NotPositiveDefinite)?;
-        let llt = Llt::try_new_with_symbolic(symbolic, mat.as_ref(), Side::Lower)
+        let c = cache.as_ref().ok_or(SparseError::NotPositiveDefinite)?;
+        let values: Vec<f64> = self.entries.iter().map(|t| t.val).collect();
+        let mat = SparseColMat::<usize, f64>::new_from_argsort(c.pattern.clone(), &c.argsort, &values)
+            .map_err(|e| assembly(format!("{e:?}")))?;
+        let llt = Llt::try_new_with_symbolic(c.symbolic.clone(), mat.as_ref(), Side::Lower)
             .map_err(|_| SparseError::NotPositiveDefinite)?;
         Ok(Cholesky { llt, n: self.n })
     }
 }
 
 /// The symbolic analysis of a sparsity pattern, reusable while the pattern stays the same.
-#[derive(Clone, Debug)]
 pub struct SymbolicCache {
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    pairs: Vec<(usize, usize)>,
+    pattern: SymbolicSparseColMat<usize>,
+    argsort: Argsort<usize>,
     symbolic: SymbolicLlt<usize>,
+}
+
+/// Sparse factorisations run on the calling thread: swarmloc's systems are mostly too small
+/// for faer's global Rayon parallelism to pay (it cost ~20 % in scheduling on the campus preset),
+/// and parallelism comes from solving independent starts and components instead.
+pub fn use_sequential_factorisation() {
+    faer::set_global_parallelism(faer::Par::Seq);
 }
 
 /// A factorised SPD matrix.
