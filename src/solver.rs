@@ -63,6 +63,8 @@ pub struct SolverConfig {
     pub relocation_sweeps: usize,
     /// LM stops when an accepted step lowers the cost by less than this fraction.
     pub relative_tolerance: f64,
+    /// …and no variable moves by more than this (metres, or radians for rotations).
+    pub step_tolerance_m: f64,
     /// LM iterations used to screen candidate starts before the best is refined fully.
     pub screen_iterations: usize,
     /// Skip the range-only candidate when angles already place this fraction of the nodes.
@@ -85,6 +87,7 @@ impl Default for SolverConfig {
             init_seeds: 3,
             relocation_sweeps: 3,
             relative_tolerance: 1e-7,
+            step_tolerance_m: 1e-4,
             screen_iterations: 30,
             range_start_skip_fraction: 0.9,
         }
@@ -1012,7 +1015,10 @@ impl LocalProblem {
                     let rel = (cost - new_cost) / cost.max(1e-300);
                     cost = new_cost;
                     lambda = (lambda / 10.0).max(1e-9);
-                    improved = rel > cfg.relative_tolerance;
+                    // converged only when the cost stalls *and* nothing moves: along a weakly
+                    // determined direction the cost is flat while positions still drift
+                    let max_step = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    improved = rel > cfg.relative_tolerance || max_step > cfg.step_tolerance_m;
                     break;
                 }
                 st.x = old_x;
