@@ -339,10 +339,14 @@ impl LocalProblem {
             report.reciprocal_outliers = clusters.outlier_edges;
             obs.leave(Stage::Orientation);
             obs.enter(Stage::Init);
+            // two growth policies (defer ambiguous single-link yaws, or take the best yaw at
+            // once) from each seed cluster: neither wins everywhere, the cost decides
             for rank in 0..cfg.init_seeds.max(1) {
-                if let Some(st) = self.init_linear(&clusters, rank) {
-                    report.placed_by_angles = report.placed_by_angles.max(st.placed.iter().filter(|&&p| p).count());
-                    starts.push(st);
+                for defer in [true, false] {
+                    if let Some(st) = self.init_linear(&clusters, rank, defer) {
+                        report.placed_by_angles = report.placed_by_angles.max(st.placed.iter().filter(|&&p| p).count());
+                        starts.push(st);
+                    }
                 }
             }
             let coverage = report.placed_by_angles as f64 / n.max(1) as f64;
@@ -439,7 +443,12 @@ impl LocalProblem {
     /// set to be rigid with it (two, or one for a rotation-free node), solved by a small sparse
     /// least squares with Cauchy reweighting. A unit whose solved 2-vector is far from unit
     /// length (a sign of a wrong angle or a non-rigid joint) waits for more links.
-    fn init_linear(&self, cl: &crate::orientation::YawClusters, seed_rank: usize) -> Option<State> {
+    fn init_linear(
+        &self,
+        cl: &crate::orientation::YawClusters,
+        seed_rank: usize,
+        defer_ambiguous: bool,
+    ) -> Option<State> {
         let net = &self.net;
         let n = net.node_count();
         let nc = cl.size.len();
@@ -686,7 +695,7 @@ impl LocalProblem {
             tried_at[u] = count;
             let mut ambiguous = false;
             let attempt = if unit_rot[u] && count < 2 {
-                let strict = !relaxed.remove(&u);
+                let strict = defer_ambiguous && !relaxed.remove(&u);
                 register_by_ranges(
                     net,
                     &adj,
@@ -1791,7 +1800,7 @@ mod tests {
         let net = Network::from_records(&sc.records, &d);
         let lp = LocalProblem::new(&net, &(0..net.node_count()).collect::<Vec<_>>());
         let cl = yaw_clusters(&lp.net);
-        let st = lp.init_linear(&cl, 0).unwrap();
+        let st = lp.init_linear(&cl, 0, true).unwrap();
         let idx: Vec<usize> = (0..net.node_count()).filter(|&i| st.placed[i]).collect();
         let truth_of = |i: usize| sc.positions[sc.ids.iter().position(|s| *s == net.ids[i]).unwrap()];
         let from: Vec<Vec3> = idx.iter().map(|&i| st.x[i]).collect();
