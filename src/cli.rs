@@ -374,6 +374,12 @@ impl StageObserver for StageTimer {
             *self.totals.entry(stage).or_default() += t.elapsed();
         }
     }
+    fn step(&mut self, what: &str, done: usize, total: usize, cost: Option<f64>) {
+        if self.start.elapsed() > self.verbose_after {
+            let cost = cost.map_or(String::new(), |c| format!(", best cost so far {c:.1}"));
+            eprintln!("[{:6.1}s]   {what} {done}/{total}{cost}", self.start.elapsed().as_secs_f64());
+        }
+    }
     fn progress(&mut self, component: usize, components: usize, nodes: usize) {
         if self.start.elapsed() > self.verbose_after {
             eprintln!(

@@ -121,6 +121,9 @@ pub trait StageObserver {
     fn enter(&mut self, _stage: Stage) {}
     fn leave(&mut self, _stage: Stage) {}
     fn progress(&mut self, _component: usize, _components: usize, _nodes: usize) {}
+    /// A step inside a component: `what` (e.g. "screening start"), `done` of `total`, and the
+    /// current cost when known.
+    fn step(&mut self, _what: &str, _done: usize, _total: usize, _cost: Option<f64>) {}
 }
 
 /// An observer that ignores everything.
@@ -363,8 +366,10 @@ impl LocalProblem {
         // screen every start with a short LM, then refine the best one fully
         let screen_cfg = SolverConfig { max_iterations: cfg.screen_iterations, relocation_sweeps: 0, ..cfg.clone() };
         let several = starts.len() > 1;
+        let total_starts = starts.len();
         let mut best: Option<Refined> = None;
         for (k, mut st) in starts.into_iter().enumerate() {
+            obs.step("screening start", k + 1, total_starts, best.as_ref().map(|b| b.0));
             obs.enter(Stage::Init);
             let before = st.placed.iter().filter(|&&p| p).count();
             let weak = self.place_by_ranges(&mut st, cfg);
@@ -399,6 +404,7 @@ impl LocalProblem {
         }
         if several {
             if let Some((cost, st, hold, ..)) = best.as_mut() {
+                obs.step("refining the best start", 1, 1, Some(*cost));
                 obs.enter(Stage::Refine);
                 *cost = self.refine(st, hold, cfg, has_angles, usize::MAX, &mut report);
                 obs.leave(Stage::Refine);
