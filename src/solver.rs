@@ -605,139 +605,132 @@ impl LocalProblem {
         }
         let mut by_ranges = 0usize;
         loop {
-            let Some((count, std::cmp::Reverse(u))) = heap.pop() else {
-                // no bearing registration left: place a lone node from ≥ 4 ranges, or register
-                // a whole cluster rigidly by its ranges, then go on
-                let Some((rc, std::cmp::Reverse(w))) = range_queue.pop() else {
-                    let Some((uc, std::cmp::Reverse(u))) = unit_range_queue.pop() else {
+            // each branch yields one registration (unit, positions of its nodes, yaw, yaw known,
+            // placed by ranges) or moves on; the single block after the match commits it
+            let (u, pos, th, yaw_ok, via_ranges) = match heap.pop() {
+                Some((count, std::cmp::Reverse(u))) => {
+                    if done[u] || count != links[u] || count <= tried_at[u] {
+                        continue;
+                    }
+                    tried_at[u] = count;
+                    let mut ambiguous = false;
+                    let attempt = if unit_rot[u] && count < 2 {
+                        let strict = defer_ambiguous && !relaxed.remove(&u);
+                        register_by_ranges(
+                            net,
+                            &adj,
+                            &eqs,
+                            &eqs_of,
+                            &units[u],
+                            &unit_of,
+                            u,
+                            &x,
+                            &placed,
+                            &theta,
+                            &yaw_known,
+                            strict,
+                            &mut ambiguous,
+                        )
+                    } else {
+                        solve_unit(
+                            &eqs,
+                            &eqs_of,
+                            &units[u],
+                            &unit_of,
+                            u,
+                            unit_rot[u],
+                            &x,
+                            &placed,
+                            &theta,
+                            &yaw_known,
+                            None,
+                        )
+                    };
+                    if ambiguous {
+                        deferred.push((count, u));
+                    }
+                    match attempt {
+                        None => {
+                            rejected.0 += 1;
+                            continue;
+                        }
+                        Some((pos, _, false)) => {
+                            if pos.is_empty() {
+                                rejected.1 += 1;
+                            } else {
+                                rejected.2 += 1;
+                            }
+                            continue;
+                        }
+                        Some((pos, th, true)) => (u, pos, th, unit_rot[u], false),
+                    }
+                }
+                // no bearing registration left: place a lone node from ≥ 4 ranges
+                None => match range_queue.pop() {
+                    Some((rc, std::cmp::Reverse(w))) => {
+                        if placed[w] || rc != range_links[w] {
+                            continue;
+                        }
+                        let nb: Vec<(Vec3, f64, f64)> = adj[w]
+                            .iter()
+                            .map(|&k| &net.edges[k])
+                            .filter(|e| placed[e.other(w)])
+                            .map(|e| (x[e.other(w)], e.range_m, e.range_std_m))
+                            .collect();
+                        let (p, rms) = multilaterate(&nb);
+                        if rms > 3.0 {
+                            continue;
+                        }
+                        let u = unit_of[w];
+                        // yaw from its own bearings to placed nodes, if any
+                        let (mut sn, mut cs) = (0.0, 0.0);
+                        if unit_rot[u] {
+                            for &k in &eqs_of[w] {
+                                let q = &eqs[k];
+                                if q.i == w && placed[q.j] {
+                                    let d = (x[q.j] - p).normalize();
+                                    sn += q.v.x * d.y - q.v.y * d.x;
+                                    cs += q.v.x * d.x + q.v.y * d.y;
+                                }
+                            }
+                        }
+                        let yaw_ok = sn != 0.0 || cs != 0.0;
+                        (u, vec![p], if yaw_ok { sn.atan2(cs) } else { theta[u] }, yaw_ok, true)
+                    }
+                    // …or register a whole cluster rigidly by its ranges
+                    None => match unit_range_queue.pop() {
+                        Some((uc, std::cmp::Reverse(u))) => {
+                            if done[u] || uc != unit_range_links[u] || uc <= unit_range_tried[u] {
+                                continue;
+                            }
+                            unit_range_tried[u] = uc;
+                            let Some((pos, th)) = register_unit_by_ranges(
+                                net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta,
+                            ) else {
+                                continue;
+                            };
+                            (u, pos, th, unit_rot[u], true)
+                        }
                         // nothing unambiguous left: take the best-linked deferred unit with its
                         // best yaw, then resume strict growth
-                        deferred.retain(|&(_, u)| !done[u]);
-                        deferred.sort_unstable();
-                        let Some((_, u)) = deferred.pop() else { break };
-                        relaxed.insert(u);
-                        tried_at[u] = 0;
-                        heap.push((links[u], std::cmp::Reverse(u)));
-                        continue;
-                    };
-                    if done[u] || uc != unit_range_links[u] || uc <= unit_range_tried[u] {
-                        continue;
-                    }
-                    unit_range_tried[u] = uc;
-                    let Some((pos, th)) =
-                        register_unit_by_ranges(net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta)
-                    else {
-                        continue;
-                    };
-                    theta[u] = th;
-                    done[u] = true;
-                    yaw_known[u] = unit_rot[u];
-                    by_ranges += units[u].len();
-                    for (&i, p) in units[u].iter().zip(&pos) {
-                        x[i] = *p;
-                        placed[i] = true;
-                    }
-                    for &i in &units[u] {
-                        bump(i, &mut links, &mut heap, &placed, &done, &yaw_known);
-                        bump_ranges(
-                            i,
-                            &mut range_links,
-                            &mut unit_range_links,
-                            &mut range_queue,
-                            &mut unit_range_queue,
-                            &placed,
-                        );
-                    }
-                    continue;
-                };
-                if placed[w] || rc != range_links[w] {
-                    continue;
-                }
-                let nb: Vec<(Vec3, f64, f64)> = adj[w]
-                    .iter()
-                    .map(|&k| &net.edges[k])
-                    .filter(|e| placed[e.other(w)])
-                    .map(|e| (x[e.other(w)], e.range_m, e.range_std_m))
-                    .collect();
-                let (p, rms) = multilaterate(&nb);
-                if rms > 3.0 {
-                    continue;
-                }
-                x[w] = p;
-                placed[w] = true;
-                let u = unit_of[w];
-                done[u] = true;
-                by_ranges += 1;
-                if unit_rot[u] {
-                    // yaw from its own bearings to placed nodes, if any
-                    let (mut sn, mut cs) = (0.0, 0.0);
-                    for &k in &eqs_of[w] {
-                        let q = &eqs[k];
-                        if q.i == w && placed[q.j] {
-                            let d = (x[q.j] - p).normalize();
-                            sn += q.v.x * d.y - q.v.y * d.x;
-                            cs += q.v.x * d.x + q.v.y * d.y;
+                        None => {
+                            deferred.retain(|&(_, u)| !done[u]);
+                            deferred.sort_unstable();
+                            let Some((_, u)) = deferred.pop() else { break };
+                            relaxed.insert(u);
+                            tried_at[u] = 0;
+                            heap.push((links[u], std::cmp::Reverse(u)));
+                            continue;
                         }
-                    }
-                    if sn != 0.0 || cs != 0.0 {
-                        theta[u] = sn.atan2(cs);
-                        yaw_known[u] = true;
-                    }
-                }
-                bump(w, &mut links, &mut heap, &placed, &done, &yaw_known);
-                bump_ranges(
-                    w,
-                    &mut range_links,
-                    &mut unit_range_links,
-                    &mut range_queue,
-                    &mut unit_range_queue,
-                    &placed,
-                );
-                continue;
+                    },
+                },
             };
-            if done[u] || count != links[u] || count <= tried_at[u] {
-                continue;
-            }
-            tried_at[u] = count;
-            let mut ambiguous = false;
-            let attempt = if unit_rot[u] && count < 2 {
-                let strict = defer_ambiguous && !relaxed.remove(&u);
-                register_by_ranges(
-                    net,
-                    &adj,
-                    &eqs,
-                    &eqs_of,
-                    &units[u],
-                    &unit_of,
-                    u,
-                    &x,
-                    &placed,
-                    &theta,
-                    &yaw_known,
-                    strict,
-                    &mut ambiguous,
-                )
-            } else {
-                solve_unit(&eqs, &eqs_of, &units[u], &unit_of, u, unit_rot[u], &x, &placed, &theta, &yaw_known, None)
-            };
-            let Some((pos, th, ok)) = attempt else {
-                rejected.0 += 1;
-                continue;
-            };
-            if ambiguous {
-                deferred.push((count, u));
-            }
-            if !ok {
-                if pos.is_empty() {
-                    rejected.1 += 1;
-                } else {
-                    rejected.2 += 1;
-                }
-                continue;
+            if via_ranges {
+                by_ranges += pos.len();
             }
             theta[u] = th;
             done[u] = true;
-            yaw_known[u] = unit_rot[u];
+            yaw_known[u] = yaw_ok;
             for (&i, p) in units[u].iter().zip(&pos) {
                 x[i] = *p;
                 placed[i] = true;
