@@ -14,16 +14,16 @@ use std::time::Instant;
 #[derive(Clone, Debug, Serialize)]
 pub struct MethodRow {
     pub method: String,
-    pub nodes: usize,
-    pub localized: usize,
     pub edges: usize,
-    pub median_3d_m: f64,
-    pub p90_3d_m: f64,
-    pub max_3d_m: f64,
-    pub rmse_3d_m: f64,
-    pub median_2d_m: f64,
-    pub median_yaw_deg: f64,
     pub solve_ms: f64,
+    #[serde(flatten)]
+    pub eval: crate::eval::EvalSummary,
+}
+
+impl MethodRow {
+    pub fn localized(&self) -> usize {
+        self.eval.nodes - self.eval.missing
+    }
 }
 
 /// Solves a simulated scenario with both methods.
@@ -46,19 +46,7 @@ pub fn run_method(name: &str, records: &[Record], truth: &[TruthRecord], scfg: &
     let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
     let poses = pose_records(&net, &sol, 0.0);
     let (s, _) = evaluate(truth, &poses);
-    MethodRow {
-        method: name.into(),
-        nodes: s.nodes,
-        localized: s.nodes - s.missing,
-        edges: net.edges.len(),
-        median_3d_m: s.median_3d_m,
-        p90_3d_m: s.p90_3d_m,
-        max_3d_m: s.max_3d_m,
-        rmse_3d_m: s.rmse_3d_m,
-        median_2d_m: s.median_2d_m,
-        median_yaw_deg: s.median_yaw_deg,
-        solve_ms,
-    }
+    MethodRow { method: name.into(), edges: net.edges.len(), solve_ms, eval: s }
 }
 
 pub fn method_table(rows: &[MethodRow]) -> String {
@@ -67,13 +55,13 @@ pub fn method_table(rows: &[MethodRow]) -> String {
         .map(|r| {
             vec![
                 r.method.clone(),
-                format!("{}/{}", r.localized, r.nodes),
+                format!("{}/{}", r.localized(), r.eval.nodes),
                 r.edges.to_string(),
-                fmt_m(r.median_3d_m),
-                fmt_m(r.p90_3d_m),
-                fmt_m(r.max_3d_m),
-                fmt_m(r.median_2d_m),
-                if r.median_yaw_deg.is_finite() { format!("{:.2}", r.median_yaw_deg) } else { "-".into() },
+                fmt_m(r.eval.median_3d_m),
+                fmt_m(r.eval.p90_3d_m),
+                fmt_m(r.eval.max_3d_m),
+                fmt_m(r.eval.median_2d_m),
+                if r.eval.median_yaw_deg.is_finite() { format!("{:.2}", r.eval.median_yaw_deg) } else { "-".into() },
                 format!("{:.1}", r.solve_ms),
             ]
         })
@@ -223,11 +211,11 @@ fn summarize(name: &str, runs: &[MethodRow], crlb: Option<f64>) -> MethodSummary
     let col = |f: fn(&MethodRow) -> f64| median(&runs.iter().map(f).collect::<Vec<_>>());
     MethodSummary {
         method: name.into(),
-        median_3d_m: col(|r| r.median_3d_m),
-        p90_3d_m: col(|r| r.p90_3d_m),
-        median_yaw_deg: col(|r| r.median_yaw_deg),
-        rmse_3d_m: (runs.iter().map(|r| r.rmse_3d_m.powi(2)).sum::<f64>() / runs.len().max(1) as f64).sqrt(),
-        localized_fraction: runs.iter().map(|r| r.localized as f64 / r.nodes.max(1) as f64).sum::<f64>()
+        median_3d_m: col(|r| r.eval.median_3d_m),
+        p90_3d_m: col(|r| r.eval.p90_3d_m),
+        median_yaw_deg: col(|r| r.eval.median_yaw_deg),
+        rmse_3d_m: (runs.iter().map(|r| r.eval.rmse_3d_m.powi(2)).sum::<f64>() / runs.len().max(1) as f64).sqrt(),
+        localized_fraction: runs.iter().map(|r| r.localized() as f64 / r.eval.nodes.max(1) as f64).sum::<f64>()
             / runs.len().max(1) as f64,
         solve_ms: col(|r| r.solve_ms),
         crlb_rmse_m: crlb,
@@ -334,9 +322,11 @@ fn bench_field50(json: bool, seeds: u64) -> Result<()> {
                 rows[m].push(r);
             }
         }
-        let med = |m: usize| median(&rows[m].iter().map(|r| r.median_3d_m).collect::<Vec<_>>());
-        let loc =
-            |m: usize| rows[m].iter().map(|r| r.localized as f64 / r.nodes as f64).sum::<f64>() / rows[m].len() as f64;
+        let med = |m: usize| median(&rows[m].iter().map(|r| r.eval.median_3d_m).collect::<Vec<_>>());
+        let loc = |m: usize| {
+            rows[m].iter().map(|r| r.localized() as f64 / r.eval.nodes.max(1) as f64).sum::<f64>()
+                / rows[m].len() as f64
+        };
         pts.push(Point {
             max_neighbors: k,
             edges: rows[0].iter().map(|r| r.edges as f64).sum::<f64>() / rows[0].len() as f64,
