@@ -520,17 +520,15 @@ impl LocalProblem {
         // seed: first node at the origin, yaw 0
         let seed_fixed = units[seed][0];
         placed[seed_fixed] = true;
+        let adj = net.adjacency();
+        let g = Growth { net, adj: &adj, eqs: &eqs, eqs_of: &eqs_of, unit_of: &unit_of };
+        let all_known = vec![true; nu];
         let res = solve_unit(
-            &eqs,
-            &eqs_of,
+            &g,
             &units[seed],
-            unit_of.as_slice(),
             seed,
             false,
-            &x,
-            &placed,
-            &theta,
-            &vec![true; nu],
+            &Placed { x: &x, placed: &placed, theta: &theta, yaw_known: &all_known },
             Some(seed_fixed),
         )?;
         for (&i, p) in units[seed].iter().zip(&res.0) {
@@ -617,32 +615,20 @@ impl LocalProblem {
                     let attempt = if unit_rot[u] && count < 2 {
                         let strict = defer_ambiguous && !relaxed.remove(&u);
                         register_by_ranges(
-                            net,
-                            &adj,
-                            &eqs,
-                            &eqs_of,
+                            &g,
                             &units[u],
-                            &unit_of,
                             u,
-                            &x,
-                            &placed,
-                            &theta,
-                            &yaw_known,
+                            &Placed { x: &x, placed: &placed, theta: &theta, yaw_known: &yaw_known },
                             strict,
                             &mut ambiguous,
                         )
                     } else {
                         solve_unit(
-                            &eqs,
-                            &eqs_of,
+                            &g,
                             &units[u],
-                            &unit_of,
                             u,
                             unit_rot[u],
-                            &x,
-                            &placed,
-                            &theta,
-                            &yaw_known,
+                            &Placed { x: &x, placed: &placed, theta: &theta, yaw_known: &yaw_known },
                             None,
                         )
                     };
@@ -705,7 +691,10 @@ impl LocalProblem {
                             }
                             unit_range_tried[u] = uc;
                             let Some((pos, th)) = register_unit_by_ranges(
-                                net, &adj, &eqs, &eqs_of, &units[u], &unit_of, u, &x, &placed, &theta,
+                                &g,
+                                &units[u],
+                                u,
+                                &Placed { x: &x, placed: &placed, theta: &theta, yaw_known: &yaw_known },
                             ) else {
                                 continue;
                             };
@@ -789,15 +778,19 @@ impl LocalProblem {
         Some(State { x, rot, placed })
     }
 
-    /// Range-only start: SMACOF with anchors held.
-    fn init_smacof(&self, cfg: &SolverConfig) -> Option<State> {
-        let n = self.net.node_count();
-        let edges = self
-            .net
+    /// The range edges as SMACOF stress terms, weighted by inverse variance.
+    fn stress_edges(&self) -> Vec<StressEdge> {
+        self.net
             .edges
             .iter()
             .map(|e| StressEdge { i: e.a, j: e.b, delta: e.range_m, weight: 1.0 / e.range_std_m.powi(2) })
-            .collect();
+            .collect()
+    }
+
+    /// Range-only start: SMACOF with anchors held.
+    fn init_smacof(&self, cfg: &SolverConfig) -> Option<State> {
+        let n = self.net.node_count();
+        let edges = self.stress_edges();
         let fixed = (0..n).map(|i| self.net.anchors.get(&i).map(|a| a.position)).collect();
         let p = StressProblem { n, dims: 3, edges, fixed, heights: None };
         let r = smacof(&p, &cfg.smacof, &[]).ok()?;
@@ -819,12 +812,7 @@ impl LocalProblem {
         let adj = self.net.adjacency();
         let missing: Vec<usize> = (0..n).filter(|&i| !st.placed[i]).collect();
         if !missing.is_empty() {
-            let edges = self
-                .net
-                .edges
-                .iter()
-                .map(|e| StressEdge { i: e.a, j: e.b, delta: e.range_m, weight: 1.0 / e.range_std_m.powi(2) })
-                .collect();
+            let edges = self.stress_edges();
             let fixed: Vec<Option<Vec3>> = (0..n)
                 .map(|i| if st.placed[i] { Some(st.x[i]) } else { self.net.anchors.get(&i).map(|a| a.position) })
                 .collect();
@@ -1322,6 +1310,27 @@ pub fn pose_records(net: &Network, sol: &Solution, t: f64) -> Vec<crate::format:
         .collect()
 }
 
+/// The fixed context of one incremental initialisation: the graph and its bearing equations.
+#[derive(Clone, Copy)]
+struct Growth<'a> {
+    net: &'a Network,
+    adj: &'a [Vec<usize>],
+    eqs: &'a [LinEq],
+    eqs_of: &'a [Vec<usize>],
+    unit_of: &'a [usize],
+}
+
+/// What the incremental initialisation has placed so far.
+#[derive(Clone, Copy)]
+struct Placed<'a> {
+    x: &'a [Vec3],
+    placed: &'a [bool],
+    /// Yaw of each unit's frame.
+    theta: &'a [f64],
+    /// Whether each unit's yaw is known (its bearings usable).
+    yaw_known: &'a [bool],
+}
+
 /// One bearing equation `xⱼ − xᵢ = r · Rz(θ_unit(i)) · v` (v in the measuring unit's frame).
 struct LinEq {
     i: usize,
@@ -1333,20 +1342,16 @@ struct LinEq {
 
 /// Solves one unit's node positions (and its yaw, when `with_rot`) against the placed nodes.
 /// Returns positions in `nodes` order, the unit yaw, and whether the result passed the checks.
-#[allow(clippy::too_many_arguments)]
 fn solve_unit(
-    eqs: &[LinEq],
-    eqs_of: &[Vec<usize>],
+    g: &Growth,
     nodes: &[usize],
-    unit_of: &[usize],
     unit: usize,
     with_rot: bool,
-    x: &[Vec3],
-    placed: &[bool],
-    theta: &[f64],
-    unit_rot: &[bool],
+    p: &Placed,
     hold: Option<usize>,
 ) -> Option<(Vec<Vec3>, f64, bool)> {
+    let Growth { eqs, eqs_of, unit_of, .. } = *g;
+    let Placed { x, placed, theta, yaw_known: unit_rot } = *p;
     let mut slot: HashMap<usize, usize> = HashMap::new();
     let mut nv = 0;
     for &i in nodes {
@@ -1494,22 +1499,13 @@ fn solve_unit(
 /// each θ on a 10° grid (then 1° around the best) c is a multilateration from the virtual
 /// anchors `pⱼ − Rz(θ) wₘ`. Needs ≥ 4 ranges from ≥ 2 of its nodes; refuses an ambiguous θ
 /// or a poor fit.
-#[allow(clippy::too_many_arguments)]
-fn register_unit_by_ranges(
-    net: &Network,
-    adj: &[Vec<usize>],
-    eqs: &[LinEq],
-    eqs_of: &[Vec<usize>],
-    nodes: &[usize],
-    unit_of: &[usize],
-    unit: usize,
-    x: &[Vec3],
-    placed: &[bool],
-    theta: &[f64],
-) -> Option<(Vec<Vec3>, f64)> {
+fn register_unit_by_ranges(g: &Growth, nodes: &[usize], unit: usize, p: &Placed) -> Option<(Vec<Vec3>, f64)> {
+    let Growth { net, adj, unit_of, .. } = *g;
+    let Placed { x, placed, theta, .. } = *p;
     let none = vec![false; placed.len()];
     let all = vec![true; theta.len()];
-    let shape = solve_unit(eqs, eqs_of, nodes, unit_of, unit, false, x, &none, theta, &all, Some(nodes[0]))?.0;
+    let shape =
+        solve_unit(g, nodes, unit, false, &Placed { x, placed: &none, theta, yaw_known: &all }, Some(nodes[0]))?.0;
     let local: HashMap<usize, usize> = nodes.iter().enumerate().map(|(k, &i)| (i, k)).collect();
     let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
         .iter()
@@ -1681,26 +1677,20 @@ impl Accum {
 /// Registers a rotation unit that has a single bearing link to the placed set: the link fixes
 /// the unit up to its yaw θ about that link, `x_m(θ) = c + Rz(θ) w_m`, and a 1° grid search
 /// over θ of the range residuals to placed nodes (at least two) picks the yaw.
-#[allow(clippy::too_many_arguments)]
 fn register_by_ranges(
-    net: &Network,
-    adj: &[Vec<usize>],
-    eqs: &[LinEq],
-    eqs_of: &[Vec<usize>],
+    g: &Growth,
     nodes: &[usize],
-    unit_of: &[usize],
     unit: usize,
-    x: &[Vec3],
-    placed: &[bool],
-    theta: &[f64],
-    unit_rot: &[bool],
+    p: &Placed,
     strict: bool,
     ambiguous: &mut bool,
 ) -> Option<(Vec<Vec3>, f64, bool)> {
+    let Growth { net, adj, eqs, eqs_of, unit_of } = *g;
+    let Placed { x, placed, theta, yaw_known: unit_rot } = *p;
     // unit shape in its own frame (yaw 0), first node at the origin
     let shape = if nodes.len() > 1 {
         let none = vec![false; placed.len()];
-        solve_unit(eqs, eqs_of, nodes, unit_of, unit, false, x, &none, theta, unit_rot, Some(nodes[0]))?.0
+        solve_unit(g, nodes, unit, false, &Placed { x, placed: &none, theta, yaw_known: unit_rot }, Some(nodes[0]))?.0
     } else {
         vec![Vec3::zeros()]
     };
