@@ -473,8 +473,8 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
         for (i, why) in sol.report.unplaced.iter().take(20) {
             let why = match why {
                 crate::solver::UnplacedReason::NoUsableEdge => "no usable edge".to_string(),
-                crate::solver::UnplacedReason::Underdetermined { placed_neighbours } => format!(
-                    "underdetermined: no angle reaches it and only {placed_neighbours} range(s) to localized nodes"
+                crate::solver::UnplacedReason::Underdetermined { ranges } => format!(
+                    "underdetermined: no angle reaches it and its {ranges} range(s) cannot fix it against the rest"
                 ),
                 crate::solver::UnplacedReason::SolveFailed => "its subgraph could not be solved".into(),
             };

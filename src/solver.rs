@@ -148,8 +148,9 @@ pub struct NodePose {
 pub enum UnplacedReason {
     /// The node appears in the log but has no range edge.
     NoUsableEdge,
-    /// Reached by fewer than three ranges from placed nodes and by no angle.
-    Underdetermined { placed_neighbours: usize },
+    /// No angle reaches it and its `ranges` cannot fix it (fewer than three, or no localised
+    /// neighbour).
+    Underdetermined { ranges: usize },
     /// The component's linear system could not be solved.
     SolveFailed,
 }
@@ -410,9 +411,21 @@ impl LocalProblem {
                 obs.leave(Stage::Refine);
             }
         }
-        let Some((final_cost, st, hold, weak, by_ranges)) = best else {
+        let Some((final_cost, mut st, hold, mut weak, by_ranges)) = best else {
             return (Vec::new(), report, unplaced);
         };
+        if anchors == 0 && st.placed.iter().filter(|&&p| p).count() < 2 {
+            // a lone node in its own frame is not a localisation: report it with the others
+            let adj = self.net.adjacency();
+            for i in 0..n {
+                if st.placed[i] {
+                    st.placed[i] = false;
+                    weak.insert(i, adj[i].len());
+                } else {
+                    weak.entry(i).or_insert(adj[i].len());
+                }
+            }
+        }
         report.final_cost = final_cost;
         report.placed_by_ranges = by_ranges;
         obs.enter(Stage::Uncertainty);
@@ -424,7 +437,7 @@ impl LocalProblem {
             if !st.placed[i] {
                 unplaced.push((
                     self.global[i],
-                    UnplacedReason::Underdetermined { placed_neighbours: weak.get(&i).copied().unwrap_or(0) },
+                    UnplacedReason::Underdetermined { ranges: weak.get(&i).copied().unwrap_or(0) },
                 ));
                 continue;
             }
@@ -1898,7 +1911,7 @@ mod tests {
         let why: HashMap<&str, &UnplacedReason> =
             sol.report.unplaced.iter().map(|(i, w)| (net.ids[*i].as_str(), w)).collect();
         assert_eq!(why["lonely"], &UnplacedReason::NoUsableEdge);
-        assert_eq!(why["c"], &UnplacedReason::Underdetermined { placed_neighbours: 2 });
+        assert_eq!(why["c"], &UnplacedReason::Underdetermined { ranges: 2 });
         let subgraphs: std::collections::BTreeSet<usize> = sol.poses.iter().map(|p| p.subgraph).collect();
         assert_eq!(subgraphs.len(), 2);
     }
