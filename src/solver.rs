@@ -36,6 +36,7 @@ use crate::network::{Edge, MeasurementDefaults, Network};
 use crate::orientation::{wahba, yaw_clusters, BearingPair};
 use crate::robust::RobustKernel;
 use crate::sparse::SymmetricBuilder;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
@@ -369,27 +370,36 @@ impl LocalProblem {
         let several = starts.len() > 1;
         let total_starts = starts.len();
         let mut best: Option<Refined> = None;
-        for (k, mut st) in starts.into_iter().enumerate() {
-            obs.step("screening start", k + 1, total_starts, best.as_ref().map(|b| b.0));
-            obs.enter(Stage::Init);
-            let before = st.placed.iter().filter(|&&p| p).count();
-            let weak = self.place_by_ranges(&mut st, cfg);
-            let by_ranges = st.placed.iter().filter(|&&p| p).count() - before;
-            obs.leave(Stage::Init);
-            // gauge: hard anchors, else the first placed node
-            let mut hold = fixed.clone();
-            if !hold.iter().any(|&h| h) {
-                if let Some(first) = (0..n).find(|&i| st.placed[i]) {
-                    hold[first] = true;
+        // starts are independent: screened in parallel (completion + short LM, timed as
+        // refine), collected in order so the choice is deterministic
+        obs.step("screening starts", 0, total_starts, None);
+        obs.enter(Stage::Refine);
+        let screened: Vec<(Refined, ComponentReport)> = starts
+            .into_par_iter()
+            .enumerate()
+            .map(|(k, mut st)| {
+                let mut rep = ComponentReport::default();
+                let before = st.placed.iter().filter(|&&p| p).count();
+                let weak = self.place_by_ranges(&mut st, cfg);
+                let by_ranges = st.placed.iter().filter(|&&p| p).count() - before;
+                // gauge: hard anchors, else the first placed node
+                let mut hold = fixed.clone();
+                if !hold.iter().any(|&h| h) {
+                    if let Some(first) = (0..n).find(|&i| st.placed[i]) {
+                        hold[first] = true;
+                    }
                 }
+                let run_cfg = if several { &screen_cfg } else { cfg };
+                let cost = self.refine(&mut st, &hold, run_cfg, has_angles, k, &mut rep);
+                ((cost, st, hold, weak, by_ranges), rep)
+            })
+            .collect();
+        obs.leave(Stage::Refine);
+        for (k, ((cost, st, hold, weak, by_ranges), rep)) in screened.into_iter().enumerate() {
+            if k == 0 {
+                report.initial_cost = rep.initial_cost;
             }
-            obs.enter(Stage::Refine);
-            let cost = if several {
-                self.refine(&mut st, &hold, &screen_cfg, has_angles, k, &mut report)
-            } else {
-                self.refine(&mut st, &hold, cfg, has_angles, k, &mut report)
-            };
-            obs.leave(Stage::Refine);
+            report.lm_iterations += rep.lm_iterations;
             // compare starts on equal terms: placed count first, then cost
             let placed_now = st.placed.iter().filter(|&&p| p).count();
             let better = match &best {
