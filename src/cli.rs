@@ -34,7 +34,7 @@ pub enum Command {
     Crlb(CrlbArgs),
     /// Simulate the building, solve with Locate3D and range-only, evaluate, print the table.
     Demo(DemoArgs),
-    /// Benchmarks with the issue targets (`core`, `field50`).
+    /// Benchmarks with the issue targets (`core`, `field50`, `selfloc`).
     Bench(BenchArgs),
     /// Anchor self-localisation from inter-anchor ranging samples (weighted SMACOF).
     Selfloc(SelflocCmd),

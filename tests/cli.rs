@@ -224,3 +224,29 @@ fn selfloc_names_a_bad_tsv_row_and_solves_an_interchange_log() {
     run(&mut c);
     assert_eq!(std::fs::read_to_string(&out_file).unwrap().lines().count(), 6);
 }
+
+/// Every shipped config file loads: the solver config equals the built-in defaults (so the
+/// file documents them truthfully), and the presets and runtime configs parse.
+#[test]
+fn shipped_configs_load() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("configs/solver.toml")).unwrap();
+    let cfg: swarmloc::solver::SolverConfig = toml::from_str(&text).unwrap();
+    assert_eq!(cfg, swarmloc::solver::SolverConfig::default(), "configs/solver.toml drifted from the defaults");
+    for (name, _) in swarmloc::sim::PRESETS {
+        swarmloc::sim::SimConfig::preset(name).unwrap();
+    }
+    let d = tmpdir("configs");
+    let (m, _) = sim(&d, "room", 1, &[]);
+    run(bin()
+        .args(["solve", "--config"])
+        .arg(root.join("configs/solver.toml"))
+        .arg("--input")
+        .arg(&m)
+        .arg("--output")
+        .arg(d.join("p.jsonl")));
+    for f in ["leader.toml", "agent.toml"] {
+        let v: toml::Value = toml::from_str(&std::fs::read_to_string(root.join("configs").join(f)).unwrap()).unwrap();
+        assert!(v.get("swarm").is_some(), "{f}");
+    }
+}
