@@ -250,3 +250,46 @@ fn shipped_configs_load() {
         assert!(v.get("swarm").is_some(), "{f}");
     }
 }
+
+#[test]
+fn track_online_streams_one_pose_per_range() {
+    let d = tmpdir("track-online");
+    let (log, truth) = (d.join("log.jsonl"), d.join("truth.jsonl"));
+    run(bin()
+        .args(["track", "--preset", "uav-rectangle", "--duration-s", "8", "--json", "--write-log"])
+        .arg(&log)
+        .arg("--write-truth")
+        .arg(&truth));
+    let out = run(bin().args(["track", "--input"]).arg(&log));
+    let poses: Vec<serde_json::Value> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let truth: Vec<serde_json::Value> =
+        std::fs::read_to_string(&truth).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(poses.len(), truth.len(), "one pose per range");
+    let err: Vec<f64> = poses
+        .iter()
+        .zip(&truth)
+        .filter(|(p, _)| p["t"].as_f64().unwrap() >= 2.0)
+        .map(|(p, t)| {
+            ["x", "y", "z"]
+                .iter()
+                .map(|k| (p[*k].as_f64().unwrap() - t[*k].as_f64().unwrap()).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .collect();
+    let mean = err.iter().sum::<f64>() / err.len() as f64;
+    assert!(mean < 0.15, "mean online 3D error {mean}");
+    // without anchors nothing can be tracked: a clear error, not silence
+    let no_anchors = d.join("no-anchors.jsonl");
+    let text: String = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.contains("anchor"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&no_anchors, text).unwrap();
+    let out = bin().args(["track", "--input"]).arg(&no_anchors).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("none between a tag and a known anchor"));
+}
