@@ -354,6 +354,16 @@ fn bench_field50(json: bool, seeds: u64) -> Result<()> {
         .collect();
     println!("field50: median 3D error against edges (median over {seeds} seeds; localized share in brackets)");
     print!("{}", table(&["k nearest", "edges", "locate3d median m", "range-only median m"], &rows));
+    println!();
+    print!(
+        "{}",
+        crate::report::log_bars(
+            &pts.iter()
+                .map(|p| (format!("{:>5.0} edges", p.edges), p.locate3d_median_m, p.range_only_median_m))
+                .collect::<Vec<_>>(),
+            ("L = locate3d", "R = range-only")
+        )
+    );
     // the headline: fewest edges at which range+angle matches range-only's best accuracy
     let best_ro = pts
         .iter()
