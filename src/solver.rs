@@ -267,6 +267,8 @@ type Refined = (f64, State, Vec<bool>, HashMap<usize, usize>, usize);
 struct LocalProblem {
     net: Network,
     global: Vec<usize>,
+    /// `net.adjacency()`, built once: every stage and every start walks it.
+    adj: Vec<Vec<usize>>,
 }
 
 struct State {
@@ -303,7 +305,8 @@ impl LocalProblem {
                 sub.attitude.insert(l, *a);
             }
         }
-        Self { net: sub, global: nodes.to_vec() }
+        let adj = sub.adjacency();
+        Self { net: sub, global: nodes.to_vec(), adj }
     }
 
     fn bearing_count(&self) -> usize {
@@ -426,7 +429,7 @@ impl LocalProblem {
         };
         if anchors == 0 && st.placed.iter().filter(|&&p| p).count() < 2 {
             // a lone node in its own frame is not a localisation: report it with the others
-            let adj = self.net.adjacency();
+            let adj = &self.adj;
             for i in 0..n {
                 if st.placed[i] {
                     st.placed[i] = false;
@@ -543,8 +546,8 @@ impl LocalProblem {
         // seed: first node at the origin, yaw 0
         let seed_fixed = units[seed][0];
         placed[seed_fixed] = true;
-        let adj = net.adjacency();
-        let g = Growth { net, adj: &adj, eqs: &eqs, eqs_of: &eqs_of, unit_of: &unit_of };
+        let adj = &self.adj;
+        let g = Growth { net, adj, eqs: &eqs, eqs_of: &eqs_of, unit_of: &unit_of };
         let all_known = vec![true; nu];
         let res = solve_unit(
             &g,
@@ -563,7 +566,6 @@ impl LocalProblem {
                                                      // whose yaw is known: a placed measuring node's bearings are usable only then
         let mut yaw_known = vec![false; nu];
         yaw_known[seed] = unit_rot[seed];
-        let adj = net.adjacency();
         type Queue = std::collections::BinaryHeap<(usize, std::cmp::Reverse<usize>)>;
         let mut range_links = vec![0usize; n];
         let mut unit_range_links = vec![0usize; nu];
@@ -832,7 +834,7 @@ impl LocalProblem {
     /// unplaced, how many range neighbours they have.
     fn place_by_ranges(&self, st: &mut State, cfg: &SolverConfig) -> HashMap<usize, usize> {
         let n = self.net.node_count();
-        let adj = self.net.adjacency();
+        let adj = &self.adj;
         let missing: Vec<usize> = (0..n).filter(|&i| !st.placed[i]).collect();
         if !missing.is_empty() {
             let edges = self.stress_edges();
@@ -1126,7 +1128,7 @@ impl LocalProblem {
     /// when the best candidate cuts its local cost by more than half. Returns how many moved.
     fn relocate(&self, st: &mut State, hold: &[bool], cfg: &SolverConfig) -> usize {
         let n = self.net.node_count();
-        let adj = self.net.adjacency();
+        let adj = &self.adj;
         let mut dirs: Vec<Vec3> = Vec::with_capacity(26);
         for dx in -1..=1 {
             for dy in -1..=1 {
@@ -1142,7 +1144,7 @@ impl LocalProblem {
             if !st.placed[i] || hold[i] || adj[i].len() < 2 {
                 continue;
             }
-            let current = self.node_cost(st, &adj, i, &st.x[i], cfg);
+            let current = self.node_cost(st, adj, i, &st.x[i], cfg);
             let mut cands: Vec<Vec3> = Vec::new();
             for &k in &adj[i] {
                 let e = &self.net.edges[k];
@@ -1157,8 +1159,8 @@ impl LocalProblem {
             }
             let mut best = (current, st.x[i]);
             for c0 in cands {
-                let p = self.polish(st, &adj, i, c0, cfg);
-                let v = self.node_cost(st, &adj, i, &p, cfg);
+                let p = self.polish(st, adj, i, c0, cfg);
+                let v = self.node_cost(st, adj, i, &p, cfg);
                 if v < best.0 {
                     best = (v, p);
                 }
