@@ -619,25 +619,34 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
     Ok(())
 }
 
-fn read_samples(path: &Path) -> Result<Vec<crate::selfloc::Sample>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+/// A selfloc input file, read once: a TSV, or an interchange log (JSON Lines).
+enum TsvOrLog {
+    Tsv(String),
+    Log(crate::io::LoadedLog),
+}
+
+fn read_tsv_or_log(path: &Path) -> Result<TsvOrLog> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let name = path.display().to_string();
-    if text.trim_start().starts_with('{') {
+    if bytes.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{') {
+        return Ok(TsvOrLog::Log(crate::io::parse_log(&name, &bytes, false)?));
+    }
+    Ok(TsvOrLog::Tsv(String::from_utf8(bytes).with_context(|| format!("{name}: not UTF-8 text"))?))
+}
+
+fn read_samples(path: &Path) -> Result<Vec<crate::selfloc::Sample>> {
+    Ok(match read_tsv_or_log(path)? {
+        TsvOrLog::Tsv(text) => crate::selfloc::parse_samples(&path.display().to_string(), &text)?,
         // an interchange log: its range records are the samples
-        let log = read_log(path, false)?;
-        return Ok(log
+        TsvOrLog::Log(log) => log
             .records
             .into_iter()
-            .filter_map(|r| {
-                if let Record::Range(r) = r {
-                    Some(crate::selfloc::Sample { a: r.from, b: r.to, dist_m: r.range_m })
-                } else {
-                    None
-                }
+            .filter_map(|r| match r {
+                Record::Range(r) => Some(crate::selfloc::Sample { a: r.from, b: r.to, dist_m: r.range_m }),
+                _ => None,
             })
-            .collect());
-    }
-    Ok(crate::selfloc::parse_samples(&name, &text)?)
+            .collect(),
+    })
 }
 
 fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
@@ -646,25 +655,19 @@ fn cmd_selfloc(a: SelflocArgs) -> Result<()> {
     let t0 = Instant::now();
     let samples = read_samples(&a.samples)?;
     let deployment: Option<BTreeMap<String, Vec3>> = match &a.deployment {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            if text.trim_start().starts_with('{') {
-                // interchange truth (or anchor) records
-                let log = read_log(p, false)?;
-                Some(
-                    log.records
-                        .into_iter()
-                        .filter_map(|r| match r {
-                            Record::Truth(t) => Some((t.id, Vec3::new(t.x, t.y, t.z))),
-                            Record::Anchor(a) => Some((a.id, Vec3::new(a.x, a.y, a.z))),
-                            _ => None,
-                        })
-                        .collect(),
-                )
-            } else {
-                Some(crate::selfloc::parse_deployment(&p.display().to_string(), &text)?)
-            }
-        }
+        Some(p) => Some(match read_tsv_or_log(p)? {
+            TsvOrLog::Tsv(text) => crate::selfloc::parse_deployment(&p.display().to_string(), &text)?,
+            // interchange truth (or anchor) records
+            TsvOrLog::Log(log) => log
+                .records
+                .into_iter()
+                .filter_map(|r| match r {
+                    Record::Truth(t) => Some((t.id, Vec3::new(t.x, t.y, t.z))),
+                    Record::Anchor(a) => Some((a.id, Vec3::new(a.x, a.y, a.z))),
+                    _ => None,
+                })
+                .collect(),
+        }),
         None => None,
     };
     let mut known = BTreeMap::new();

@@ -24,7 +24,12 @@ pub struct LoadedLog {
 
 pub fn read_log(path: &Path, skip_bad: bool) -> Result<LoadedLog, LogError> {
     let bytes = std::fs::read(path).map_err(|source| LogError::Io { path: path.display().to_string(), source })?;
-    let ParsedFile { records, errors, ignored_unknown_type } = parse_bytes(&path.display().to_string(), &bytes);
+    parse_log(&path.display().to_string(), &bytes, skip_bad)
+}
+
+/// [`read_log`] for bytes already read (`name` is used in error messages).
+pub fn parse_log(name: &str, bytes: &[u8], skip_bad: bool) -> Result<LoadedLog, LogError> {
+    let ParsedFile { records, errors, ignored_unknown_type } = parse_bytes(name, bytes);
     let mut skipped = BTreeMap::new();
     if !errors.is_empty() {
         if !skip_bad {
