@@ -211,9 +211,7 @@ pub fn solve(
     heights: Option<&BTreeMap<String, Vec3>>,
     cfg: &SelflocConfig,
 ) -> Result<SelflocResult, SelflocError> {
-    let mut ids: Vec<String> = links.iter().flat_map(|l| [l.a.clone(), l.b.clone()]).collect();
-    ids.sort_by_key(|a| natural(a));
-    ids.dedup();
+    let ids = anchor_ids(links);
     let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     for k in known.keys() {
         if !index.contains_key(k.as_str()) {
@@ -292,6 +290,14 @@ fn link_weight(l: &Link, cfg: &SelflocConfig) -> f64 {
     }
 }
 
+/// Every anchor some link reaches, in natural order (the index order of a solve).
+fn anchor_ids(links: &[Link]) -> Vec<String> {
+    let mut ids: Vec<String> = links.iter().flat_map(|l| [l.a.clone(), l.b.clone()]).collect();
+    ids.sort_by_key(|a| natural(a));
+    ids.dedup();
+    ids
+}
+
 /// Orders "10" after "9": numeric ids compare as numbers.
 pub fn natural(s: &str) -> (u64, String) {
     (s.parse::<u64>().unwrap_or(u64::MAX), s.to_string())
@@ -301,9 +307,7 @@ pub fn natural(s: &str) -> (u64, String) {
 /// (low-spread, LOS-like) links — the paper's finding. Works on a relative layout (SMACOF with
 /// no anchor known) when no positions are given. Returns `(id, score)` best first.
 pub fn suggest(links: &[Link], count: usize, cfg: &SelflocConfig) -> Result<Vec<(String, f64)>, SelflocError> {
-    let mut ids: Vec<String> = links.iter().flat_map(|l| [l.a.clone(), l.b.clone()]).collect();
-    ids.sort_by_key(|a| natural(a));
-    ids.dedup();
+    let ids = anchor_ids(links);
     let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let edges: Vec<StressEdge> = links
         .iter()
