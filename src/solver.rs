@@ -1519,25 +1519,32 @@ fn solve_unit(
     Some((pos, ab.1.atan2(ab.0), ok && finite))
 }
 
+/// The ranges from a unit's nodes to placed nodes outside it: `(index in nodes, placed
+/// neighbour's position, range, σ)`.
+fn ranges_to_placed(g: &Growth, nodes: &[usize], unit: usize, p: &Placed) -> Vec<(usize, Vec3, f64, f64)> {
+    let Growth { net, adj, unit_of, .. } = *g;
+    let Placed { x, placed, .. } = *p;
+    nodes
+        .iter()
+        .enumerate()
+        .flat_map(|(m, &i)| adj[i].iter().map(move |&k| (m, i, &net.edges[k])))
+        .filter(|(_, i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
+        .map(|(m, i, e)| (m, x[e.other(i)], e.range_m, e.range_std_m))
+        .collect()
+}
+
 /// Registers a multi-node unit with no bearing link by its ranges to placed nodes: its shape
 /// (from its internal bearing equations, yaw 0) is rotated by θ and translated by c, and for
 /// each θ on a 10° grid (then 1° around the best) c is a multilateration from the virtual
 /// anchors `pⱼ − Rz(θ) wₘ`. Needs ≥ 4 ranges from ≥ 2 of its nodes; refuses an ambiguous θ
 /// or a poor fit.
 fn register_unit_by_ranges(g: &Growth, nodes: &[usize], unit: usize, p: &Placed) -> Option<(Vec<Vec3>, f64)> {
-    let Growth { net, adj, unit_of, .. } = *g;
     let Placed { x, placed, theta, .. } = *p;
     let none = vec![false; placed.len()];
     let all = vec![true; theta.len()];
     let shape =
         solve_unit(g, nodes, unit, false, &Placed { x, placed: &none, theta, yaw_known: &all }, Some(nodes[0]))?.0;
-    let local: HashMap<usize, usize> = nodes.iter().enumerate().map(|(k, &i)| (i, k)).collect();
-    let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
-        .iter()
-        .flat_map(|&i| adj[i].iter().map(move |&k| (i, &net.edges[k])))
-        .filter(|(i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
-        .map(|(i, e)| (local[&i], x[e.other(i)], e.range_m, e.range_std_m))
-        .collect();
+    let ranges = ranges_to_placed(g, nodes, unit, p);
     let mut distinct: Vec<usize> = ranges.iter().map(|r| r.0).collect();
     distinct.sort_unstable();
     distinct.dedup();
@@ -1710,7 +1717,7 @@ fn register_by_ranges(
     strict: bool,
     ambiguous: &mut bool,
 ) -> Option<(Vec<Vec3>, f64, bool)> {
-    let Growth { net, adj, eqs, eqs_of, unit_of } = *g;
+    let Growth { eqs, eqs_of, unit_of, .. } = *g;
     let Placed { x, placed, theta, yaw_known: unit_rot } = *p;
     // unit shape in its own frame (yaw 0), first node at the origin
     let shape = if nodes.len() > 1 {
@@ -1737,18 +1744,13 @@ fn register_by_ranges(
         let pk = x[q.i] + rot_z(theta[unit_of[q.i]]) * q.v * q.r;
         (pk, shape.iter().map(|s| s - shape[k]).collect())
     };
-    let ranges: Vec<(usize, Vec3, f64, f64)> = nodes
-        .iter()
-        .flat_map(|&i| adj[i].iter().map(move |&k| (i, &net.edges[k])))
-        .filter(|(i, e)| placed[e.other(*i)] && unit_of[e.other(*i)] != unit)
-        .map(|(i, e)| (local[&i], x[e.other(i)], e.range_m, 1.0 / e.range_std_m.powi(2)))
-        .collect();
+    let ranges = ranges_to_placed(g, nodes, unit, p);
     if ranges.len() < 2 {
         return Some((Vec::new(), 0.0, false));
     }
     let cost = |th: f64| -> f64 {
         let r = rot_z(th);
-        ranges.iter().map(|(m, p, d, wt)| wt * (((c + r * w[*m]) - p).norm() - d).powi(2)).sum()
+        ranges.iter().map(|(m, p, d, s)| 1.0 / s.powi(2) * (((c + r * w[*m]) - p).norm() - d).powi(2)).sum()
     };
     let grid: Vec<f64> = (0..360).map(|step| cost((step as f64).to_radians())).collect();
     let mut best = (f64::INFINITY, 0.0);
