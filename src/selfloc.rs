@@ -188,8 +188,6 @@ pub struct SelflocResult {
     pub known: Vec<bool>,
     pub stress: f64,
     pub residuals: Vec<LinkResidual>,
-    /// Anchors that no kept link reaches (not localised).
-    pub unreached: Vec<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -278,7 +276,7 @@ pub fn solve(
         .collect();
     let stress = problem.stress(&x);
     let known_flags = ids.iter().map(|id| known.contains_key(id)).collect();
-    Ok(SelflocResult { ids, positions: x, known: known_flags, stress, residuals, unreached: Vec::new() })
+    Ok(SelflocResult { ids, positions: x, known: known_flags, stress, residuals })
 }
 
 /// Link weight: uniform (the paper) or, with `spread_weighting`, `n / (MAD² + σ₀²)`.

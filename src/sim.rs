@@ -378,13 +378,10 @@ impl SimConfig {
     pub fn los_only(mut self) -> Self {
         self.walls_x_m.clear();
         self.walls_y_m.clear();
-        self.floors_are_transparent();
+        // keep the floor layout for node heights, but slabs no longer obstruct
+        self.slabs_obstruct = false;
         self.random_nlos_prob = 0.0;
         self.los_detection_accuracy = 1.0;
         self
-    }
-    fn floors_are_transparent(&mut self) {
-        // keep the floor layout for node heights, but slabs no longer obstruct
-        self.slabs_obstruct = false;
     }
 }

@@ -70,7 +70,6 @@ pub struct GraphTracker {
     boot: Multilateration,
     booted: bool,
     rotation: Mat3,
-    rotations: VecDeque<Mat3>,
     /// Poses that left the window with their final (smoothed) estimate.
     finalized: Vec<(f64, Vec3)>,
 }
@@ -86,7 +85,6 @@ impl GraphTracker {
             boot,
             booted: false,
             rotation: Mat3::identity(),
-            rotations: VecDeque::new(),
             finalized: Vec::new(),
         }
     }
@@ -124,12 +122,10 @@ impl GraphTracker {
             }
         };
         self.poses.push_back((obs.t, guess, obs));
-        self.rotations.push_back(self.rotation);
         if self.poses.len() > self.cfg.window {
             if let Some((t, p, _)) = self.poses.pop_front() {
                 self.finalized.push((t, p));
             }
-            self.rotations.pop_front();
             // the departing end's estimate becomes a prior on the new oldest pose and its
             // velocity (a simple stand-in for marginalisation)
             let (t0, p0, _) = self.poses[0];
