@@ -162,22 +162,43 @@ impl GraphTracker {
             };
         }
         for k in 0..m.saturating_sub(1) {
-            let dt = (self.poses[k + 1].0 - self.poses[k].0).max(1e-4);
-            c += 0.5 * (self.poses[k + 1].1 - self.poses[k].1).norm_squared() / (self.cfg.max_speed_mps * dt).powi(2);
+            let (w, d) = self.speed_factor(k);
+            c += 0.5 * w * d.norm_squared();
         }
         for k in 1..m.saturating_sub(1) {
-            let dt = 0.5 * (self.poses[k + 1].0 - self.poses[k - 1].0).max(1e-4);
-            let e = self.poses[k + 1].1 - 2.0 * self.poses[k].1 + self.poses[k - 1].1;
-            c += 0.5 * e.norm_squared() / (self.cfg.max_accel_mps2.powi(2) * (2.0 / 3.0) * dt.powi(3));
+            let (w, e) = self.accel_factor(k);
+            c += 0.5 * w * e.norm_squared();
         }
-        if let (Some((mean, vel)), true) = (self.prior, m >= 2) {
-            c += 0.5 * self.cfg.window as f64 * (self.poses[0].1 - mean).norm_squared() / (sig_r * sig_r);
-            let dt = (self.poses[1].0 - self.poses[0].0).max(1e-4);
-            let span = (self.poses[m - 1].0 - self.poses[0].0).max(dt);
-            let ev = (self.poses[1].1 - self.poses[0].1) - vel * dt;
-            c += 0.5 * ev.norm_squared() / (self.cfg.max_accel_mps2 * span * dt).powi(2);
+        if let Some(((w, e), (wv, ev))) = self.prior_factors() {
+            c += 0.5 * w * e.norm_squared() + 0.5 * wv * ev.norm_squared();
         }
         c
+    }
+
+    /// Speed bound between poses k and k+1: weight and residual `xₖ₊₁ − xₖ`.
+    fn speed_factor(&self, k: usize) -> (f64, Vec3) {
+        let dt = (self.poses[k + 1].0 - self.poses[k].0).max(1e-4);
+        (1.0 / (self.cfg.max_speed_mps * dt).powi(2), self.poses[k + 1].1 - self.poses[k].1)
+    }
+
+    /// Constant velocity around pose k: weight and residual `xₖ₊₁ − 2xₖ + xₖ₋₁`, with white
+    /// acceleration noise of PSD q = a²·τ (τ = 1 s): Var(Δ²x) ≈ ⅔ q Δt³.
+    fn accel_factor(&self, k: usize) -> (f64, Vec3) {
+        let dt = 0.5 * (self.poses[k + 1].0 - self.poses[k - 1].0).max(1e-4);
+        let w = 1.0 / (self.cfg.max_accel_mps2.powi(2) * (2.0 / 3.0) * dt.powi(3));
+        (w, self.poses[k + 1].1 - 2.0 * self.poses[k].1 + self.poses[k - 1].1)
+    }
+
+    /// The departed end's prior: on the oldest pose (σ = range σ / √window) and on its
+    /// velocity, as the residual `(x₁ − x₀) − v Δt` (σ = max accel × window span × Δt).
+    fn prior_factors(&self) -> Option<((f64, Vec3), (f64, Vec3))> {
+        let m = self.poses.len();
+        let (mean, vel) = self.prior.filter(|_| m >= 2)?;
+        let w = self.cfg.window as f64 / (self.cfg.range_std_m * self.cfg.range_std_m);
+        let dt = (self.poses[1].0 - self.poses[0].0).max(1e-4);
+        let span = (self.poses[m - 1].0 - self.poses[0].0).max(dt);
+        let wv = 1.0 / (self.cfg.max_accel_mps2 * span * dt).powi(2);
+        Some(((w, self.poses[0].1 - mean), (wv, (self.poses[1].1 - self.poses[0].1) - vel * dt)))
     }
 
     /// Levenberg–Marquardt on the window's positions: a step is kept only if it lowers the
@@ -215,9 +236,7 @@ impl GraphTracker {
             }
             // first-order (speed) and second-order (constant velocity) smoothness
             for k in 0..m.saturating_sub(1) {
-                let dt = (self.poses[k + 1].0 - self.poses[k].0).max(1e-4);
-                let w = 1.0 / (self.cfg.max_speed_mps * dt).powi(2);
-                let d = self.poses[k + 1].1 - self.poses[k].1;
+                let (w, d) = self.speed_factor(k);
                 let i3 = Mat3::identity() * w;
                 add3(&mut h, k, k, &i3);
                 add3(&mut h, k + 1, k + 1, &i3);
@@ -229,10 +248,7 @@ impl GraphTracker {
                 }
             }
             for k in 1..m.saturating_sub(1) {
-                let dt = 0.5 * (self.poses[k + 1].0 - self.poses[k - 1].0).max(1e-4);
-                // white acceleration noise of PSD q = a²·τ (τ = 1 s): Var(Δ²x) ≈ ⅔ q Δt³
-                let w = 1.0 / (self.cfg.max_accel_mps2.powi(2) * (2.0 / 3.0) * dt.powi(3));
-                let e = self.poses[k + 1].1 - 2.0 * self.poses[k].1 + self.poses[k - 1].1;
+                let (w, e) = self.accel_factor(k);
                 let coef = [(k - 1, 1.0), (k, -2.0), (k + 1, 1.0)];
                 for &(i, ci) in &coef {
                     for &(j, cj) in &coef {
@@ -243,18 +259,11 @@ impl GraphTracker {
                     }
                 }
             }
-            if let (Some((mean, vel)), true) = (self.prior, m >= 2) {
-                // position: σ = range σ / √window; velocity: σ = max accel × window span
-                let w = self.cfg.window as f64 / (sig_r * sig_r);
+            if let Some(((w, e), (wv, ev))) = self.prior_factors() {
                 add3(&mut h, 0, 0, &(Mat3::identity() * w));
-                let e = self.poses[0].1 - mean;
                 for r in 0..3 {
                     g[r] += w * e[r];
                 }
-                let dt = (self.poses[1].0 - self.poses[0].0).max(1e-4);
-                let span = (self.poses[m - 1].0 - self.poses[0].0).max(dt);
-                let wv = 1.0 / (self.cfg.max_accel_mps2 * span * dt).powi(2);
-                let ev = (self.poses[1].1 - self.poses[0].1) - vel * dt;
                 for &(i, ci) in &[(0usize, -1.0), (1usize, 1.0)] {
                     for &(j, cj) in &[(0usize, -1.0), (1usize, 1.0)] {
                         add3(&mut h, i, j, &(Mat3::identity() * (wv * ci * cj)));
