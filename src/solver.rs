@@ -424,21 +424,9 @@ impl LocalProblem {
                 obs.leave(Stage::Refine);
             }
         }
-        let Some((final_cost, mut st, hold, mut weak, by_ranges)) = best else {
+        let Some((final_cost, st, hold, weak, by_ranges)) = best else {
             return (Vec::new(), report, unplaced);
         };
-        if anchors == 0 && st.placed.iter().filter(|&&p| p).count() < 2 {
-            // a lone node in its own frame is not a localisation: report it with the others
-            let adj = &self.adj;
-            for i in 0..n {
-                if st.placed[i] {
-                    st.placed[i] = false;
-                    weak.insert(i, adj[i].len());
-                } else {
-                    weak.entry(i).or_insert(adj[i].len());
-                }
-            }
-        }
         report.final_cost = final_cost;
         report.placed_by_ranges = by_ranges;
         obs.enter(Stage::Uncertainty);
@@ -800,7 +788,35 @@ impl LocalProblem {
                 x[i] = net.anchors[&i].position;
             }
         }
+        // a lone seed in its own frame is no start
+        if anchored.is_empty() && placed.iter().filter(|&&p| p).count() < 2 {
+            return None;
+        }
         Some(State { x, rot, placed })
+    }
+
+    /// Which nodes ranges alone can hold: `fixed` nodes (placed by angles) and anchors always,
+    /// and every other node that keeps at least three neighbours in the set — the 3-core of
+    /// the range graph, by repeated pruning. A node whose ranges all lead to nodes that are
+    /// themselves not held is not localised (it would only be a guess).
+    fn range_core(&self, fixed: &[bool]) -> Vec<bool> {
+        let n = self.net.node_count();
+        let mut keep = vec![true; n];
+        let held = |i: usize| fixed[i] || self.net.anchors.contains_key(&i);
+        loop {
+            let mut changed = false;
+            for i in 0..n {
+                if keep[i] && !held(i) && self.adj[i].iter().filter(|&&k| keep[self.net.edges[k].other(i)]).count() < 3
+                {
+                    keep[i] = false;
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        keep
     }
 
     /// The range edges as SMACOF stress terms, weighted by inverse variance.
@@ -819,12 +835,7 @@ impl LocalProblem {
         let fixed = (0..n).map(|i| self.net.anchors.get(&i).map(|a| a.position)).collect();
         let p = StressProblem { n, dims: 3, edges, fixed, heights: None };
         let r = smacof(&p, &cfg.smacof, &[]).ok()?;
-        let mut deg = vec![0usize; n];
-        for e in &self.net.edges {
-            deg[e.a] += 1;
-            deg[e.b] += 1;
-        }
-        let placed = (0..n).map(|i| deg[i] >= 3 || self.net.anchors.contains_key(&i)).collect();
+        let placed = self.range_core(&vec![false; n]);
         Some(State { x: r.positions, rot: vec![None; n], placed })
     }
 
@@ -843,8 +854,9 @@ impl LocalProblem {
                 .collect();
             let p = StressProblem { n, dims: 3, edges, fixed, heights: None };
             if let Ok(r) = smacof(&p, &cfg.smacof, &[]) {
+                let keep = self.range_core(&st.placed);
                 for &i in &missing {
-                    if adj[i].len() >= 3 || self.net.anchors.contains_key(&i) {
+                    if keep[i] {
                         st.x[i] = r.positions[i];
                         st.placed[i] = true;
                     }
