@@ -20,6 +20,8 @@ pub mod network;
 pub mod orientation;
 pub mod report;
 pub mod robust;
+pub mod runtime;
+pub mod schedule;
 pub mod selfloc;
 pub mod sim;
 pub mod solver;

@@ -163,21 +163,7 @@ pub struct Scenario {
 
 impl Scenario {
     pub fn truth(&self) -> Vec<Record> {
-        (0..self.ids.len())
-            .map(|i| {
-                let (yaw, pitch, roll) = self.ypr[i];
-                Record::Truth(TruthRecord {
-                    id: self.ids[i].clone(),
-                    x: self.positions[i].x,
-                    y: self.positions[i].y,
-                    z: self.positions[i].z,
-                    roll_rad: roll,
-                    pitch_rad: pitch,
-                    yaw_rad: yaw,
-                    anchor: self.is_anchor[i],
-                })
-            })
-            .collect()
+        truth_records(&self.ids, &self.positions, &self.ypr, &self.is_anchor)
     }
 }
 
@@ -241,102 +227,258 @@ fn obstructions(cfg: &SimConfig, a: &Vec3, b: &Vec3) -> usize {
 
 /// Simulates one snapshot of measurements.
 pub fn simulate(cfg: &SimConfig) -> Result<Scenario, SimError> {
-    cfg.validate()?;
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+    let Nodes { ids, positions, rotations, ypr, is_anchor, attitude } = draw_nodes(cfg, &mut rng)?;
     let n = cfg.nodes;
-    let positions = layout(cfg, &mut rng);
-    let rp = Normal::new(0.0, cfg.roll_pitch_std_deg.to_radians()).map_err(|e| SimError::Invalid(e.to_string()))?;
-    let ypr: Vec<(f64, f64, f64)> = (0..n)
-        .map(|_| {
-            let yaw = wrap_angle((rng.random::<f64>() * 2.0 - 1.0) * std::f64::consts::PI);
-            (yaw, rp.sample(&mut rng), rp.sample(&mut rng))
-        })
-        .collect();
-    let rotations: Vec<Mat3> = ypr.iter().map(|&(y, p, r)| rotation_from_ypr(y, p, r)).collect();
-    let width = (n.max(2) - 1).to_string().len();
-    let ids: Vec<String> = (0..n).map(|i| format!("n{i:0width$}")).collect();
-    let is_anchor: Vec<bool> = (0..n).map(|i| i < cfg.anchors).collect();
-
     let pairs = neighbour_pairs(&positions, cfg.radio_range_m, cfg.max_neighbors);
     let unit = Normal::new(0.0, 1.0).map_err(|e| SimError::Invalid(e.to_string()))?;
     let bias = Exp::new(1.0 / cfg.nlos_bias_mean_m.max(1e-9)).map_err(|e| SimError::Invalid(e.to_string()))?;
-    let fov = cfg.fov_deg.to_radians();
     let mut records = Vec::with_capacity(pairs.len() * 2 + 2 * n);
-    for i in 0..n {
-        if is_anchor[i] {
-            records.push(Record::Anchor(AnchorRecord {
-                id: ids[i].clone(),
-                x: positions[i].x,
-                y: positions[i].y,
-                z: positions[i].z,
-                std_m: None,
-            }));
-        }
-    }
-    let imu_std = cfg.imu_std_deg.to_radians();
-    for i in 0..n {
-        if rng.random::<f64>() < cfg.imu_fraction {
-            let (_, p, r) = ypr[i];
-            records.push(Record::Attitude(AttitudeRecord {
-                t: 0.0,
-                node: ids[i].clone(),
-                roll_rad: wrap_angle(r + imu_std * unit.sample(&mut rng)),
-                pitch_rad: (p + imu_std * unit.sample(&mut rng)).clamp(-1.5, 1.5),
-                yaw_rad: None,
-            }));
-        }
-    }
+    records.extend((0..n).filter_map(|i| anchor_record(&ids, &positions, &is_anchor, i)).map(Record::Anchor));
+    records.extend(attitude.iter().flatten().cloned().map(Record::Attitude));
     let (mut los_links, mut nlos_links) = (0, 0);
+    let radio = Radio { cfg, ids: &ids, positions: &positions, rotations: &rotations, unit };
     for (k, &(a, b)) in pairs.iter().enumerate() {
-        let walls = obstructions(cfg, &positions[a], &positions[b]);
-        let nlos = walls > 0 || rng.random::<f64>() < cfg.random_nlos_prob;
+        let (nlos, link_bias) = draw_link(cfg, &positions, a, b, &bias, &mut rng);
         if nlos {
             nlos_links += 1;
         } else {
             los_links += 1;
         }
         let d = (positions[b] - positions[a]).norm();
-        let link_bias: f64 = if nlos { (0..walls.max(1)).map(|_| bias.sample(&mut rng)).sum() } else { 0.0 };
         for (i, j) in [(a, b), (b, a)] {
-            if rng.random::<f64>() < cfg.packet_loss {
-                continue;
+            if let Some(r) = radio.report(i, j, d, nlos, link_bias, k as f64 * 1e-3, &mut rng) {
+                records.push(Record::Range(r));
             }
-            let spread = if nlos { cfg.nlos_range_std_m } else { cfg.los_range_std_m };
-            let range = (d + link_bias + spread * unit.sample(&mut rng)).max(0.05);
-            let u = rotations[i].transpose() * (positions[j] - positions[i]) / d;
-            let (az, el) = angles_from_direction(&u);
-            let (az_m, el_m) = if az.abs() <= fov && el.abs() <= fov {
-                let s = if nlos { cfg.nlos_aoa_std_deg } else { cfg.aoa_std_deg }.to_radians();
-                (wrap_angle(az + s * unit.sample(&mut rng)), (el + s * unit.sample(&mut rng)).clamp(-1.5, 1.5))
-            } else {
-                // outside the field of view: a wrong angle pinned near the edge
-                let (n1, n2) = (unit.sample(&mut rng), unit.sample(&mut rng));
-                let pin =
-                    |x: f64, g: f64| x.signum() * (fov - (cfg.wrong_angle_pin_std_deg.to_radians() * g).abs()).max(0.0);
-                let az_w = if az.abs() > fov { pin(az, n1) } else { az + 10f64.to_radians() * n1 };
-                let el_w = if el.abs() > fov { pin(el, n2) } else { el };
-                (wrap_angle(az_w.clamp(-fov, fov)), el_w.clamp(-fov, fov))
-            };
-            let los_report = if rng.random::<f64>() < cfg.los_detection_accuracy { !nlos } else { nlos };
-            records.push(Record::Range(RangeRecord {
-                t: k as f64 * 1e-3,
-                from: ids[i].clone(),
-                to: ids[j].clone(),
-                range_m: (range * 1e4).round() / 1e4,
-                range_std_m: Some(
-                    if los_report { cfg.los_range_std_m } else { cfg.nlos_range_std_m.max(cfg.los_range_std_m) * 2.0 }
-                        .max(1e-3),
-                ),
-                azimuth_rad: Some(az_m),
-                elevation_rad: Some(el_m),
-                angle_std_rad: Some(
-                    if los_report { cfg.aoa_std_deg } else { cfg.nlos_aoa_std_deg }.max(0.01).to_radians(),
-                ),
-                los: Some(los_report),
-            }));
         }
     }
     Ok(Scenario { ids, positions, rotations, ypr, is_anchor, records, los_links, nlos_links })
+}
+
+/// Nodes of a simulated world: ids, poses, anchors and the IMU reports.
+struct Nodes {
+    ids: Vec<String>,
+    positions: Vec<Vec3>,
+    rotations: Vec<Mat3>,
+    ypr: Vec<(f64, f64, f64)>,
+    is_anchor: Vec<bool>,
+    attitude: Vec<Option<AttitudeRecord>>,
+}
+
+fn draw_nodes(cfg: &SimConfig, rng: &mut impl rand::Rng) -> Result<Nodes, SimError> {
+    cfg.validate()?;
+    let n = cfg.nodes;
+    let positions = layout(cfg, rng);
+    let rp = Normal::new(0.0, cfg.roll_pitch_std_deg.to_radians()).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let ypr: Vec<(f64, f64, f64)> = (0..n)
+        .map(|_| {
+            let yaw = wrap_angle((rng.random::<f64>() * 2.0 - 1.0) * std::f64::consts::PI);
+            (yaw, rp.sample(rng), rp.sample(rng))
+        })
+        .collect();
+    let rotations: Vec<Mat3> = ypr.iter().map(|&(y, p, r)| rotation_from_ypr(y, p, r)).collect();
+    let width = (n.max(2) - 1).to_string().len();
+    let ids: Vec<String> = (0..n).map(|i| format!("n{i:0width$}")).collect();
+    let is_anchor: Vec<bool> = (0..n).map(|i| i < cfg.anchors).collect();
+    let unit = Normal::new(0.0, 1.0).map_err(|e| SimError::Invalid(e.to_string()))?;
+    let imu_std = cfg.imu_std_deg.to_radians();
+    let attitude = (0..n)
+        .map(|i| {
+            (rng.random::<f64>() < cfg.imu_fraction).then(|| {
+                let (_, p, r) = ypr[i];
+                AttitudeRecord {
+                    t: 0.0,
+                    node: ids[i].clone(),
+                    roll_rad: wrap_angle(r + imu_std * unit.sample(rng)),
+                    pitch_rad: (p + imu_std * unit.sample(rng)).clamp(-1.5, 1.5),
+                    yaw_rad: None,
+                }
+            })
+        })
+        .collect();
+    Ok(Nodes { ids, positions, rotations, ypr, is_anchor, attitude })
+}
+
+/// A link's propagation: NLOS (obstructed, or at random) and its range bias.
+fn draw_link(
+    cfg: &SimConfig,
+    positions: &[Vec3],
+    a: usize,
+    b: usize,
+    bias: &Exp<f64>,
+    rng: &mut impl rand::Rng,
+) -> (bool, f64) {
+    let walls = obstructions(cfg, &positions[a], &positions[b]);
+    let nlos = walls > 0 || rng.random::<f64>() < cfg.random_nlos_prob;
+    let link_bias: f64 = if nlos { (0..walls.max(1)).map(|_| bias.sample(rng)).sum() } else { 0.0 };
+    (nlos, link_bias)
+}
+
+fn anchor_record(ids: &[String], positions: &[Vec3], is_anchor: &[bool], i: usize) -> Option<AnchorRecord> {
+    is_anchor[i].then(|| AnchorRecord {
+        id: ids[i].clone(),
+        x: positions[i].x,
+        y: positions[i].y,
+        z: positions[i].z,
+        std_m: None,
+    })
+}
+
+fn truth_records(ids: &[String], positions: &[Vec3], ypr: &[(f64, f64, f64)], is_anchor: &[bool]) -> Vec<Record> {
+    (0..ids.len())
+        .map(|i| {
+            let (yaw, pitch, roll) = ypr[i];
+            Record::Truth(TruthRecord {
+                id: ids[i].clone(),
+                x: positions[i].x,
+                y: positions[i].y,
+                z: positions[i].z,
+                roll_rad: roll,
+                pitch_rad: pitch,
+                yaw_rad: yaw,
+                anchor: is_anchor[i],
+            })
+        })
+        .collect()
+}
+
+/// A static world for live runs. Every process that builds it from the same config gets the
+/// same nodes, orientations and links (with their NLOS bias); [`World::measure`] draws one
+/// node's reports of one round from a stream seeded by (seed, round, node), so each agent
+/// process produces its own nodes' measurements and any process can reproduce them.
+pub struct World {
+    pub cfg: SimConfig,
+    pub ids: Vec<String>,
+    pub positions: Vec<Vec3>,
+    pub rotations: Vec<Mat3>,
+    pub is_anchor: Vec<bool>,
+    /// The IMU report of each node that has one.
+    pub attitude: Vec<Option<AttitudeRecord>>,
+    ypr: Vec<(f64, f64, f64)>,
+    /// (peer, distance, nlos, bias) per node.
+    links: Vec<Vec<(usize, f64, bool, f64)>>,
+    unit: Normal<f64>,
+}
+
+impl World {
+    pub fn new(cfg: &SimConfig) -> Result<Self, SimError> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+        let Nodes { ids, positions, rotations, ypr, is_anchor, attitude } = draw_nodes(cfg, &mut rng)?;
+        let bias = Exp::new(1.0 / cfg.nlos_bias_mean_m.max(1e-9)).map_err(|e| SimError::Invalid(e.to_string()))?;
+        let mut links = vec![Vec::new(); cfg.nodes];
+        for (a, b) in neighbour_pairs(&positions, cfg.radio_range_m, cfg.max_neighbors) {
+            let (nlos, link_bias) = draw_link(cfg, &positions, a, b, &bias, &mut rng);
+            let d = (positions[b] - positions[a]).norm();
+            links[a].push((b, d, nlos, link_bias));
+            links[b].push((a, d, nlos, link_bias));
+        }
+        let unit = Normal::new(0.0, 1.0).map_err(|e| SimError::Invalid(e.to_string()))?;
+        Ok(Self { cfg: cfg.clone(), ids, positions, rotations, is_anchor, attitude, ypr, links, unit })
+    }
+
+    pub fn node_count(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// The peers node `i` can reach.
+    pub fn neighbours(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        self.links[i].iter().map(|l| l.0)
+    }
+
+    /// Node `i`'s reports of round `round` (time `t`), ranging with `peers` (all reachable
+    /// peers when `None`; unreachable ones are skipped).
+    pub fn measure(&self, i: usize, round: u64, t: f64, peers: Option<&[usize]>) -> Vec<RangeRecord> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(
+            self.cfg.seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (i as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F),
+        );
+        let radio = Radio {
+            cfg: &self.cfg,
+            ids: &self.ids,
+            positions: &self.positions,
+            rotations: &self.rotations,
+            unit: self.unit,
+        };
+        self.links[i]
+            .iter()
+            .filter(|l| peers.is_none_or(|p| p.contains(&l.0)))
+            .filter_map(|&(j, d, nlos, bias)| radio.report(i, j, d, nlos, bias, t, &mut rng))
+            .collect()
+    }
+
+    pub fn anchor(&self, i: usize) -> Option<AnchorRecord> {
+        anchor_record(&self.ids, &self.positions, &self.is_anchor, i)
+    }
+
+    pub fn truth(&self) -> Vec<Record> {
+        truth_records(&self.ids, &self.positions, &self.ypr, &self.is_anchor)
+    }
+}
+
+/// One radio exchange's report, shared by the snapshot simulator and the live [`World`].
+struct Radio<'a> {
+    cfg: &'a SimConfig,
+    ids: &'a [String],
+    positions: &'a [Vec3],
+    rotations: &'a [Mat3],
+    unit: Normal<f64>,
+}
+
+impl Radio<'_> {
+    /// What node `i` reports of its exchange with `j` (at distance `d`), or `None` if lost.
+    #[allow(clippy::too_many_arguments)]
+    fn report(
+        &self,
+        i: usize,
+        j: usize,
+        d: f64,
+        nlos: bool,
+        link_bias: f64,
+        t: f64,
+        rng: &mut impl rand::Rng,
+    ) -> Option<RangeRecord> {
+        let fov = self.cfg.fov_deg.to_radians();
+        if rng.random::<f64>() < self.cfg.packet_loss {
+            return None;
+        }
+        let spread = if nlos { self.cfg.nlos_range_std_m } else { self.cfg.los_range_std_m };
+        let range = (d + link_bias + spread * self.unit.sample(rng)).max(0.05);
+        let u = self.rotations[i].transpose() * (self.positions[j] - self.positions[i]) / d;
+        let (az, el) = angles_from_direction(&u);
+        let (az_m, el_m) = if az.abs() <= fov && el.abs() <= fov {
+            let s = if nlos { self.cfg.nlos_aoa_std_deg } else { self.cfg.aoa_std_deg }.to_radians();
+            (wrap_angle(az + s * self.unit.sample(rng)), (el + s * self.unit.sample(rng)).clamp(-1.5, 1.5))
+        } else {
+            // outside the field of view: a wrong angle pinned near the edge
+            let (n1, n2) = (self.unit.sample(rng), self.unit.sample(rng));
+            let pin = |x: f64, g: f64| {
+                x.signum() * (fov - (self.cfg.wrong_angle_pin_std_deg.to_radians() * g).abs()).max(0.0)
+            };
+            let az_w = if az.abs() > fov { pin(az, n1) } else { az + 10f64.to_radians() * n1 };
+            let el_w = if el.abs() > fov { pin(el, n2) } else { el };
+            (wrap_angle(az_w.clamp(-fov, fov)), el_w.clamp(-fov, fov))
+        };
+        let los_report = if rng.random::<f64>() < self.cfg.los_detection_accuracy { !nlos } else { nlos };
+        Some(RangeRecord {
+            t,
+            from: self.ids[i].clone(),
+            to: self.ids[j].clone(),
+            range_m: (range * 1e4).round() / 1e4,
+            range_std_m: Some(
+                if los_report {
+                    self.cfg.los_range_std_m
+                } else {
+                    self.cfg.nlos_range_std_m.max(self.cfg.los_range_std_m) * 2.0
+                }
+                .max(1e-3),
+            ),
+            azimuth_rad: Some(az_m),
+            elevation_rad: Some(el_m),
+            angle_std_rad: Some(
+                if los_report { self.cfg.aoa_std_deg } else { self.cfg.nlos_aoa_std_deg }.max(0.01).to_radians(),
+            ),
+            los: Some(los_report),
+        })
+    }
 }
 
 /// Unordered pairs: each node with its `k` nearest peers within `range` (grid-bucketed, O(n k)).

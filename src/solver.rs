@@ -187,8 +187,49 @@ pub struct Solution {
     pub report: SolveReport,
 }
 
+/// A known earlier estimate of one node, for warm starts (previous round, stitched map).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PriorPose {
+    pub position: Vec3,
+    pub rotation: Option<Mat3>,
+}
+
 /// Solves every connected component of `net`.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    solve_from(net, cfg, None, obs)
+}
+
+/// Like [`solve`], but starts each component from `prior` (indexed like `net.ids`) when it
+/// covers at least half of the component's nodes: the rest are placed by ranges and the whole
+/// component refined. The prior's frame is kept (its first node, or the anchors, hold the
+/// gauge). Components the prior does not cover are solved cold.
+pub fn solve_warm(
+    net: &Network,
+    cfg: &SolverConfig,
+    prior: &[Option<PriorPose>],
+    obs: &mut dyn StageObserver,
+) -> Solution {
+    solve_from(net, cfg, Some((prior, true)), obs)
+}
+
+/// Like [`solve`] (every cold start is tried), with `prior` as one more candidate start
+/// where it covers at least half of a component: the lowest cost wins.
+pub fn solve_with_candidate(
+    net: &Network,
+    cfg: &SolverConfig,
+    prior: &[Option<PriorPose>],
+    obs: &mut dyn StageObserver,
+) -> Solution {
+    solve_from(net, cfg, Some((prior, false)), obs)
+}
+
+/// `prior`: the estimate and whether it replaces the cold starts (warm) or joins them.
+fn solve_from(
+    net: &Network,
+    cfg: &SolverConfig,
+    prior: Option<(&[Option<PriorPose>], bool)>,
+    obs: &mut dyn StageObserver,
+) -> Solution {
     let n = net.node_count();
     let mut parent: Vec<usize> = (0..n).collect();
     fn find(p: &mut [usize], mut x: usize) -> usize {
@@ -243,7 +284,15 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     for (k, nodes) in groups.iter().enumerate() {
         obs.progress(k, total, nodes.len());
         let local = LocalProblem::new(net, nodes);
-        let (poses, report, unplaced) = local.solve(cfg, k, obs);
+        let local_prior: Option<(Vec<Option<PriorPose>>, bool)> = prior.and_then(|(p, replace)| {
+            let w: Vec<Option<PriorPose>> = nodes.iter().map(|&g| p.get(g).copied().flatten()).collect();
+            (w.iter().filter(|x| x.is_some()).count() * 2 >= nodes.len()).then_some((w, replace))
+        });
+        let (poses, report, unplaced) = match local_prior {
+            Some((w, true)) => local.solve_warm(&w, cfg, k, obs),
+            Some((w, false)) => local.solve(cfg, k, Some(&w), obs),
+            None => local.solve(cfg, k, None, obs),
+        };
         sol.report.bearings_used += local.bearing_count();
         sol.poses.extend(poses);
         sol.report.unplaced.extend(unplaced);
@@ -317,6 +366,7 @@ impl LocalProblem {
         &self,
         cfg: &SolverConfig,
         id: usize,
+        candidate: Option<&[Option<PriorPose>]>,
         obs: &mut dyn StageObserver,
     ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
         let n = self.net.node_count();
@@ -363,6 +413,9 @@ impl LocalProblem {
                 starts.extend(self.init_smacof(cfg));
             }
             obs.leave(Stage::Init);
+        }
+        if let Some(prior) = candidate {
+            starts.push(self.prior_state(prior, !cfg.range_only));
         }
         if starts.is_empty() {
             unplaced.extend((0..n).map(|i| (self.global[i], UnplacedReason::SolveFailed)));
@@ -429,8 +482,82 @@ impl LocalProblem {
         };
         report.final_cost = final_cost;
         report.placed_by_ranges = by_ranges;
+        let (poses, more) = self.finish(&st, &hold, &weak, cfg, has_angles, &report, obs);
+        unplaced.extend(more);
+        (poses, report, unplaced)
+    }
+
+    /// Refines a component from a prior estimate (see [`solve_warm`]).
+    fn solve_warm(
+        &self,
+        prior: &[Option<PriorPose>],
+        cfg: &SolverConfig,
+        id: usize,
+        obs: &mut dyn StageObserver,
+    ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
+        let n = self.net.node_count();
+        let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
+        let anchors = self.net.anchors.len();
+        let mut report = ComponentReport {
+            id,
+            nodes: n,
+            edges: self.net.edges.len(),
+            anchors,
+            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
+            ..Default::default()
+        };
+        let mut st = self.prior_state(prior, has_angles);
+        let mut hold: Vec<bool> = (0..n).map(|i| self.net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0)).collect();
+        if !hold.iter().any(|&h| h) {
+            if let Some(first) = (0..n).find(|&i| st.placed[i]) {
+                hold[first] = true;
+            }
+        }
+        let before = st.placed.iter().filter(|&&p| p).count();
+        obs.enter(Stage::Init);
+        let weak = self.place_by_ranges(&mut st, cfg);
+        obs.leave(Stage::Init);
+        report.placed_by_ranges = st.placed.iter().filter(|&&p| p).count() - before;
+        obs.enter(Stage::Refine);
+        report.final_cost = self.refine(&mut st, &hold, cfg, has_angles, 0, &mut report);
+        obs.leave(Stage::Refine);
+        let (poses, unplaced) = self.finish(&st, &hold, &weak, cfg, has_angles, &report, obs);
+        (poses, report, unplaced)
+    }
+
+    /// A state from a prior estimate; hard anchors at their known positions.
+    fn prior_state(&self, prior: &[Option<PriorPose>], with_rotations: bool) -> State {
+        let mut st = State {
+            x: prior.iter().map(|p| p.map_or(Vec3::zeros(), |p| p.position)).collect(),
+            rot: prior.iter().map(|p| if with_rotations { p.and_then(|p| p.rotation) } else { None }).collect(),
+            placed: prior.iter().map(Option::is_some).collect(),
+        };
+        for (i, a) in &self.net.anchors {
+            if a.std_m == 0.0 {
+                st.x[*i] = a.position;
+                st.placed[*i] = true;
+            }
+        }
+        st
+    }
+
+    /// Uncertainty and the pose list of a refined component.
+    #[allow(clippy::too_many_arguments)]
+    fn finish(
+        &self,
+        st: &State,
+        hold: &[bool],
+        weak: &HashMap<usize, usize>,
+        cfg: &SolverConfig,
+        has_angles: bool,
+        report: &ComponentReport,
+        obs: &mut dyn StageObserver,
+    ) -> (Vec<NodePose>, Vec<(usize, UnplacedReason)>) {
+        let n = self.net.node_count();
+        let id = report.id;
+        let mut unplaced = Vec::new();
         obs.enter(Stage::Uncertainty);
-        let std = self.uncertainty(&st, &hold, cfg);
+        let std = self.uncertainty(st, hold, cfg);
         obs.leave(Stage::Uncertainty);
 
         let mut poses = Vec::new();
@@ -452,7 +579,7 @@ impl LocalProblem {
                 anchored: report.anchored,
             });
         }
-        (poses, report, unplaced)
+        (poses, unplaced)
     }
 
     /// Incremental linear initialisation on displacement vectors (see module docs).

@@ -1,0 +1,156 @@
+//! Every zenoh key expression the runtime uses, in one place.
+//!
+//! ```text
+//! swarmloc/<swarm>/meas/<node>        measurement batches an agent publishes each round
+//! swarmloc/<swarm>/schedule/<node>    the edges a node is to measure (from its leader)
+//! swarmloc/<swarm>/plan               the partition into subgraphs (from the aggregator)
+//! swarmloc/<swarm>/subgraph/<NNNN>    a leader's solution of one subgraph
+//! swarmloc/<swarm>/poses              the stitched pose table (from the aggregator)
+//! swarmloc/<swarm>/pose/<node>        one node's pose (from the aggregator)
+//! swarmloc/<swarm>/alive/<role>/<id>  liveliness tokens: role = leader | agent
+//! ```
+//! Subgraph ids are zero-padded so that string order is numeric order. The local
+//! shared-memory pose table is the iceoryx2 service `swarmloc/<swarm>/poses/v1`.
+
+use std::fmt;
+
+/// A process role, as it appears in liveliness keys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Role {
+    Leader,
+    Agent,
+}
+
+impl Role {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::Leader => "leader",
+            Role::Agent => "agent",
+        }
+    }
+}
+
+/// A name that cannot be one chunk of a key expression.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("'{name}' cannot be used as a {what}: {why} (use letters, digits, '-', '_' or '.')")]
+pub struct KeyError {
+    pub what: &'static str,
+    pub name: String,
+    pub why: &'static str,
+}
+
+/// Checks that `name` is one valid, literal key chunk.
+pub fn check_chunk(what: &'static str, name: &str) -> Result<(), KeyError> {
+    let why = if name.is_empty() {
+        Some("it is empty")
+    } else if name.len() > 128 {
+        Some("it is longer than 128 bytes")
+    } else if name.starts_with('@') {
+        Some("it starts with '@'")
+    } else if !name.chars().all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.' | ':')) {
+        Some("it contains a character other than letters, digits, '-', '_', '.', ':'")
+    } else {
+        None
+    };
+    match why {
+        Some(why) => Err(KeyError { what, name: name.into(), why }),
+        None => Ok(()),
+    }
+}
+
+/// Key expressions of one swarm.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Keys {
+    root: String,
+}
+
+impl Keys {
+    pub fn new(swarm: &str) -> Result<Self, KeyError> {
+        check_chunk("swarm name", swarm)?;
+        Ok(Self { root: format!("swarmloc/{swarm}") })
+    }
+
+    pub fn root(&self) -> &str {
+        &self.root
+    }
+
+    pub fn meas(&self, node: &str) -> String {
+        format!("{}/meas/{node}", self.root)
+    }
+    pub fn meas_all(&self) -> String {
+        format!("{}/meas/*", self.root)
+    }
+    pub fn schedule(&self, node: &str) -> String {
+        format!("{}/schedule/{node}", self.root)
+    }
+    pub fn plan(&self) -> String {
+        format!("{}/plan", self.root)
+    }
+    pub fn subgraph(&self, id: u32) -> String {
+        format!("{}/subgraph/{id:04}", self.root)
+    }
+    pub fn subgraph_all(&self) -> String {
+        format!("{}/subgraph/*", self.root)
+    }
+    pub fn poses(&self) -> String {
+        format!("{}/poses", self.root)
+    }
+    pub fn pose(&self, node: &str) -> String {
+        format!("{}/pose/{node}", self.root)
+    }
+    pub fn pose_all(&self) -> String {
+        format!("{}/pose/*", self.root)
+    }
+    pub fn alive(&self, role: Role, id: &str) -> String {
+        format!("{}/alive/{}/{id}", self.root, role.as_str())
+    }
+    pub fn alive_all(&self) -> String {
+        format!("{}/alive/**", self.root)
+    }
+
+    /// Role and id of a liveliness key of this swarm.
+    pub fn parse_alive<'a>(&self, key: &'a str) -> Option<(Role, &'a str)> {
+        let rest = key.strip_prefix(self.root.as_str())?.strip_prefix("/alive/")?;
+        let (role, id) = rest.split_once('/')?;
+        let role = match role {
+            "leader" => Role::Leader,
+            "agent" => Role::Agent,
+            _ => return None,
+        };
+        Some((role, id))
+    }
+
+    /// The last chunk of a key (the node or subgraph id).
+    pub fn last_chunk(key: &str) -> &str {
+        key.rsplit('/').next().unwrap_or(key)
+    }
+
+    /// The iceoryx2 service holding this swarm's pose table on the local machine.
+    pub fn shm_service(&self) -> String {
+        format!("{}/poses/v1", self.root)
+    }
+}
+
+impl fmt::Display for Keys {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.root)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_valid_and_parse_back() {
+        let k = Keys::new("demo").unwrap();
+        assert_eq!(k.meas("n07"), "swarmloc/demo/meas/n07");
+        assert_eq!(k.subgraph(3), "swarmloc/demo/subgraph/0003");
+        assert_eq!(k.parse_alive(&k.alive(Role::Leader, "l1")), Some((Role::Leader, "l1")));
+        assert_eq!(k.parse_alive("swarmloc/other/alive/leader/l1"), None);
+        assert!(Keys::new("a/b").is_err());
+        assert!(check_chunk("node id", "n*").is_err());
+        assert!(check_chunk("node id", "").is_err());
+        assert!(check_chunk("node id", "3f2c9a1e-aa00-4c1b-9d5e-000000000001").is_ok());
+    }
+}

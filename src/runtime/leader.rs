@@ -1,0 +1,787 @@
+//! Leader candidates and the aggregator (see the module docs of [`crate::runtime`]).
+
+use super::keys::{Keys, Role};
+use super::wire::{self, MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireStats};
+use super::{Liveliness, Output};
+use crate::format::Record;
+use crate::geometry::{kabsch, Vec3};
+use crate::network::Network;
+use crate::solver::{self, PriorPose, Quiet, SolverConfig};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+
+/// Leader settings (`configs/leader.toml`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct LeaderConfig {
+    pub swarm: String,
+    /// Subgraphs in a plan; 0 = one per live leader when the plan is made.
+    pub subgraphs: usize,
+    /// How long a leader waits after a round's first batch for the rest of it (ms).
+    pub collect_ms: u64,
+    /// A node not heard from for this many rounds is reported lost.
+    pub silent_rounds: u64,
+    /// Round period of the agents (ms); used to turn silence into rounds.
+    pub round_period_ms: u64,
+    /// Exchange slot of the latency model (ms).
+    pub slot_ms: f64,
+    /// The aggregator re-issues its plan this often (rounds), for leaders that join late.
+    pub replan_every_rounds: u64,
+    /// LM iterations of the aggregator's refinement of the stitched map.
+    pub refine_iterations: usize,
+    /// Publish each node's pose on its own key as well as the table.
+    pub per_node_poses: bool,
+    /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
+    pub basin_check_rounds: u64,
+    /// Rounds of measurements each solve fuses (repeated reports of an edge are averaged):
+    /// static nodes gain accuracy and a stable map; 1 = each round on its own.
+    pub window_rounds: usize,
+    pub solver: SolverConfig,
+}
+
+impl Default for LeaderConfig {
+    fn default() -> Self {
+        Self {
+            swarm: "default".into(),
+            subgraphs: 0,
+            collect_ms: 20,
+            silent_rounds: 20,
+            round_period_ms: 50,
+            slot_ms: 50.0,
+            replan_every_rounds: 20,
+            refine_iterations: 50,
+            per_node_poses: true,
+            basin_check_rounds: 10,
+            window_rounds: 10,
+            solver: SolverConfig::default(),
+        }
+    }
+}
+
+/// What a leader did, for reports and tests.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LeaderCounters {
+    pub batches: u64,
+    pub subgraph_solves: u64,
+    pub tables: u64,
+    pub plans: u64,
+    pub takeovers: u64,
+    pub solve_us_total: u64,
+}
+
+struct AgentSeen {
+    alive: bool,
+    last_round: u64,
+    last_heard_us: u64,
+}
+
+/// One leader candidate (and, when elected, the aggregator).
+pub struct LeaderCore {
+    pub id: String,
+    cfg: LeaderConfig,
+    keys: Keys,
+    leaders: BTreeSet<String>,
+    agents: BTreeMap<String, AgentSeen>,
+    latest: HashMap<String, MeasBatch>,
+    /// The last `window_rounds` batches of each node.
+    history: HashMap<String, VecDeque<MeasBatch>>,
+    /// Local arrival time of each recent round's first batch.
+    first_seen: BTreeMap<u64, u64>,
+    newest_round: u64,
+    max_epoch: u64,
+    plan: Option<Plan>,
+    plan_published_round: u64,
+    /// Subgraphs this process served at its last tick (to notice take-overs).
+    serving: BTreeSet<u32>,
+    solved_round: HashMap<u32, u64>,
+    /// The latest map (from any aggregator), the warm start of every solve.
+    prior: HashMap<String, PriorPose>,
+    prior_term: Term,
+    // aggregator
+    aggregating: Option<Term>,
+    solutions: BTreeMap<u32, SubgraphSolution>,
+    table_round: Option<u64>,
+    /// A basin check is out (see [`BasinJob`]).
+    basin_pending: bool,
+    basin_round: Option<u64>,
+    /// A basin check's result, the start of the next map.
+    basin: Option<HashMap<String, PriorPose>>,
+    first_solution_us: BTreeMap<u64, u64>,
+    pub stats: WireStats,
+    pub counters: LeaderCounters,
+}
+
+impl LeaderCore {
+    pub fn new(id: &str, cfg: LeaderConfig) -> Result<Self, super::keys::KeyError> {
+        super::keys::check_chunk("leader id", id)?;
+        let keys = Keys::new(&cfg.swarm)?;
+        let mut leaders = BTreeSet::new();
+        leaders.insert(id.to_string());
+        Ok(Self {
+            id: id.to_string(),
+            cfg,
+            keys,
+            leaders,
+            agents: BTreeMap::new(),
+            latest: HashMap::new(),
+            history: HashMap::new(),
+            first_seen: BTreeMap::new(),
+            newest_round: 0,
+            max_epoch: 0,
+            plan: None,
+            plan_published_round: 0,
+            serving: BTreeSet::new(),
+            solved_round: HashMap::new(),
+            prior: HashMap::new(),
+            prior_term: Term::default(),
+            aggregating: None,
+            solutions: BTreeMap::new(),
+            table_round: None,
+            basin_pending: false,
+            basin_round: None,
+            basin: None,
+            first_solution_us: BTreeMap::new(),
+            stats: WireStats::default(),
+            counters: LeaderCounters::default(),
+        })
+    }
+
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    /// The key expressions this process subscribes to.
+    pub fn subscriptions(&self) -> Vec<String> {
+        vec![self.keys.meas_all(), self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
+    }
+
+    pub fn is_aggregator(&self) -> bool {
+        self.leaders.first() == Some(&self.id)
+    }
+
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// The live leader serving subgraph `k` (the rule every process evaluates alike).
+    pub fn leader_of(&self, k: u32) -> Option<&String> {
+        let n = self.leaders.len();
+        (n > 0).then(|| self.leaders.iter().nth(k as usize % n)).flatten()
+    }
+
+    pub fn on_liveliness(&mut self, l: &Liveliness, now_us: u64) {
+        match l.role {
+            Role::Leader => {
+                if l.alive {
+                    self.leaders.insert(l.id.clone());
+                } else if l.id != self.id {
+                    self.leaders.remove(&l.id);
+                    tracing::info!(leader = %l.id, "leader left");
+                }
+            }
+            Role::Agent => {
+                let a = self.agents.entry(l.id.clone()).or_insert(AgentSeen {
+                    alive: l.alive,
+                    last_round: self.newest_round,
+                    last_heard_us: now_us,
+                });
+                a.alive = l.alive;
+                if !l.alive {
+                    tracing::warn!(node = %l.id, "agent left: node lost");
+                }
+            }
+        }
+    }
+
+    /// A message arrived on `key`.
+    pub fn on_message(&mut self, key: &str, bytes: &[u8], now_us: u64) -> Vec<Output> {
+        let Some(msg) = self.stats.accept(key, bytes) else { return Vec::new() };
+        match msg {
+            Message::Measurements(b) => {
+                if Keys::last_chunk(key) != b.node {
+                    self.stats.stale += 1;
+                    tracing::warn!(key, node = %b.node, "batch published under another node's key: dropped");
+                    return Vec::new();
+                }
+                self.counters.batches += 1;
+                self.first_seen.entry(b.round).or_insert(now_us);
+                self.newest_round = self.newest_round.max(b.round);
+                let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen {
+                    alive: true,
+                    last_round: b.round,
+                    last_heard_us: now_us,
+                });
+                a.last_round = a.last_round.max(b.round);
+                a.last_heard_us = now_us;
+                let out = vec![Output::Handled(b.clone())];
+                match self.latest.get(&b.node) {
+                    Some(old) if old.round >= b.round => self.stats.stale += 1,
+                    _ => {
+                        let h = self.history.entry(b.node.clone()).or_default();
+                        h.push_back(b.clone());
+                        while h.len() > self.cfg.window_rounds.max(1) {
+                            h.pop_front();
+                        }
+                        self.latest.insert(b.node.clone(), b);
+                    }
+                }
+                out
+            }
+            Message::Plan(p) => {
+                self.max_epoch = self.max_epoch.max(p.term.epoch);
+                let newer = self.plan.as_ref().is_none_or(|q| (&p.term, p.round) > (&q.term, q.round));
+                if newer && self.aggregating.as_ref().is_none_or(|t| p.term > *t) {
+                    if self.aggregating.take().is_some() {
+                        tracing::info!(term = ?p.term, "a newer aggregator took over");
+                    }
+                    self.plan = Some(p);
+                } else if !newer {
+                    self.stats.stale += 1;
+                }
+                Vec::new()
+            }
+            Message::Subgraph(s) => {
+                self.accept_solution(s, now_us);
+                Vec::new()
+            }
+            Message::Poses(t) => {
+                self.max_epoch = self.max_epoch.max(t.term.epoch);
+                if t.term >= self.prior_term {
+                    self.prior_term = t.term.clone();
+                    self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
+                } else {
+                    self.stats.stale += 1;
+                }
+                Vec::new()
+            }
+            Message::Schedule(_) => Vec::new(),
+        }
+    }
+
+    fn accept_solution(&mut self, s: SubgraphSolution, now_us: u64) {
+        let Some(plan) = &self.plan else { return };
+        if self.aggregating.is_none() || s.plan != plan.term || s.subgraph as usize >= plan.core.len() {
+            self.stats.stale += 1;
+            return;
+        }
+        if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
+            return;
+        }
+        self.first_solution_us.entry(s.round).or_insert(now_us);
+        self.solutions.insert(s.subgraph, s);
+    }
+
+    /// Advances the state machine: plans, solves, stitches and publishes what is due.
+    pub fn tick(&mut self, now_us: u64) -> Vec<Output> {
+        let mut out = Vec::new();
+        self.elect(now_us, &mut out);
+        self.solve_due(now_us, &mut out);
+        if self.aggregating.is_some() {
+            self.stitch_due(now_us, &mut out);
+        }
+        // forget old rounds
+        let keep_from = self.newest_round.saturating_sub(8);
+        self.first_seen = self.first_seen.split_off(&keep_from);
+        self.first_solution_us = self.first_solution_us.split_off(&keep_from);
+        out
+    }
+
+    fn publish(&self, key: String, msg: &Message, out: &mut Vec<Output>) {
+        out.push(Output::Publish { key, bytes: wire::encode(msg) });
+    }
+
+    /// Aggregator election and the plan.
+    fn elect(&mut self, now_us: u64, out: &mut Vec<Output>) {
+        if !self.is_aggregator() {
+            if self.aggregating.take().is_some() {
+                tracing::info!(id = %self.id, "no longer the aggregator");
+            }
+            return;
+        }
+        if self.aggregating.is_none() {
+            self.max_epoch += 1;
+            let term = Term { epoch: self.max_epoch, leader: self.id.clone() };
+            tracing::info!(id = %self.id, epoch = term.epoch, "elected aggregator");
+            self.counters.takeovers += 1;
+            self.solutions.clear();
+            // keep the partition of the previous aggregator: its subgraphs are re-served
+            if let Some(p) = self.plan.as_mut() {
+                p.term = term.clone();
+                p.round = self.newest_round;
+            }
+            self.aggregating = Some(term);
+            if self.plan.is_some() {
+                self.plan_published_round = self.newest_round;
+                let p = Message::Plan(self.plan.clone().unwrap_or_else(|| unreachable!()));
+                self.publish(self.keys.plan(), &p, out);
+                self.counters.plans += 1;
+            }
+        }
+        let Some(term) = self.aggregating.clone() else { return };
+        // a (re)plan once a round has been collected, or when unplanned nodes appear
+        let collected =
+            self.first_seen.iter().next_back().is_some_and(|(_, &t)| now_us >= t + self.cfg.collect_ms * 1000);
+        if !collected {
+            return;
+        }
+        let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
+        let unplanned = self.latest.keys().filter(|n| !planned.contains(n)).count();
+        if unplanned > 0 {
+            let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
+            let (core, halo) = partition(&self.latest, k.max(1));
+            tracing::info!(subgraphs = core.len(), nodes = self.latest.len(), unplanned, "new plan");
+            self.plan = Some(Plan { term, round: self.newest_round, core, halo });
+            self.solutions.clear();
+            self.basin_round = None;
+        } else if self.newest_round < self.plan_published_round + self.cfg.replan_every_rounds {
+            return;
+        }
+        self.plan_published_round = self.newest_round;
+        if let Some(p) = &self.plan {
+            self.publish(self.keys.plan(), &Message::Plan(p.clone()), out);
+            self.counters.plans += 1;
+        }
+    }
+
+    /// Solves the subgraphs this process serves whose round is complete.
+    fn solve_due(&mut self, now_us: u64, out: &mut Vec<Output>) {
+        let Some(plan) = self.plan.clone() else { return };
+        let mine: BTreeSet<u32> =
+            (0..plan.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)).collect();
+        for &k in mine.difference(&self.serving) {
+            tracing::info!(id = %self.id, subgraph = k, "serving subgraph");
+            for node in &plan.core[k as usize] {
+                let s =
+                    Schedule { term: plan.term.clone(), round: self.newest_round + 1, node: node.clone(), peers: None };
+                self.publish(self.keys.schedule(node), &Message::Schedule(s), out);
+            }
+        }
+        self.serving = mine.clone();
+        let due: Vec<(u32, u64)> = mine
+            .iter()
+            .filter_map(|&k| {
+                let r = self.round_ready(&plan, k, now_us)?;
+                (self.solved_round.get(&k).is_none_or(|&s| r > s)).then_some((k, r))
+            })
+            .collect();
+        if due.is_empty() {
+            return;
+        }
+        let jobs: Vec<(u32, u64, Vec<String>)> = due
+            .iter()
+            .map(|&(k, r)| {
+                let mut members = plan.core[k as usize].clone();
+                members.extend(plan.halo[k as usize].iter().cloned());
+                (k, r, members)
+            })
+            .collect();
+        let fused = self.fused();
+        let latest = &fused;
+        let prior = &self.prior;
+        let cfg = &self.cfg.solver;
+        let id = &self.id;
+        let solved: Vec<SubgraphSolution> = jobs
+            .par_iter()
+            .map(|(k, r, members)| {
+                let started = std::time::Instant::now();
+                let (poses, oldest, _) = solve_members(members, latest, prior, cfg, Some(*k), Start::Warm);
+                SubgraphSolution {
+                    plan: plan.term.clone(),
+                    leader: id.clone(),
+                    subgraph: *k,
+                    round: *r,
+                    oldest_sent_unix_us: oldest,
+                    solve_us: started.elapsed().as_micros() as u64,
+                    poses,
+                }
+            })
+            .collect();
+        for s in solved {
+            self.solved_round.insert(s.subgraph, s.round);
+            self.counters.subgraph_solves += 1;
+            self.counters.solve_us_total += s.solve_us;
+            self.publish(self.keys.subgraph(s.subgraph), &Message::Subgraph(s.clone()), out);
+            if self.aggregating.is_some() {
+                self.accept_solution(s, now_us);
+            }
+        }
+    }
+
+    /// The newest round of subgraph `k` that is complete (every member reported) or whose
+    /// collection window has passed.
+    fn round_ready(&self, plan: &Plan, k: u32, now_us: u64) -> Option<u64> {
+        let members = plan.core[k as usize].iter();
+        let mut newest = 0;
+        let mut complete = u64::MAX;
+        for m in members {
+            let r = self.latest.get(m).map_or(0, |b| b.round);
+            newest = newest.max(r);
+            let alive = self.agents.get(m).is_none_or(|a| a.alive && !self.silent(a));
+            if alive {
+                complete = complete.min(r);
+            }
+        }
+        if self.latest.is_empty() {
+            return None;
+        }
+        if complete != u64::MAX && complete >= newest {
+            return Some(newest);
+        }
+        let t = *self.first_seen.get(&newest)?;
+        (now_us >= t + self.cfg.collect_ms * 1000).then_some(newest)
+    }
+
+    /// Each node's batches of the last `window_rounds` rounds as one batch (the newest's
+    /// header, every range).
+    fn fused(&self) -> HashMap<String, MeasBatch> {
+        let from = (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64);
+        self.history
+            .iter()
+            .filter_map(|(id, h)| {
+                let mut b = h.back()?.clone();
+                b.ranges = h.iter().filter(|x| x.round >= from).flat_map(|x| x.ranges.iter().cloned()).collect();
+                Some((id.clone(), b))
+            })
+            .collect()
+    }
+
+    fn silent(&self, a: &AgentSeen) -> bool {
+        a.last_round + self.cfg.silent_rounds < self.newest_round
+    }
+
+    /// The aggregator: stitch the subgraph solutions and publish the map when a round is in.
+    fn stitch_due(&mut self, now_us: u64, out: &mut Vec<Output>) {
+        let Some(plan) = self.plan.clone() else { return };
+        let Some(term) = self.aggregating.clone() else { return };
+        if self.solutions.is_empty() {
+            return;
+        }
+        let newest = self.solutions.values().map(|s| s.round).max().unwrap_or(0);
+        if self.table_round.is_some_and(|r| r >= newest) {
+            return;
+        }
+        let all_in = (0..plan.core.len() as u32).all(|k| self.solutions.get(&k).is_some_and(|s| s.round >= newest));
+        let waited = self.first_solution_us.get(&newest).is_some_and(|&t| now_us >= t + 2 * self.cfg.collect_ms * 1000);
+        if !all_in && !waited {
+            return;
+        }
+        let sols: Vec<&SubgraphSolution> = self.solutions.values().collect();
+        let owner: HashMap<&str, u32> =
+            plan.core.iter().enumerate().flat_map(|(k, c)| c.iter().map(move |n| (n.as_str(), k as u32))).collect();
+        let stitched = stitch(&sols, &owner);
+        let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
+        // refine the whole map on every node's latest batch
+        let members: Vec<String> = {
+            let mut m: Vec<String> = self.latest.keys().cloned().collect();
+            m.sort();
+            m
+        };
+        let refine_cfg = SolverConfig { max_iterations: self.cfg.refine_iterations, ..self.cfg.solver.clone() };
+        // refine the stitched map, the previous map and a basin check's result when one came
+        // back; the lowest cost wins (warm subgraph solutions can drift where a subgraph is
+        // weakly connected inside; the previous map keeps a good basin)
+        let mut starts = vec![stitched];
+        if !self.prior.is_empty() {
+            starts.push(std::mem::take(&mut self.prior));
+        }
+        starts.extend(self.basin.take());
+        let fused = self.fused();
+        let latest = &fused;
+        let refined: Vec<(Vec<WirePose>, u64, f64)> =
+            starts.par_iter().map(|s| solve_members(&members, latest, s, &refine_cfg, None, Start::Warm)).collect();
+        let Some((mut poses, _, _)) = refined.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)) else { return };
+        poses.sort_by(|a, b| a.id.cmp(&b.id));
+        let lost: Vec<String> =
+            self.agents.iter().filter(|(_, a)| !a.alive || self.silent(a)).map(|(id, _)| id.clone()).collect();
+        let (edges, latency) = self.round_edges(newest);
+        let table = PoseTable {
+            term,
+            round: newest,
+            t: self.latest.values().map(|b| b.t).fold(0.0, f64::max),
+            oldest_sent_unix_us: oldest,
+            published_unix_us: now_us,
+            poses,
+            lost,
+            round_latency_ms: latency,
+            edges,
+        };
+        self.table_round = Some(newest);
+        self.counters.tables += 1;
+        self.prior = table.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
+        self.prior_term = table.term.clone();
+        if self.cfg.per_node_poses {
+            for p in &table.poses {
+                let single = PoseTable { poses: vec![p.clone()], lost: Vec::new(), ..table.clone() };
+                self.publish(self.keys.pose(&p.id), &Message::Poses(single), out);
+            }
+        }
+        self.publish(self.keys.poses(), &Message::Poses(table.clone()), out);
+        out.push(Output::Table(table));
+        let check_due = self.basin_round.is_none_or(|r| newest >= r + self.cfg.basin_check_rounds);
+        if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
+            self.basin_pending = true;
+            self.basin_round = Some(newest);
+            out.push(Output::Job(BasinJob {
+                round: newest,
+                members,
+                batches: self.fused(),
+                prior: self.prior.clone(),
+                cfg: self.cfg.solver.clone(),
+            }));
+        }
+    }
+
+    /// A basin check came back: the next map starts from it.
+    pub fn on_basin_result(&mut self, r: BasinResult) {
+        self.basin_pending = false;
+        if self.aggregating.is_some() {
+            tracing::debug!(round = r.round, nodes = r.poses.len(), "basin check adopted");
+            self.basin = Some(r.poses);
+        }
+    }
+
+    /// Edges measured in `round` and their schedule length under the latency model.
+    fn round_edges(&self, round: u64) -> (u32, f64) {
+        let mut index: HashMap<&str, usize> = HashMap::new();
+        let mut pairs: BTreeSet<(usize, usize)> = BTreeSet::new();
+        let mut names: Vec<&String> = self.latest.keys().collect();
+        names.sort();
+        for (i, n) in names.iter().enumerate() {
+            index.insert(n.as_str(), i);
+        }
+        for b in self.latest.values().filter(|b| b.round == round) {
+            let a = index[b.node.as_str()];
+            for r in &b.ranges {
+                if let Some(&c) = index.get(r.to.as_str()) {
+                    pairs.insert((a.min(c), a.max(c)));
+                }
+            }
+        }
+        let edges: Vec<(usize, usize)> = pairs.into_iter().collect();
+        (edges.len() as u32, crate::schedule::round_latency_ms(&edges, names.len(), self.cfg.slot_ms))
+    }
+}
+
+/// A basin check: the whole map of one round solved cold, the current map competing as one
+/// more start (the lower cost wins). Warm refinement never leaves a wrong basin (a flipped or
+/// misregistered group of nodes); this does, off the round's critical path: the transport
+/// runs it on a worker thread and hands the result back with
+/// [`LeaderCore::on_basin_result`].
+#[derive(Clone, Debug)]
+pub struct BasinJob {
+    pub round: u64,
+    members: Vec<String>,
+    batches: HashMap<String, MeasBatch>,
+    prior: HashMap<String, PriorPose>,
+    cfg: SolverConfig,
+}
+
+#[derive(Clone, Debug)]
+pub struct BasinResult {
+    pub round: u64,
+    poses: HashMap<String, PriorPose>,
+}
+
+impl BasinJob {
+    pub fn run(self) -> BasinResult {
+        let (poses, ..) = solve_members(&self.members, &self.batches, &self.prior, &self.cfg, None, Start::Candidate);
+        BasinResult { round: self.round, poses: poses.iter().map(|p| (p.id.clone(), p.prior())).collect() }
+    }
+}
+
+/// How a solve uses its prior: as the start (cold where it covers too little), or as one
+/// more candidate among the cold starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Start {
+    Warm,
+    Candidate,
+}
+
+/// Solves the network of `members`' latest batches (ranges between members only), warm from
+/// `prior` where it covers them. Returns the poses and the oldest publication time used.
+fn solve_members(
+    members: &[String],
+    latest: &HashMap<String, MeasBatch>,
+    prior: &HashMap<String, PriorPose>,
+    cfg: &SolverConfig,
+    label: Option<u32>,
+    mode: Start,
+) -> (Vec<WirePose>, u64, f64) {
+    let set: HashSet<&str> = members.iter().map(String::as_str).collect();
+    let mut records: Vec<Record> = Vec::new();
+    let mut oldest = u64::MAX;
+    for m in members {
+        let Some(b) = latest.get(m) else { continue };
+        oldest = oldest.min(b.sent_unix_us);
+        records.extend(b.records().into_iter().filter(|r| match r {
+            Record::Range(x) => set.contains(x.to.as_str()),
+            _ => true,
+        }));
+    }
+    let net = Network::from_records(&records, &cfg.measurement);
+    let warm: Vec<Option<PriorPose>> = net.ids.iter().map(|id| prior.get(id).copied()).collect();
+    let sol = match mode {
+        Start::Warm => solver::solve_warm(&net, cfg, &warm, &mut Quiet),
+        Start::Candidate => solver::solve_with_candidate(&net, cfg, &warm, &mut Quiet),
+    };
+    // a leader labels poses with its subgraph; the stitched map with its connected components
+    let poses = sol
+        .poses
+        .iter()
+        .map(|p| WirePose::from_node_pose(&net.ids[p.node], p, label.unwrap_or(p.subgraph as u32)))
+        .collect();
+    let cost = sol.report.components.iter().map(|c| c.final_cost).sum();
+    (poses, if oldest == u64::MAX { 0 } else { oldest }, cost)
+}
+
+/// Partition of the measurement graph into `k` connected regions (multi-source BFS from
+/// seeds spread by hop distance), each with a halo: the outside nodes with two or more links
+/// into it. Deterministic in the node ids.
+pub fn partition(latest: &HashMap<String, MeasBatch>, k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
+    let mut ids: Vec<&String> = latest.keys().collect();
+    ids.sort();
+    let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
+    let n = ids.len();
+    let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
+    for b in latest.values() {
+        let a = index[b.node.as_str()];
+        for r in &b.ranges {
+            if let Some(&c) = index.get(r.to.as_str()) {
+                if c != a {
+                    adj[a].insert(c);
+                    adj[c].insert(a);
+                }
+            }
+        }
+    }
+    let bfs = |sources: &[usize]| -> (Vec<usize>, Vec<usize>) {
+        let mut dist = vec![usize::MAX; n];
+        let mut owner = vec![usize::MAX; n];
+        let mut q = VecDeque::new();
+        for (s, &v) in sources.iter().enumerate() {
+            dist[v] = 0;
+            owner[v] = s;
+            q.push_back(v);
+        }
+        while let Some(v) = q.pop_front() {
+            for &w in &adj[v] {
+                if dist[w] == usize::MAX {
+                    dist[w] = dist[v] + 1;
+                    owner[w] = owner[v];
+                    q.push_back(w);
+                }
+            }
+        }
+        (dist, owner)
+    };
+    let k = k.min(n).max(1);
+    let mut seeds = vec![0usize];
+    while seeds.len() < k {
+        let (dist, _) = bfs(&seeds);
+        // the farthest node (unreached nodes first: they start their own region)
+        let far = (0..n).filter(|v| !seeds.contains(v)).max_by_key(|&v| (dist[v], std::cmp::Reverse(v)));
+        match far {
+            Some(v) => seeds.push(v),
+            None => break,
+        }
+    }
+    let (_, mut owner) = bfs(&seeds);
+    // nodes no seed reaches join the first region (solved as their own component)
+    for o in &mut owner {
+        if *o == usize::MAX {
+            *o = 0;
+        }
+    }
+    let mut core = vec![Vec::new(); seeds.len()];
+    for v in 0..n {
+        core[owner[v]].push(ids[v].clone());
+    }
+    let mut halo = vec![Vec::new(); seeds.len()];
+    for v in 0..n {
+        let mut links: BTreeMap<usize, usize> = BTreeMap::new();
+        for &w in &adj[v] {
+            if owner[w] != owner[v] {
+                *links.entry(owner[w]).or_insert(0) += 1;
+            }
+        }
+        for (g, c) in links {
+            if c >= 2 {
+                halo[g].push(ids[v].clone());
+            }
+        }
+    }
+    (core, halo)
+}
+
+/// Brings subgraph solutions into one frame: anchored ones are already in the world frame;
+/// the others are aligned (Kabsch on shared nodes, or a shared node's rotation when fewer
+/// than three are shared) to what is placed, largest first. A node takes its pose from the
+/// subgraph that owns it (`owner`; halo poses are weakly constrained and only align), else
+/// from the first subgraph that placed it.
+pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>) -> HashMap<String, PriorPose> {
+    let mut order: Vec<&SubgraphSolution> = sols.to_vec();
+    order.sort_by_key(|s| {
+        (std::cmp::Reverse(s.poses.iter().any(|p| p.anchored)), std::cmp::Reverse(s.poses.len()), s.subgraph)
+    });
+    let mut placed: HashMap<String, PriorPose> = HashMap::new();
+    let mut pending: Vec<&SubgraphSolution> = order;
+    let mut first = true;
+    while !pending.is_empty() {
+        let mut progress = false;
+        let mut rest = Vec::new();
+        for s in pending {
+            let anchored = s.poses.iter().any(|p| p.anchored);
+            let motion =
+                if first || anchored { Some(crate::geometry::RigidMotion::identity()) } else { align(s, &placed) };
+            match motion {
+                Some(m) => {
+                    for p in &s.poses {
+                        let pr = p.prior();
+                        let moved = PriorPose {
+                            position: m.apply(&pr.position),
+                            rotation: pr.rotation.map(|r| m.rotation * r),
+                        };
+                        if owner.get(p.id.as_str()) == Some(&s.subgraph) {
+                            placed.insert(p.id.clone(), moved);
+                        } else {
+                            placed.entry(p.id.clone()).or_insert(moved);
+                        }
+                    }
+                    first = false;
+                    progress = true;
+                }
+                None => rest.push(s),
+            }
+        }
+        if !progress {
+            // no shared nodes: such a subgraph keeps its own frame
+            for s in &rest {
+                for p in &s.poses {
+                    placed.entry(p.id.clone()).or_insert(p.prior());
+                }
+            }
+            break;
+        }
+        pending = rest;
+    }
+    placed
+}
+
+fn align(s: &SubgraphSolution, placed: &HashMap<String, PriorPose>) -> Option<crate::geometry::RigidMotion> {
+    let shared: Vec<(PriorPose, PriorPose)> =
+        s.poses.iter().filter_map(|p| placed.get(&p.id).map(|q| (p.prior(), *q))).collect();
+    if shared.is_empty() {
+        return None;
+    }
+    let from: Vec<Vec3> = shared.iter().map(|(a, _)| a.position).collect();
+    let to: Vec<Vec3> = shared.iter().map(|(_, b)| b.position).collect();
+    let spread = from.iter().map(|p| (p - from[0]).norm()).fold(0.0, f64::max);
+    if shared.len() >= 3 && spread > 1.0 {
+        return Some(kabsch(&from, &to, None, false));
+    }
+    // a shared node whose rotation both know fixes the rotation
+    let (a, b) = shared.iter().find(|(a, b)| a.rotation.is_some() && b.rotation.is_some())?;
+    let rotation = b.rotation? * a.rotation?.transpose();
+    Some(crate::geometry::RigidMotion { rotation, translation: b.position - rotation * a.position })
+}

@@ -1,0 +1,277 @@
+//! An in-memory transport with a scripted clock: the whole runtime in one process, for tests.
+//!
+//! Every published message is delivered to every process whose subscriptions match its key
+//! (including the publisher, as zenoh does), in publication order; liveliness changes reach
+//! every process at once.
+
+use super::agent::AgentCore;
+use super::keys::Role;
+use super::leader::LeaderCore;
+use super::wire::PoseTable;
+use super::{Liveliness, Output};
+use std::collections::VecDeque;
+
+/// Does `key` match the key expression `pattern` (`*` one chunk, `**` any number)?
+pub fn key_matches(pattern: &str, key: &str) -> bool {
+    fn go(p: &[&str], k: &[&str]) -> bool {
+        match (p.first(), k.first()) {
+            (None, None) => true,
+            (Some(&"**"), _) => go(&p[1..], k) || (!k.is_empty() && go(p, &k[1..])),
+            (Some(&"*"), Some(_)) => go(&p[1..], &k[1..]),
+            (Some(a), Some(b)) if a == b => go(&p[1..], &k[1..]),
+            _ => false,
+        }
+    }
+    let p: Vec<&str> = pattern.split('/').collect();
+    let k: Vec<&str> = key.split('/').collect();
+    go(&p, &k)
+}
+
+pub struct MemoryBus {
+    pub now_us: u64,
+    /// `None` once killed.
+    pub leaders: Vec<Option<LeaderCore>>,
+    pub agents: Vec<Option<AgentCore>>,
+    /// Pose tables the aggregators produced, in order, with the time they became readable.
+    pub tables: Vec<(u64, PoseTable)>,
+    queue: VecDeque<(String, Vec<u8>)>,
+    jobs: Vec<super::leader::BasinJob>,
+}
+
+impl MemoryBus {
+    pub fn new(leaders: Vec<LeaderCore>, agents: Vec<AgentCore>, start_us: u64) -> Self {
+        let mut bus = Self {
+            now_us: start_us,
+            leaders: leaders.into_iter().map(Some).collect(),
+            agents: agents.into_iter().map(Some).collect(),
+            tables: Vec::new(),
+            queue: VecDeque::new(),
+            jobs: Vec::new(),
+        };
+        let ids: Vec<String> = bus.leaders.iter().flatten().map(|l| l.id.clone()).collect();
+        let nodes: Vec<String> = bus.agents.iter().flatten().flat_map(|a| a.nodes.clone()).collect();
+        for id in ids {
+            bus.liveliness(Liveliness { role: Role::Leader, id, alive: true });
+        }
+        for id in nodes {
+            bus.liveliness(Liveliness { role: Role::Agent, id, alive: true });
+        }
+        bus
+    }
+
+    fn liveliness(&mut self, l: Liveliness) {
+        let now = self.now_us;
+        for x in self.leaders.iter_mut().flatten() {
+            x.on_liveliness(&l, now);
+        }
+    }
+
+    /// Kills leader `i` (its token disappears).
+    pub fn kill_leader(&mut self, i: usize) {
+        if let Some(l) = self.leaders[i].take() {
+            self.liveliness(Liveliness { role: Role::Leader, id: l.id, alive: false });
+        }
+    }
+
+    /// Kills agent process `i`: its nodes' tokens disappear.
+    pub fn kill_agent(&mut self, i: usize) {
+        if let Some(a) = self.agents[i].take() {
+            for id in a.nodes {
+                self.liveliness(Liveliness { role: Role::Agent, id, alive: false });
+            }
+        }
+    }
+
+    /// Puts raw bytes on `key`, as any zenoh peer could.
+    pub fn inject(&mut self, key: &str, bytes: Vec<u8>) {
+        self.queue.push_back((key.to_string(), bytes));
+        self.deliver();
+    }
+
+    fn take(&mut self, outs: Vec<Output>) {
+        for o in outs {
+            match o {
+                Output::Publish { key, bytes } => self.queue.push_back((key, bytes)),
+                Output::Table(t) => self.tables.push((self.now_us, t)),
+                Output::Handled(_) | Output::OwnPose(_) => {}
+                // run at once: the scripted clock does not move while it runs
+                Output::Job(job) => self.jobs.push(job),
+            }
+        }
+    }
+
+    fn run_jobs(&mut self, leader: usize) {
+        for job in std::mem::take(&mut self.jobs) {
+            let r = job.run();
+            if let Some(l) = self.leaders[leader].as_mut() {
+                l.on_basin_result(r);
+            }
+        }
+    }
+
+    fn deliver(&mut self) {
+        let now = self.now_us;
+        while let Some((key, bytes)) = self.queue.pop_front() {
+            let mut outs = Vec::new();
+            for l in self.leaders.iter_mut().flatten() {
+                if l.subscriptions().iter().any(|p| key_matches(p, &key)) {
+                    outs.extend(l.on_message(&key, &bytes, now));
+                }
+            }
+            for a in self.agents.iter_mut().flatten() {
+                if a.subscriptions().iter().any(|p| key_matches(p, &key)) {
+                    outs.extend(a.on_message(&key, &bytes));
+                }
+            }
+            self.take(outs);
+        }
+    }
+
+    /// Advances the clock by `dt_us` and runs every process until nothing is left to deliver.
+    pub fn step(&mut self, dt_us: u64) {
+        self.now_us += dt_us;
+        let now = self.now_us;
+        let outs: Vec<Output> = self.agents.iter_mut().flatten().flat_map(|a| a.tick(now)).collect();
+        self.take(outs);
+        self.deliver();
+        for k in 0..self.leaders.len() {
+            let outs = self.leaders[k].as_mut().map(|l| l.tick(now)).unwrap_or_default();
+            self.take(outs);
+            self.run_jobs(k);
+            self.deliver();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::agent::{AgentConfig, Source};
+    use super::super::leader::LeaderConfig;
+    use super::super::wire;
+    use super::*;
+    use crate::eval::evaluate;
+    use crate::format::{Record, TruthRecord};
+    use crate::network::Network;
+    use crate::sim::{SimConfig, World};
+    use crate::solver::{pose_records, solve, Quiet};
+    use std::sync::Arc;
+
+    #[test]
+    fn patterns_match_like_zenoh() {
+        assert!(key_matches("a/meas/*", "a/meas/n1"));
+        assert!(!key_matches("a/meas/*", "a/meas/n1/x"));
+        assert!(key_matches("a/**", "a/b/c"));
+        assert!(key_matches("a/**", "a"));
+        assert!(!key_matches("a/b", "a/c"));
+    }
+
+    fn truth(world: &World) -> Vec<TruthRecord> {
+        world.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect()
+    }
+
+    /// Building preset, 32 nodes, 3 leaders over the in-memory bus with a 5 ms scripted clock.
+    fn building_bus() -> (MemoryBus, Arc<World>) {
+        let world = Arc::new(World::new(&SimConfig::preset("building").unwrap()).unwrap());
+        let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
+        let leaders = (0..3).map(|k| LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap()).collect();
+        let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
+        let agents = (0..world.node_count())
+            .map(|i| {
+                let src = Source::Sim { world: world.clone(), nodes: vec![i] };
+                AgentCore::new(acfg.clone(), vec![world.ids[i].clone()], src).unwrap()
+            })
+            .collect();
+        (MemoryBus::new(leaders, agents, 1_000_000), world)
+    }
+
+    /// The measurements of the `window` rounds up to `round`, as the live leaders fuse them.
+    fn window_records(world: &World, round: u64, window: u64) -> Vec<Record> {
+        (0..world.node_count())
+            .flat_map(|i| (round.saturating_sub(window - 1)..=round).map(move |r| (i, r)))
+            .flat_map(|(i, r)| {
+                let b = wire::MeasBatch {
+                    node: world.ids[i].clone(),
+                    round: r,
+                    t: r as f64 * 0.05,
+                    sent_unix_us: 0,
+                    attitude: world.attitude[i].as_ref().map(|a| (a.roll_rad, a.pitch_rad)),
+                    anchor: None,
+                    ranges: world.measure(i, r, r as f64 * 0.05, None).iter().map(wire::WireRange::from).collect(),
+                };
+                b.records()
+            })
+            .collect()
+    }
+
+    fn cost(s: &crate::solver::Solution) -> f64 {
+        s.report.components.iter().map(|c| c.final_cost).sum()
+    }
+
+    #[test]
+    fn the_pipeline_matches_the_offline_solver_and_survives_a_leader() {
+        let (mut bus, world) = building_bus();
+        for _ in 0..300 {
+            bus.step(5_000); // 1.5 s: 30 rounds
+        }
+        let (_, table) = bus.tables.last().expect("pose tables flow").clone();
+        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+        // the same measurements solved offline: the live map is as good an optimum of the
+        // objective (cost) and as accurate
+        let cfg = LeaderConfig::default();
+        let net = Network::from_records(&window_records(&world, table.round, 10), &cfg.solver.measurement);
+        let offline = solve(&net, &cfg.solver, &mut Quiet);
+        let prior: Vec<_> =
+            net.ids.iter().map(|id| table.poses.iter().find(|p| &p.id == id).map(|p| p.prior())).collect();
+        let live_refined = crate::solver::solve_warm(&net, &cfg.solver, &prior, &mut Quiet);
+        assert!(
+            cost(&live_refined) <= cost(&offline) * 1.05,
+            "live {} vs offline {}",
+            cost(&live_refined),
+            cost(&offline)
+        );
+        let live: Vec<_> = table.poses.iter().map(|p| p.record(table.t)).collect();
+        let (e_live, _) = evaluate(&truth(&world), &live);
+        let (e_off, _) = evaluate(&truth(&world), &pose_records(&net, &offline, 0.0));
+        assert!(e_live.median_3d_m < 1.6, "live median {} m (offline {} m)", e_live.median_3d_m, e_off.median_3d_m);
+
+        // the aggregator (leader-0) dies: leader-1 takes over, every subgraph is served again
+        let before = bus.tables.len();
+        let killed_at = bus.now_us;
+        bus.kill_leader(0);
+        for _ in 0..40 {
+            bus.step(5_000);
+        }
+        let resumed = bus.tables[before..].iter().find(|(_, t)| t.term.leader == "leader-1").expect("tables resume");
+        assert!(resumed.0 - killed_at <= 2_000_000, "resumed after {} µs", resumed.0 - killed_at);
+        let (_, last) = bus.tables.last().unwrap();
+        assert_eq!(last.poses.len(), world.node_count());
+        let (e_after, _) = evaluate(&truth(&world), &last.poses.iter().map(|p| p.record(last.t)).collect::<Vec<_>>());
+        assert!(e_after.median_3d_m < 1.6, "after failover {} m", e_after.median_3d_m);
+    }
+
+    #[test]
+    fn garbage_is_dropped_and_counted_and_lost_agents_are_reported() {
+        let (mut bus, world) = building_bus();
+        for _ in 0..20 {
+            bus.step(5_000);
+        }
+        bus.inject("swarmloc/t/meas/n00", b"not bincode".to_vec());
+        let mut v9 = wire::encode(&wire::Message::Plan(wire::Plan {
+            term: Default::default(),
+            round: 0,
+            core: vec![],
+            halo: vec![],
+        }));
+        v9[5] = 9; // version byte
+        bus.inject("swarmloc/t/plan", v9);
+        let l = bus.leaders[0].as_ref().unwrap();
+        assert_eq!((l.stats.malformed + l.stats.bad_header, l.stats.unknown_version), (1, 1));
+        bus.kill_agent(5);
+        for _ in 0..20 {
+            bus.step(5_000);
+        }
+        let (_, last) = bus.tables.last().unwrap();
+        assert!(last.lost.contains(&world.ids[5]), "lost: {:?}", last.lost);
+        assert!(last.poses.len() >= world.node_count() - 1);
+    }
+}

@@ -1,0 +1,160 @@
+//! The distributed runtime's logic, free of I/O (the semi-distributed Locate3D).
+//!
+//! Agents publish one [`wire::MeasBatch`] per node and round; leader candidates all receive
+//! every batch; the aggregator (the lowest live leader id) partitions the swarm into
+//! subgraphs with a halo of shared nodes ([`wire::Plan`]); subgraph `k` is served by the
+//! `k mod n`-th live leader in id order, a rule every process evaluates from the same
+//! liveliness view; leaders solve their subgraphs (in parallel, warm-started from the last
+//! map) and publish [`wire::SubgraphSolution`]s; the aggregator stitches them through their
+//! shared nodes, refines the whole map and publishes the [`wire::PoseTable`].
+//!
+//! The state machines here take messages, liveliness changes and clock readings (µs since the
+//! Unix epoch) and return what to publish; `crate::transport` runs them over zenoh and
+//! iceoryx2, [`memory`] over an in-memory bus with a scripted clock (the tests).
+
+pub mod agent;
+pub mod keys;
+pub mod leader;
+pub mod memory;
+pub mod wire;
+
+use crate::format::{AnchorRecord, AttitudeRecord, PoseRecord, RangeRecord, Record};
+use crate::geometry::{rotation_from_ypr, ypr_from_rotation, Mat3, Vec3};
+use crate::solver::{NodePose, PriorPose};
+use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
+use wire::{MeasBatch, WirePose, WireRange};
+
+/// What a state machine asks its transport to do.
+#[derive(Clone, Debug)]
+pub enum Output {
+    /// Put `bytes` (an encoded [`wire::Message`]) on `key`.
+    Publish { key: String, bytes: Vec<u8> },
+    /// The aggregator's new pose table, for the local shared-memory service and recording.
+    Table(wire::PoseTable),
+    /// A measurement batch was accepted (for recording).
+    Handled(MeasBatch),
+    /// A pose of one of an agent's own nodes arrived (printed or forwarded).
+    OwnPose(PoseRecord),
+    /// Work to run off the state machine's thread; its result goes back to the leader.
+    Job(leader::BasinJob),
+}
+
+/// A liveliness change seen by a process.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Liveliness {
+    pub role: keys::Role,
+    pub id: String,
+    pub alive: bool,
+}
+
+impl MeasBatch {
+    /// The batch as interchange records (SPEC `range`, `attitude`, `anchor`).
+    pub fn records(&self) -> Vec<Record> {
+        let mut out = Vec::with_capacity(self.ranges.len() + 2);
+        if let Some(([x, y, z], std_m)) = self.anchor {
+            out.push(Record::Anchor(AnchorRecord { id: self.node.clone(), x, y, z, std_m }));
+        }
+        if let Some((roll_rad, pitch_rad)) = self.attitude {
+            out.push(Record::Attitude(AttitudeRecord {
+                t: self.t,
+                node: self.node.clone(),
+                roll_rad,
+                pitch_rad,
+                yaw_rad: None,
+            }));
+        }
+        out.extend(self.ranges.iter().map(|r| {
+            Record::Range(RangeRecord {
+                t: self.t,
+                from: self.node.clone(),
+                to: r.to.clone(),
+                range_m: r.range_m,
+                range_std_m: r.range_std_m,
+                azimuth_rad: r.azimuth_rad,
+                elevation_rad: r.elevation_rad,
+                angle_std_rad: r.angle_std_rad,
+                los: r.los,
+            })
+        }));
+        out
+    }
+}
+
+impl From<&RangeRecord> for WireRange {
+    fn from(r: &RangeRecord) -> Self {
+        WireRange {
+            to: r.to.clone(),
+            range_m: r.range_m,
+            range_std_m: r.range_std_m,
+            azimuth_rad: r.azimuth_rad,
+            elevation_rad: r.elevation_rad,
+            angle_std_rad: r.angle_std_rad,
+            los: r.los,
+        }
+    }
+}
+
+pub fn quaternion_of(r: &Mat3) -> [f64; 4] {
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r));
+    [q.w, q.i, q.j, q.k]
+}
+
+pub fn rotation_of(q: &[f64; 4]) -> Mat3 {
+    UnitQuaternion::from_quaternion(Quaternion::new(q[0], q[1], q[2], q[3])).to_rotation_matrix().into_inner()
+}
+
+impl WirePose {
+    pub fn from_node_pose(id: &str, p: &NodePose, subgraph: u32) -> Self {
+        WirePose {
+            id: id.to_string(),
+            position: [p.position.x, p.position.y, p.position.z],
+            rotation: p.rotation.as_ref().map(quaternion_of),
+            roll_pitch: p.roll_pitch,
+            std_m: p.std_m.filter(|s| s.is_finite()),
+            subgraph,
+            anchored: p.anchored,
+        }
+    }
+
+    pub fn position(&self) -> Vec3 {
+        Vec3::from(self.position)
+    }
+
+    pub fn prior(&self) -> PriorPose {
+        PriorPose { position: self.position(), rotation: self.rotation.as_ref().map(rotation_of) }
+    }
+
+    /// (yaw, pitch, roll) when known, else (None, pitch, roll) from the IMU.
+    pub fn ypr(&self) -> (Option<f64>, Option<f64>, Option<f64>) {
+        match (self.rotation, self.roll_pitch) {
+            (Some(q), _) => {
+                let (y, p, r) = ypr_from_rotation(&rotation_of(&q));
+                (Some(y), Some(p), Some(r))
+            }
+            (None, Some((r, p))) => (None, Some(p), Some(r)),
+            (None, None) => (None, None, None),
+        }
+    }
+
+    pub fn record(&self, t: f64) -> PoseRecord {
+        let (yaw_rad, pitch_rad, roll_rad) = self.ypr();
+        PoseRecord {
+            t,
+            id: self.id.clone(),
+            x: self.position[0],
+            y: self.position[1],
+            z: self.position[2],
+            roll_rad,
+            pitch_rad,
+            yaw_rad,
+            std_m: self.std_m,
+            subgraph: format!("g{}", self.subgraph),
+            anchored: self.anchored,
+        }
+    }
+}
+
+/// Rotation of a pose record (for tests and readers).
+pub fn rotation_of_record(p: &PoseRecord) -> Option<Mat3> {
+    Some(rotation_from_ypr(p.yaw_rad?, p.pitch_rad?, p.roll_rad?))
+}

@@ -1,0 +1,257 @@
+//! Messages between agents, leaders and the aggregator: versioned serde types encoded with
+//! bincode 2 (standard config, size-limited).
+//!
+//! Every message starts with a [`Header`] (`magic`, `version`). A message whose header is
+//! wrong, whose version is unknown, or whose body does not decode is rejected with a
+//! [`WireError`]; receivers drop and count it ([`WireStats`]), never crash. Bytes left over
+//! after a body are counted too (a newer writer that appended fields). Fields are only ever
+//! appended, and a change of meaning is a new version.
+
+use serde::{Deserialize, Serialize};
+
+/// "SLOC".
+pub const MAGIC: u32 = 0x534C_4F43;
+pub const VERSION: u16 = 1;
+/// The largest message a receiver accepts (a 100,000-node pose table fits).
+pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Header {
+    pub magic: u32,
+    pub version: u16,
+}
+
+/// Who issued a plan or a pose table: the aggregator's id and its epoch (incremented at each
+/// take-over). Consumers keep the highest term they have seen and drop older ones, so a
+/// deposed aggregator cannot overwrite its successor.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, Default)]
+pub struct Term {
+    pub epoch: u64,
+    pub leader: String,
+}
+
+/// One two-way exchange as reported by the batch's node (SPEC `range` fields).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WireRange {
+    pub to: String,
+    pub range_m: f64,
+    pub range_std_m: Option<f64>,
+    pub azimuth_rad: Option<f64>,
+    pub elevation_rad: Option<f64>,
+    pub angle_std_rad: Option<f64>,
+    pub los: Option<bool>,
+}
+
+/// Everything one node measured in one round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasBatch {
+    pub node: String,
+    pub round: u64,
+    /// Measurement time, seconds since the swarm's epoch.
+    pub t: f64,
+    /// Wall clock at publication (µs since the Unix epoch), for end-to-end latency.
+    pub sent_unix_us: u64,
+    /// IMU roll and pitch, when the node has one.
+    pub attitude: Option<(f64, f64)>,
+    /// Known position (x, y, z) and its standard deviation, for a static anchor.
+    pub anchor: Option<([f64; 3], Option<f64>)>,
+    pub ranges: Vec<WireRange>,
+}
+
+/// The partition of the swarm into subgraphs, issued by the aggregator. Subgraph `k`'s core
+/// members are `core[k]`; `halo[k]` are neighbours it also solves, shared with the subgraphs
+/// that own them, so that solutions can be stitched.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Plan {
+    pub term: Term,
+    pub round: u64,
+    pub core: Vec<Vec<String>>,
+    pub halo: Vec<Vec<String>>,
+}
+
+/// The peers a node is to measure from `round` on (`None`: every peer it can reach).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Schedule {
+    pub term: Term,
+    pub round: u64,
+    pub node: String,
+    pub peers: Option<Vec<String>>,
+}
+
+/// One node's estimate.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WirePose {
+    pub id: String,
+    pub position: [f64; 3],
+    /// Full orientation as a unit quaternion (w, x, y, z), when the yaw is observable.
+    pub rotation: Option<[f64; 4]>,
+    /// IMU roll and pitch when the rotation is not known.
+    pub roll_pitch: Option<(f64, f64)>,
+    pub std_m: Option<f64>,
+    pub subgraph: u32,
+    pub anchored: bool,
+}
+
+/// A leader's solution of one subgraph for one round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SubgraphSolution {
+    /// The plan this subgraph belongs to.
+    pub plan: Term,
+    pub leader: String,
+    pub subgraph: u32,
+    pub round: u64,
+    /// Earliest publication time of the batches used (µs since the Unix epoch).
+    pub oldest_sent_unix_us: u64,
+    pub solve_us: u64,
+    pub poses: Vec<WirePose>,
+}
+
+/// The stitched map of the swarm for one round.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoseTable {
+    pub term: Term,
+    pub round: u64,
+    pub t: f64,
+    pub oldest_sent_unix_us: u64,
+    pub published_unix_us: u64,
+    pub poses: Vec<WirePose>,
+    /// Nodes whose agent left (liveliness token gone) or went silent.
+    pub lost: Vec<String>,
+    /// The schedule's length this round under the latency model (ms).
+    pub round_latency_ms: f64,
+    pub edges: u32,
+}
+
+/// Every message on the wire.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Message {
+    Measurements(MeasBatch),
+    Plan(Plan),
+    Schedule(Schedule),
+    Subgraph(SubgraphSolution),
+    Poses(PoseTable),
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum WireError {
+    #[error("not a swarmloc message (bad header)")]
+    BadHeader,
+    #[error("unknown message version {0} (this build reads version {VERSION})")]
+    UnknownVersion(u16),
+    #[error("malformed message: {0}")]
+    Malformed(String),
+}
+
+pub fn encode(msg: &Message) -> Vec<u8> {
+    let mut out = bincode::serde::encode_to_vec(Header { magic: MAGIC, version: VERSION }, config())
+        .expect("encoding a header cannot fail");
+    out.extend(bincode::serde::encode_to_vec(msg, config()).expect("encoding plain data cannot fail"));
+    out
+}
+
+/// Decodes a message; `Ok((msg, extra))` with `extra` bytes left over after the body.
+pub fn decode(bytes: &[u8]) -> Result<(Message, usize), WireError> {
+    let (h, used): (Header, usize) =
+        bincode::serde::decode_from_slice(bytes, config()).map_err(|_| WireError::BadHeader)?;
+    if h.magic != MAGIC {
+        return Err(WireError::BadHeader);
+    }
+    if h.version != VERSION {
+        return Err(WireError::UnknownVersion(h.version));
+    }
+    let (m, body): (Message, usize) =
+        bincode::serde::decode_from_slice(&bytes[used..], config()).map_err(|e| WireError::Malformed(e.to_string()))?;
+    Ok((m, bytes.len() - used - body))
+}
+
+/// Counts of what a receiver got and dropped.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct WireStats {
+    pub received: u64,
+    pub bad_header: u64,
+    pub unknown_version: u64,
+    pub malformed: u64,
+    pub trailing_bytes: u64,
+    /// Decoded but from an older term, an unknown subgraph or a round already handled.
+    pub stale: u64,
+}
+
+impl WireStats {
+    /// Decodes `bytes`, counting the outcome; `None` when the message is dropped.
+    pub fn accept(&mut self, key: &str, bytes: &[u8]) -> Option<Message> {
+        match decode(bytes) {
+            Ok((m, extra)) => {
+                self.received += 1;
+                if extra > 0 {
+                    self.trailing_bytes += 1;
+                    tracing::debug!(key, extra, "message has trailing bytes (newer writer?)");
+                }
+                Some(m)
+            }
+            Err(e) => {
+                match e {
+                    WireError::BadHeader => self.bad_header += 1,
+                    WireError::UnknownVersion(_) => self.unknown_version += 1,
+                    WireError::Malformed(_) => self.malformed += 1,
+                }
+                tracing::warn!(key, error = %e, len = bytes.len(), "dropped a message");
+                None
+            }
+        }
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.bad_header + self.unknown_version + self.malformed
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch() -> Message {
+        Message::Measurements(MeasBatch {
+            node: "n01".into(),
+            round: 7,
+            t: 0.35,
+            sent_unix_us: 1,
+            attitude: Some((0.01, -0.02)),
+            anchor: None,
+            ranges: vec![WireRange {
+                to: "n02".into(),
+                range_m: 3.5,
+                range_std_m: Some(0.1),
+                azimuth_rad: Some(0.2),
+                elevation_rad: None,
+                angle_std_rad: None,
+                los: Some(true),
+            }],
+        })
+    }
+
+    #[test]
+    fn round_trip_and_rejections() {
+        let m = batch();
+        let bytes = encode(&m);
+        assert_eq!(decode(&bytes), Ok((m.clone(), 0)));
+        let mut stats = WireStats::default();
+        assert!(stats.accept("k", b"garbage!").is_none());
+        assert!(stats.accept("k", &[]).is_none());
+        // a future version is rejected, not misread
+        let mut v2 = bincode::serde::encode_to_vec(Header { magic: MAGIC, version: 2 }, config()).unwrap();
+        v2.extend(&bytes[6..]);
+        assert!(matches!(decode(&v2), Err(WireError::UnknownVersion(2))));
+        assert!(stats.accept("k", &v2).is_none());
+        // truncated body
+        assert!(matches!(decode(&bytes[..bytes.len() - 3]), Err(WireError::Malformed(_))));
+        // appended bytes: decoded, counted
+        let mut longer = bytes.clone();
+        longer.extend([0u8; 4]);
+        assert_eq!(stats.accept("k", &longer), Some(m));
+        assert_eq!((stats.received, stats.bad_header, stats.unknown_version, stats.trailing_bytes), (1, 2, 1, 1));
+    }
+}
