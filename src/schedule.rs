@@ -1,18 +1,24 @@
 //! The latency model of a measurement round.
 //!
 //! Each two-way exchange takes one slot (default 50 ms, the 20 Hz of the paper's radios) and
-//! a node takes part in one exchange at a time. Exchanges are list-scheduled in the order
-//! given: each takes the first slot in which both its ends are free. The round's latency is
-//! the schedule's length.
+//! a node takes part in one exchange at a time. The round's latency is the length of a
+//! greedy schedule of its exchanges.
 
-/// Slots of a list schedule of `edges` (pairs of node indices below `nodes`).
+/// Slots of a greedy schedule of `edges` (pairs of node indices below `nodes`): each
+/// exchange, in the order given, takes the first slot in which both its ends are free
+/// (greedy edge colouring: at most 2Δ − 1 slots for maximum degree Δ).
 pub fn schedule_slots(edges: &[(usize, usize)], nodes: usize) -> usize {
-    let mut free = vec![0usize; nodes];
+    let mut busy: Vec<Vec<bool>> = vec![Vec::new(); nodes];
     let mut len = 0;
     for &(a, b) in edges {
-        let s = free[a].max(free[b]);
-        free[a] = s + 1;
-        free[b] = s + 1;
+        let free = |v: &Vec<bool>, s: usize| !v.get(s).copied().unwrap_or(false);
+        let s = (0..).find(|&s| free(&busy[a], s) && free(&busy[b], s)).unwrap_or(0);
+        for v in [a, b] {
+            if busy[v].len() <= s {
+                busy[v].resize(s + 1, false);
+            }
+            busy[v][s] = true;
+        }
         len = len.max(s + 1);
     }
     len
