@@ -42,6 +42,17 @@ pub enum Command {
     Track(TrackArgs),
     /// Fit the UWB range calibration d = a·r + b from (raw range, true distance) samples.
     Calibrate(CalibrateArgs),
+    /// Run a whole swarm as local processes (leaders + agents over zenoh on loopback) and
+    /// report accuracy, latency and failover.
+    Launch(crate::launch::LaunchArgs),
+    /// Show the live pose stream (zenoh, or shared memory with --local).
+    Watch(crate::launch::WatchArgs),
+    /// A zenoh router (for swarms that span networks: agents and leaders in client mode).
+    Router(crate::launch::RouterArgs),
+    /// A leader candidate (the same as the `swarmloc-leader` binary).
+    Leader(crate::process::LeaderArgs),
+    /// An agent (the same as the `swarmloc-agent` binary).
+    Agent(crate::process::AgentArgs),
 }
 
 #[derive(Args, Debug)]
@@ -148,8 +159,20 @@ pub struct SelflocArgs {
 
 #[derive(Args, Debug)]
 pub struct SimArgs {
-    /// room | building | campus | field50 | city
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
     #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long)]
+    pub truth: PathBuf,
+}
+
+/// A simulated scenario: a preset and its overrides (every process of a live run that is
+/// given the same arguments builds the same world).
+#[derive(Args, Debug, Clone)]
+pub struct ScenarioArgs {
+    /// room | building | campus | field50 | city
+    #[arg(long, default_value = "building")]
     pub preset: String,
     /// TOML file overriding preset fields (see configs/presets/*.toml).
     #[arg(long)]
@@ -165,10 +188,28 @@ pub struct SimArgs {
     /// No NLOS links (Gaussian noise only), e.g. for the Cramér–Rao comparison.
     #[arg(long)]
     pub los_only: bool,
-    #[arg(long)]
-    pub out: PathBuf,
-    #[arg(long)]
-    pub truth: PathBuf,
+}
+
+impl ScenarioArgs {
+    /// The same scenario as arguments for a child process.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut v = vec!["--preset".to_string(), self.preset.clone()];
+        let mut opt = |k: &str, x: Option<String>| {
+            if let Some(x) = x {
+                v.push(k.to_string());
+                v.push(x);
+            }
+        };
+        opt("--config", self.config.as_ref().map(|p| p.display().to_string()));
+        opt("--nodes", self.nodes.map(|x| x.to_string()));
+        opt("--anchors", self.anchors.map(|x| x.to_string()));
+        opt("--seed", self.seed.map(|x| x.to_string()));
+        opt("--max-neighbors", self.max_neighbors.map(|x| x.to_string()));
+        if self.los_only {
+            v.push("--los-only".into());
+        }
+        v
+    }
 }
 
 #[derive(Args, Debug)]
@@ -291,6 +332,11 @@ pub fn run(cli: Cli) -> Result<()> {
         },
         Command::Track(a) => cmd_track(a),
         Command::Calibrate(a) => cmd_calibrate(a),
+        Command::Launch(a) => crate::launch::launch(a),
+        Command::Watch(a) => crate::launch::watch(a),
+        Command::Router(a) => crate::launch::router(a),
+        Command::Leader(a) => crate::process::leader_main(a),
+        Command::Agent(a) => crate::process::agent_main(a),
     }
 }
 
@@ -299,7 +345,7 @@ fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     toml::from_str(&text).with_context(|| format!("{}: invalid config", path.display()))
 }
 
-pub fn sim_config(a: &SimArgs) -> Result<SimConfig> {
+pub fn sim_config(a: &ScenarioArgs) -> Result<SimConfig> {
     let mut cfg = SimConfig::preset(&a.preset)?;
     if let Some(p) = &a.config {
         // a file overrides the preset field by field
@@ -332,14 +378,14 @@ pub fn sim_config(a: &SimArgs) -> Result<SimConfig> {
 }
 
 fn cmd_sim(a: SimArgs) -> Result<()> {
-    let cfg = sim_config(&a)?;
+    let cfg = sim_config(&a.scenario)?;
     let t0 = Instant::now();
     let sc = simulate(&cfg)?;
     write_atomic(&a.out, &to_jsonl(&sc.records))?;
     write_atomic(&a.truth, &to_jsonl(&sc.truth()))?;
     println!(
         "simulated '{}': {} nodes ({} anchors), {} links ({} LOS, {} NLOS), {} records in {:.1} ms -> {}, {}",
-        a.preset,
+        a.scenario.preset,
         cfg.nodes,
         cfg.anchors,
         sc.los_links + sc.nlos_links,

@@ -245,9 +245,13 @@ fn shipped_configs_load() {
         .arg(&m)
         .arg("--output")
         .arg(d.join("p.jsonl")));
-    for f in ["leader.toml", "agent.toml"] {
-        let v: toml::Value = toml::from_str(&std::fs::read_to_string(root.join("configs").join(f)).unwrap()).unwrap();
-        assert!(v.get("swarm").is_some(), "{f}");
+    let read = |f: &str| std::fs::read_to_string(root.join("configs").join(f)).unwrap();
+    let leader: swarmloc::runtime::leader::LeaderConfig = toml::from_str(&read("leader.toml")).unwrap();
+    assert_eq!(leader, Default::default(), "configs/leader.toml drifted from the defaults");
+    let agent: swarmloc::runtime::agent::AgentConfig = toml::from_str(&read("agent.toml")).unwrap();
+    assert_eq!(agent, Default::default(), "configs/agent.toml drifted from the defaults");
+    for f in ["zenoh-client.json5", "zenoh-tls.json5"] {
+        zenoh::Config::from_file(root.join("configs").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
     }
 }
 

@@ -1,31 +1,18 @@
-//! `swarmloc-agent`: parses its configuration; the distributed runtime is not implemented yet.
+//! `swarmloc-agent`: one process per swarm node, or per group of simulated nodes (see
+//! `swarmloc::process`).
 use clap::Parser;
 
 #[derive(Parser, Debug)]
-#[command(name = "swarmloc-agent", version, about = "swarmloc agent process (not yet implemented)")]
-struct Args {
-    /// Agent TOML config (see configs/agent.toml).
-    #[arg(long)]
-    config: Option<std::path::PathBuf>,
+#[command(name = "swarmloc-agent", version, about = "swarmloc agent: publishes a node's measurements")]
+struct Cli {
+    #[command(flatten)]
+    args: swarmloc::process::AgentArgs,
 }
 
-#[derive(serde::Deserialize, Debug, Default)]
-#[serde(default, deny_unknown_fields)]
-struct AgentConfig {
-    swarm: String,
-    node_id: Option<String>,
-}
-
-fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()))
-        .init();
-    let args = Args::parse();
-    let cfg: AgentConfig = match &args.config {
-        Some(p) => toml::from_str(&std::fs::read_to_string(p)?)?,
-        None => AgentConfig::default(),
-    };
-    tracing::info!(swarm = %cfg.swarm, node = ?cfg.node_id, "config loaded");
-    eprintln!("swarmloc-agent: the distributed runtime is not implemented yet (issue 4); use `swarmloc solve` offline");
-    std::process::exit(3)
+fn main() {
+    swarmloc::cli::init_tracing();
+    if let Err(e) = swarmloc::process::agent_main(Cli::parse().args) {
+        eprintln!("swarmloc-agent: {e:#}");
+        std::process::exit(1);
+    }
 }

@@ -108,6 +108,15 @@ impl AgentCore {
         }
     }
 
+    /// Microseconds from `now_us` to the start of the next round.
+    pub fn until_next_round(&self, now_us: u64) -> u64 {
+        let period = self.cfg.round_period_ms.max(1) * 1000;
+        if self.cfg.epoch_unix_us == 0 || now_us < self.cfg.epoch_unix_us {
+            return self.cfg.epoch_unix_us.saturating_sub(now_us).min(period);
+        }
+        period - (now_us - self.cfg.epoch_unix_us) % period
+    }
+
     fn round_at(&self, now_us: u64) -> u64 {
         now_us.saturating_sub(self.cfg.epoch_unix_us) / (self.cfg.round_period_ms.max(1) * 1000)
     }

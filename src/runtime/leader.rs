@@ -28,12 +28,14 @@ pub struct LeaderConfig {
     pub slot_ms: f64,
     /// The aggregator re-issues its plan this often (rounds), for leaders that join late.
     pub replan_every_rounds: u64,
-    /// LM iterations of the aggregator's refinement of the stitched map.
+    /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement).
     pub refine_iterations: usize,
     /// Publish each node's pose on its own key as well as the table.
     pub per_node_poses: bool,
     /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
     pub basin_check_rounds: u64,
+    /// LM stops a warm solve when a step lowers the cost by less than this fraction.
+    pub warm_relative_tolerance: f64,
     /// Rounds of measurements each solve fuses (repeated reports of an edge are averaged):
     /// static nodes gain accuracy and a stable map; 1 = each round on its own.
     pub window_rounds: usize,
@@ -50,10 +52,11 @@ impl Default for LeaderConfig {
             round_period_ms: 50,
             slot_ms: 50.0,
             replan_every_rounds: 20,
-            refine_iterations: 50,
+            refine_iterations: 20,
             per_node_poses: true,
             basin_check_rounds: 10,
             window_rounds: 10,
+            warm_relative_tolerance: 1e-4,
             solver: SolverConfig::default(),
         }
     }
@@ -379,7 +382,9 @@ impl LeaderCore {
         let fused = self.fused();
         let latest = &fused;
         let prior = &self.prior;
-        let cfg = &self.cfg.solver;
+        // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep
+        let sub_cfg = self.warm_cfg(false);
+        let cfg = &sub_cfg;
         let id = &self.id;
         let solved: Vec<SubgraphSolution> = jobs
             .par_iter()
@@ -432,6 +437,22 @@ impl LeaderCore {
         (now_us >= t + self.cfg.collect_ms * 1000).then_some(newest)
     }
 
+    /// Solver settings of the warm solves of a live round: they start near the optimum (the
+    /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
+    /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
+    /// uncertainty.
+    fn warm_cfg(&self, final_map: bool) -> SolverConfig {
+        let s = &self.cfg.solver;
+        SolverConfig {
+            max_iterations: self.cfg.refine_iterations,
+            outer_rounds: 1,
+            relocation_sweeps: 0,
+            relative_tolerance: self.cfg.warm_relative_tolerance,
+            exact_std_max_nodes: if final_map { s.exact_std_max_nodes } else { 0 },
+            ..s.clone()
+        }
+    }
+
     /// Each node's batches of the last `window_rounds` rounds as one batch (the newest's
     /// header, every range).
     fn fused(&self) -> HashMap<String, MeasBatch> {
@@ -466,6 +487,7 @@ impl LeaderCore {
         if !all_in && !waited {
             return;
         }
+        let t_stitch = std::time::Instant::now();
         let sols: Vec<&SubgraphSolution> = self.solutions.values().collect();
         let owner: HashMap<&str, u32> =
             plan.core.iter().enumerate().flat_map(|(k, c)| c.iter().map(move |n| (n.as_str(), k as u32))).collect();
@@ -477,7 +499,7 @@ impl LeaderCore {
             m.sort();
             m
         };
-        let refine_cfg = SolverConfig { max_iterations: self.cfg.refine_iterations, ..self.cfg.solver.clone() };
+        let refine_cfg = self.warm_cfg(true);
         // refine the stitched map, the previous map and a basin check's result when one came
         // back; the lowest cost wins (warm subgraph solutions can drift where a subgraph is
         // weakly connected inside; the previous map keeps a good basin)
@@ -507,6 +529,7 @@ impl LeaderCore {
             edges,
         };
         self.table_round = Some(newest);
+        tracing::debug!(round = newest, ms = t_stitch.elapsed().as_secs_f64() * 1e3, "table");
         self.counters.tables += 1;
         self.prior = table.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
         self.prior_term = table.term.clone();

@@ -1,0 +1,593 @@
+//! `swarmloc launch`, `swarmloc watch`, `swarmloc router`: a whole swarm as local processes,
+//! the pose stream, and an embedded zenoh router.
+
+use crate::cli::{sim_config, ScenarioArgs};
+use crate::eval::{evaluate, percentile};
+use crate::format::{PoseRecord, Record, TruthRecord};
+use crate::network::Network;
+use crate::runtime::keys::Keys;
+use crate::runtime::leader::LeaderConfig;
+use crate::runtime::wire::{self, MeasBatch, Message, WireStats};
+use crate::sim::World;
+use crate::solver::{pose_records, solve, Quiet};
+use crate::transport::{self, now_us, shm, ZenohArgs};
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use std::collections::{HashMap, VecDeque};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+fn parse_duration(s: &str) -> Result<Duration, String> {
+    let s = s.trim();
+    let (num, unit) = s.find(|c: char| c.is_ascii_alphabetic()).map_or((s, "s"), |i| (&s[..i], &s[i..]));
+    let v: f64 = num.parse().map_err(|_| format!("'{s}' is not a duration (e.g. 30s, 500ms, 2m)"))?;
+    let secs = match unit {
+        "ms" => v / 1000.0,
+        "s" => v,
+        "m" | "min" => v * 60.0,
+        _ => return Err(format!("'{s}': unit must be ms, s or m")),
+    };
+    if !(secs.is_finite() && secs >= 0.0) {
+        return Err(format!("'{s}' is not a duration"));
+    }
+    Ok(Duration::from_secs_f64(secs))
+}
+
+#[derive(Args, Debug)]
+pub struct LaunchArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Leader processes (candidates; the lowest id aggregates)
+    #[arg(long, default_value_t = 3)]
+    pub leaders: usize,
+    /// Run time (e.g. 30s, 500ms, 2m)
+    #[arg(long, default_value = "30s", value_parser = parse_duration)]
+    pub duration: Duration,
+    /// Simulated nodes per agent process (default: 1 up to 64 nodes, else 64 processes)
+    #[arg(long)]
+    pub nodes_per_agent: Option<usize>,
+    /// Round period (ms): 50 = 20 Hz
+    #[arg(long, default_value_t = 50)]
+    pub period_ms: u64,
+    /// Leader TOML for every leader
+    #[arg(long)]
+    pub leader_config: Option<PathBuf>,
+    /// Kill the aggregator (SIGKILL) at this time and measure the failover
+    #[arg(long, value_parser = parse_duration)]
+    pub kill_leader_at: Option<Duration>,
+    /// Kill one agent process at this time and measure until its node is reported lost
+    #[arg(long, value_parser = parse_duration)]
+    pub kill_agent_at: Option<Duration>,
+    /// Leaders write every measurement and pose they handle under DIR/<leader-id>/
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Print the final summary as one JSON object (the last line)
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn truth_of(world: &World) -> Vec<TruthRecord> {
+    world.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect()
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+}
+
+/// The children of a launch; every one is stopped (stdin closed, then killed) on drop.
+struct Procs(Vec<Proc>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for p in &mut self.0 {
+            drop(p.child.stdin.take());
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        for p in &mut self.0 {
+            loop {
+                match p.child.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                    _ => {
+                        tracing::warn!(process = %p.name, "did not stop in time: killed");
+                        let _ = p.child.kill();
+                        let _ = p.child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path::Path) -> Result<Proc> {
+    let log = std::fs::File::create(log_dir.join(format!("{name}.log")))?;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
+        .spawn()
+        .with_context(|| format!("starting {name}"))?;
+    Ok(Proc { name: name.into(), child })
+}
+
+#[derive(Default)]
+struct Observed {
+    /// Recent batches per node (for the offline comparison).
+    history: HashMap<String, VecDeque<MeasBatch>>,
+    lost: Vec<String>,
+    term_leader: String,
+    stats: WireStats,
+}
+
+pub fn launch(a: LaunchArgs) -> Result<()> {
+    let world = Arc::new(World::new(&sim_config(&a.scenario)?)?);
+    let truth = truth_of(&world);
+    let n = world.node_count();
+    if a.leaders == 0 {
+        bail!("--leaders must be at least 1");
+    }
+    let per = a.nodes_per_agent.unwrap_or(if n <= 64 { 1 } else { n.div_ceil(64) }).max(1);
+    let swarm = format!("launch-{}", std::process::id());
+    let keys = Keys::new(&swarm)?;
+    // the swarm name (unique per launch) isolates the shared-memory service; a unique iceoryx2
+    // prefix would leave its global segment behind
+    let prefix = "iox2_".to_string();
+    let log_dir = std::env::temp_dir().join(format!("swarmloc-{swarm}"));
+    std::fs::create_dir_all(&log_dir)?;
+    let exe = std::env::current_exe()?;
+
+    let stop = transport::stop_signal(false);
+    let session = transport::open_session(&ZenohArgs::default())?;
+    let hub = transport::locators(&session).into_iter().next().context("the launch session has no locator")?;
+    let observed = Arc::new(Mutex::new(Observed::default()));
+    let window = a
+        .leader_config
+        .as_ref()
+        .map(|p| -> Result<LeaderConfig> { Ok(toml::from_str(&std::fs::read_to_string(p)?)?) })
+        .transpose()?
+        .unwrap_or_default()
+        .window_rounds;
+    let o = observed.clone();
+    let _meas = session
+        .declare_subscriber(keys.meas_all())
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes();
+            let mut g = o.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(Message::Measurements(b)) = g.stats.accept(s.key_expr().as_str(), &bytes) {
+                let h = g.history.entry(b.node.clone()).or_default();
+                h.push_back(b);
+                while h.len() > window.max(1) {
+                    h.pop_front();
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let o = observed.clone();
+    let _poses = session
+        .declare_subscriber(keys.poses())
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes();
+            let mut g = o.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(Message::Poses(t)) = g.stats.accept(s.key_expr().as_str(), &bytes) {
+                g.lost = t.lost;
+                g.term_leader = t.term.leader;
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v = extra.to_vec();
+        v.extend(["--swarm".into(), swarm.clone(), "--connect".into(), hub.clone(), "--stop-on-stdin-eof".into()]);
+        v
+    };
+    let mut procs = Procs(Vec::new());
+    for k in 0..a.leaders {
+        let id = format!("leader-{k}");
+        let mut args = vec!["leader".to_string(), "--id".into(), id.clone(), "--shm-prefix".into(), prefix.clone()];
+        if let Some(c) = &a.leader_config {
+            args.extend(["--config".into(), c.display().to_string()]);
+        }
+        if let Some(d) = &a.record {
+            args.extend(["--record".into(), d.display().to_string()]);
+        }
+        procs.0.push(spawn(&exe, &id, &common(&args), &log_dir)?);
+    }
+    // round 0 starts once every process had time to join
+    let epoch = now_us() + 1_500_000;
+    let mut agent_of_node = HashMap::new();
+    for (k, start) in (0..n).step_by(per).enumerate() {
+        let end = (start + per).min(n);
+        let mut args = vec!["agent".to_string()];
+        args.extend(a.scenario.to_args());
+        args.extend([
+            "--host".into(),
+            format!("{start}..{end}"),
+            "--epoch-us".into(),
+            epoch.to_string(),
+            "--period-ms".into(),
+            a.period_ms.to_string(),
+        ]);
+        for i in start..end {
+            agent_of_node.insert(world.ids[i].clone(), procs.0.len());
+        }
+        procs.0.push(spawn(&exe, &format!("agent-{k:03}"), &common(&args), &log_dir)?);
+    }
+    let agents = procs.0.len() - a.leaders;
+    eprintln!(
+        "launch: swarm '{swarm}', {n} nodes in {agents} agent processes, {} leaders, {} ms rounds, {:.0} s (logs: {})",
+        a.leaders,
+        a.period_ms,
+        a.duration.as_secs_f64(),
+        log_dir.display()
+    );
+
+    let cfg = shm::config(Some(&prefix))?;
+    let reader = shm::PoseTableReader::new(&cfg, &keys.shm_service())?;
+    let started = Instant::now();
+    let mut e2e_ms: Vec<f64> = Vec::new();
+    let mut last_round = None;
+    let mut last_table: Option<shm::LocalTable> = None;
+    let mut last_print = Instant::now();
+    let mut first_pose_s = None;
+    let mut leader_killed: Option<(Instant, u64)> = None;
+    let mut failover_s = None;
+    let mut agent_killed: Option<(Instant, String)> = None;
+    let mut lost_s = None;
+    let mut tables = 0usize;
+    // (median, p90) of the current map, once a second
+    let mut samples: Vec<(f64, f64)> = Vec::new();
+    while started.elapsed() < a.duration + Duration::from_millis(1500) && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(1));
+        if let Some(t) = reader.latest()? {
+            if last_round != Some(t.header.round)
+                || last_table.as_ref().is_none_or(|l| l.header.epoch != t.header.epoch)
+            {
+                last_round = Some(t.header.round);
+                tables += 1;
+                first_pose_s.get_or_insert(started.elapsed().as_secs_f64());
+                if t.header.oldest_sent_unix_us > 0 {
+                    e2e_ms.push(t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0);
+                }
+                if let Some((at, epoch)) = leader_killed {
+                    if failover_s.is_none() && t.header.epoch > epoch {
+                        failover_s = Some(at.elapsed().as_secs_f64());
+                    }
+                }
+                last_table = Some(t);
+            }
+        }
+        let elapsed = started.elapsed();
+        if let (Some(k), None) = (a.kill_leader_at, leader_killed) {
+            if elapsed >= k {
+                let epoch = last_table.as_ref().map_or(0, |t| t.header.epoch);
+                let g = observed.lock().unwrap_or_else(|e| e.into_inner());
+                let name = if g.term_leader.is_empty() { "leader-0".to_string() } else { g.term_leader.clone() };
+                drop(g);
+                if let Some(p) = procs.0.iter_mut().find(|p| p.name == name) {
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
+                    eprintln!("launch: killed the aggregator {name} (SIGKILL) at {:.1} s", elapsed.as_secs_f64());
+                }
+                leader_killed = Some((Instant::now(), epoch));
+            }
+        }
+        if let (Some(k), None) = (a.kill_agent_at, &agent_killed) {
+            if elapsed >= k {
+                let victim = world.ids[n / 2].clone();
+                if let Some(&pi) = agent_of_node.get(&victim) {
+                    let _ = procs.0[pi].child.kill();
+                    let _ = procs.0[pi].child.wait();
+                    eprintln!(
+                        "launch: killed {} (hosting {victim}) at {:.1} s",
+                        procs.0[pi].name,
+                        elapsed.as_secs_f64()
+                    );
+                }
+                agent_killed = Some((Instant::now(), victim));
+            }
+        }
+        if let (Some((at, victim)), None) = (&agent_killed, lost_s) {
+            if observed.lock().unwrap_or_else(|e| e.into_inner()).lost.contains(victim) {
+                lost_s = Some(at.elapsed().as_secs_f64());
+            }
+        }
+        if last_print.elapsed() >= Duration::from_secs(1) {
+            last_print = Instant::now();
+            let s = summary(&truth, last_table.as_ref(), &e2e_ms);
+            if last_table.is_some() {
+                samples.push((s.1.median_3d_m, s.1.p90_3d_m));
+            }
+            eprintln!(
+                "  t={:5.1}s round {:>5}  localized {:>5}/{n}  median {:6.2} m  p90 {:6.2} m  e2e p50 {:6.1} ms p99 {:6.1} ms",
+                elapsed.as_secs_f64(),
+                last_round.map_or("-".into(), |r| r.to_string()),
+                s.0,
+                s.1.median_3d_m,
+                s.1.p90_3d_m,
+                pct(&e2e_ms, 0.5),
+                pct(&e2e_ms, 0.99),
+            );
+        }
+    }
+    let interrupted = stop.load(Ordering::Relaxed);
+    drop(procs);
+    // the same measurements, solved offline
+    let g = observed.lock().unwrap_or_else(|e| e.into_inner());
+    let (localized, last, _) = summary(&truth, last_table.as_ref(), &e2e_ms);
+    // the run's figures: the median over the once-a-second samples of the map (the last map
+    // alone can be a transient)
+    let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);
+    let run_p90 = pct(&samples.iter().map(|s| s.1).collect::<Vec<_>>(), 0.5);
+    let offline = last_round.map(|r| {
+        let recs: Vec<Record> = g
+            .history
+            .values()
+            .flat_map(|h| h.iter().filter(|b| b.round + window as u64 > r && b.round <= r))
+            .flat_map(|b| b.records())
+            .collect();
+        let cfg = LeaderConfig::default().solver;
+        let net = Network::from_records(&recs, &cfg.measurement);
+        let t0 = Instant::now();
+        let sol = solve(&net, &cfg, &mut Quiet);
+        (evaluate(&truth, &pose_records(&net, &sol, 0.0)).0, t0.elapsed().as_secs_f64())
+    });
+    let dropped = g.stats.dropped();
+    tracing::info!(nodes = g.history.len(), received = g.stats.received, "observed measurements");
+    drop(g);
+    transport::close(session);
+    if !interrupted && tables > 0 {
+        let _ = std::fs::remove_dir_all(&log_dir);
+    }
+    let e2e50 = pct(&e2e_ms, 0.5);
+    let e2e99 = pct(&e2e_ms, 0.99);
+    let rl = last_table.as_ref().map_or(f64::NAN, |_| live_round_latency(&world));
+    println!("\nlaunch summary ({} s, {} tables read over iceoryx2)", a.duration.as_secs_f64(), tables);
+    let rows = vec![
+        vec!["nodes".into(), n.to_string()],
+        vec!["localized".into(), localized.to_string()],
+        vec!["median error (live, over the run)".into(), format!("{run_median:.2} m")],
+        vec!["p90 error (live, over the run)".into(), format!("{run_p90:.2} m")],
+        vec!["median error (last map)".into(), format!("{:.2} m", last.median_3d_m)],
+        vec![
+            "median error (offline, same measurements)".into(),
+            offline.as_ref().map_or("-".into(), |(e, s)| format!("{:.2} m ({:.2} s)", e.median_3d_m, s)),
+        ],
+        vec!["round latency (schedule model)".into(), format!("{rl:.0} ms")],
+        vec!["e2e latency p50 / p99".into(), format!("{e2e50:.1} / {e2e99:.1} ms")],
+        vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["messages dropped (bad)".into(), dropped.to_string()],
+    ];
+    print!("{}", crate::report::table(&["", "value"], &rows));
+    if a.json {
+        let j = serde_json::json!({
+            "nodes": n,
+            "localized": localized,
+            "median_error_m": run_median,
+            "p90_error_m": run_p90,
+            "last_median_error_m": last.median_3d_m,
+            "offline_median_error_m": offline.as_ref().map(|o| o.0.median_3d_m),
+            "round_latency_ms": rl,
+            "e2e_latency_p50_ms": e2e50,
+            "e2e_latency_p99_ms": e2e99,
+            "tables": tables,
+            "first_pose_s": first_pose_s,
+            "failover_s": failover_s,
+            "agent_lost_s": lost_s,
+            "dropped_messages": dropped,
+        });
+        println!("{j}");
+    }
+    if tables == 0 {
+        bail!("no pose table was read in {:.0} s (see the process logs)", a.duration.as_secs_f64());
+    }
+    Ok(())
+}
+
+/// Round latency of a cold round (every node measures every reachable peer).
+fn live_round_latency(world: &World) -> f64 {
+    let mut edges = Vec::new();
+    for i in 0..world.node_count() {
+        for j in world.neighbours(i) {
+            if i < j {
+                edges.push((i, j));
+            }
+        }
+    }
+    crate::schedule::round_latency_ms(&edges, world.node_count(), 50.0)
+}
+
+fn pct(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    percentile(&s, q)
+}
+
+fn table_records(t: &shm::LocalTable) -> Vec<PoseRecord> {
+    t.poses
+        .iter()
+        .map(|p| {
+            let f = |x: f64| x.is_finite().then_some(x);
+            PoseRecord {
+                t: 0.0,
+                id: p.id(),
+                x: p.position[0],
+                y: p.position[1],
+                z: p.position[2],
+                yaw_rad: f(p.ypr[0]),
+                pitch_rad: f(p.ypr[1]),
+                roll_rad: f(p.ypr[2]),
+                std_m: f(p.std_m),
+                subgraph: format!("g{}", p.subgraph),
+                anchored: p.anchored(),
+            }
+        })
+        .collect()
+}
+
+fn summary(truth: &[TruthRecord], t: Option<&shm::LocalTable>, _e2e: &[f64]) -> (usize, crate::eval::EvalSummary, f64) {
+    match t {
+        Some(t) => {
+            let recs = table_records(t);
+            (recs.len(), evaluate(truth, &recs).0, 0.0)
+        }
+        None => (0, crate::eval::EvalSummary { median_3d_m: f64::NAN, p90_3d_m: f64::NAN, ..Default::default() }, 0.0),
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct WatchArgs {
+    #[arg(long, default_value = "default")]
+    pub swarm: String,
+    /// Only this node
+    #[arg(long)]
+    pub node: Option<String>,
+    /// Pose records as JSON Lines instead of a table
+    #[arg(long)]
+    pub json: bool,
+    /// Read the pose table from shared memory on this machine (iceoryx2), not zenoh
+    #[arg(long)]
+    pub local: bool,
+    #[arg(long)]
+    pub shm_prefix: Option<String>,
+    /// Stop after this many tables
+    #[arg(long)]
+    pub count: Option<usize>,
+    /// Give up when no table arrives for this long
+    #[arg(long, default_value = "30s", value_parser = parse_duration)]
+    pub timeout: Duration,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+fn show(a: &WatchArgs, round: u64, recs: &[PoseRecord], extra: &str) {
+    let recs: Vec<&PoseRecord> = recs.iter().filter(|p| a.node.as_ref().is_none_or(|n| &p.id == n)).collect();
+    if a.json {
+        for p in recs {
+            println!("{}", crate::format::to_line(&Record::Pose(p.clone())));
+        }
+        return;
+    }
+    let rows: Vec<Vec<String>> = recs
+        .iter()
+        .map(|p| {
+            vec![
+                p.id.clone(),
+                format!("{:.2}", p.x),
+                format!("{:.2}", p.y),
+                format!("{:.2}", p.z),
+                p.yaw_rad.map_or("-".into(), |y| format!("{:.1}", y.to_degrees())),
+                p.std_m.map_or("-".into(), |s| format!("{s:.2}")),
+                p.subgraph.clone(),
+            ]
+        })
+        .collect();
+    if std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        print!("\x1b[2J\x1b[H");
+    }
+    println!("round {round}{extra}");
+    print!("{}", crate::report::table(&["node", "x m", "y m", "z m", "yaw °", "σ m", "subgraph"], &rows));
+}
+
+pub fn watch(a: WatchArgs) -> Result<()> {
+    let keys = Keys::new(&a.swarm)?;
+    let stop = transport::stop_signal(false);
+    let mut shown = 0usize;
+    let mut last = Instant::now();
+    if a.local {
+        let cfg = shm::config(a.shm_prefix.as_deref())?;
+        let reader = shm::PoseTableReader::new(&cfg, &keys.shm_service())?;
+        let mut round = None;
+        while !stop.load(Ordering::Relaxed) && a.count.is_none_or(|c| shown < c) {
+            if let Some(t) = reader.latest()? {
+                if round != Some((t.header.round, t.header.epoch)) {
+                    round = Some((t.header.round, t.header.epoch));
+                    let e2e = t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0;
+                    show(
+                        &a,
+                        t.header.round,
+                        &table_records(&t),
+                        &format!(" (shared memory, {e2e:.1} ms after measuring)"),
+                    );
+                    shown += 1;
+                    last = Instant::now();
+                }
+            }
+            if last.elapsed() > a.timeout {
+                bail!(
+                    "no pose table in shared memory for {:.0} s (is a leader running on this machine?)",
+                    a.timeout.as_secs_f64()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        return Ok(());
+    }
+    let session = transport::open_session(&a.zenoh)?;
+    let key = a.node.as_ref().map_or(keys.poses(), |n| keys.pose(n));
+    let sub = session.declare_subscriber(key.as_str()).wait().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut stats = WireStats::default();
+    while !stop.load(Ordering::Relaxed) && a.count.is_none_or(|c| shown < c) {
+        match sub.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(s)) => {
+                if let Some(Message::Poses(t)) = stats.accept(s.key_expr().as_str(), &s.payload().to_bytes()) {
+                    let recs: Vec<PoseRecord> = t.poses.iter().map(|p| p.record(t.t)).collect();
+                    let lost = if t.lost.is_empty() { String::new() } else { format!(", lost: {}", t.lost.join(" ")) };
+                    show(&a, t.round, &recs, &format!(" (aggregator {}{lost})", t.term.leader));
+                    shown += 1;
+                    last = Instant::now();
+                }
+            }
+            Ok(None) => {}
+            Err(e) => bail!("pose subscription: {e}"),
+        }
+        if last.elapsed() > a.timeout {
+            bail!("no pose table on {key} for {:.0} s", a.timeout.as_secs_f64());
+        }
+    }
+    if stats.dropped() > 0 {
+        eprintln!("watch: dropped {} undecodable messages", stats.dropped());
+    }
+    transport::close(session);
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct RouterArgs {
+    /// Endpoints to listen on
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: Vec<String>,
+    /// A zenoh JSON5 config (e.g. configs/zenoh-tls.json5 with your certificates)
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+pub fn router(a: RouterArgs) -> Result<()> {
+    let z = ZenohArgs {
+        mode: "router".into(),
+        listen: a.listen.clone(),
+        connect: Vec::new(),
+        zenoh_config: a.zenoh_config.clone(),
+        multicast: false,
+    };
+    let stop = transport::stop_signal(true);
+    let session = transport::open_session(&z)?;
+    println!("zenoh router {} listening on {}", session.zid(), transport::locators(&session).join(", "));
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    transport::close(session);
+    let _ = wire::VERSION;
+    Ok(())
+}

@@ -1,0 +1,178 @@
+//! The distributed runtime over real zenoh on loopback, with real processes (multicast
+//! scouting off, ports chosen by the OS, every process stopped and every await bounded).
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_swarmloc"))
+}
+
+/// A child process, killed on drop; its stdout and stderr lines arrive on channels.
+struct Proc {
+    child: Child,
+    out: mpsc::Receiver<String>,
+    err: mpsc::Receiver<String>,
+}
+
+impl Proc {
+    fn start(cmd: &mut Command) -> Proc {
+        let mut child = cmd.stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+        let lines = |r: Box<dyn std::io::Read + Send>| {
+            let (tx, rx) = mpsc::channel();
+            std::thread::spawn(move || {
+                for l in BufReader::new(r).lines().map_while(Result::ok) {
+                    if tx.send(l).is_err() {
+                        break;
+                    }
+                }
+            });
+            rx
+        };
+        let out = lines(Box::new(child.stdout.take().unwrap()));
+        let err = lines(Box::new(child.stderr.take().unwrap()));
+        Proc { child, out, err }
+    }
+
+    /// The first stdout line that satisfies `f`, within `timeout`.
+    fn wait_line(&self, timeout: Duration, f: impl Fn(&str) -> bool) -> Option<String> {
+        let end = Instant::now() + timeout;
+        while let Some(left) = end.checked_duration_since(Instant::now()) {
+            match self.out.recv_timeout(left) {
+                Ok(l) if f(&l) => return Some(l),
+                Ok(_) => {}
+                Err(_) => return None,
+            }
+        }
+        None
+    }
+
+    /// Closes stdin (the process stops) and waits, bounded; returns stderr.
+    fn stop(mut self) -> String {
+        drop(self.child.stdin.take());
+        let end = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < end {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        self.err.try_iter().collect::<Vec<_>>().join("\n")
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn last_json(stdout: &str) -> serde_json::Value {
+    let line = stdout.lines().rev().find(|l| l.starts_with('{')).expect("a JSON summary line");
+    serde_json::from_str(line).unwrap()
+}
+
+/// Building preset as 32 agent processes and 2 leaders: poses arrive over iceoryx2 and are
+/// accurate; the aggregator is killed mid-run and poses resume; one agent is killed and its
+/// node is reported lost; the recorded log replays offline.
+#[test]
+fn launch_localizes_and_survives_a_leader_and_an_agent() {
+    let rec = std::env::temp_dir().join(format!("swarmloc-test-{}-record", std::process::id()));
+    let _ = std::fs::remove_dir_all(&rec);
+    let out = bin()
+        .args(["launch", "--preset", "building", "--leaders", "2", "--duration", "14s", "--json"])
+        .args(["--kill-leader-at", "6s", "--kill-agent-at", "9s", "--record"])
+        .arg(&rec)
+        .output()
+        .expect("run launch");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "launch failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&stdout);
+    assert_eq!(j["nodes"], 32);
+    assert!(j["localized"].as_u64().unwrap() >= 31, "{j}");
+    let median = j["median_error_m"].as_f64().unwrap();
+    assert!(median < 2.0, "median error {median} m: {j}");
+    let failover = j["failover_s"].as_f64().expect("poses resumed after the aggregator was killed");
+    assert!(failover < 10.0, "{j}");
+    assert!(j["agent_lost_s"].as_f64().is_some(), "the killed agent's node is reported lost: {j}");
+    assert!(j["e2e_latency_p50_ms"].as_f64().unwrap() > 0.0);
+    // the surviving leader recorded what it handled; it solves offline
+    let meas = rec.join("leader-1").join("meas.jsonl");
+    let poses = rec.join("leader-1").join("poses.jsonl");
+    assert!(std::fs::metadata(&meas).map(|m| m.len() > 0).unwrap_or(false), "no recording at {}", meas.display());
+    assert!(std::fs::metadata(&poses).map(|m| m.len() > 0).unwrap_or(false));
+    let solved = rec.join("offline.jsonl");
+    let s = bin().arg("solve").arg("--input").arg(&meas).arg("--output").arg(&solved).output().unwrap();
+    assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
+    let _ = std::fs::remove_dir_all(&rec);
+}
+
+/// Client mode through `swarmloc router`: a leader and an agent process hosting the room
+/// preset's six nodes, `watch` prints their poses; a garbage message on a measurement key is
+/// dropped and counted by the leader.
+#[test]
+fn client_mode_through_the_router_and_garbage_is_dropped() {
+    let router = Proc::start(bin().args(["router", "--listen", "tcp/127.0.0.1:0"]));
+    let line = router.wait_line(Duration::from_secs(20), |l| l.contains("listening on")).expect("router up");
+    let ep = line.rsplit("listening on ").next().unwrap().split(',').next().unwrap().trim().to_string();
+    assert!(ep.starts_with("tcp/127.0.0.1:"), "{line}");
+    let swarm = format!("t{}", std::process::id());
+    let client = |c: &mut Command| {
+        c.args(["--swarm", &swarm, "--mode", "client", "--connect", &ep, "--stop-on-stdin-eof"]);
+    };
+    let mut l = bin();
+    l.args(["leader", "--id", "leader-a", "--no-shm"]).env("RUST_LOG", "info");
+    client(&mut l);
+    let leader = Proc::start(&mut l);
+    let mut a = bin();
+    a.args(["agent", "--preset", "room", "--host", "0..6"]);
+    client(&mut a);
+    let agent = Proc::start(&mut a);
+    let watch = Proc::start(bin().args(["watch", "--json", "--count", "1", "--timeout", "30s"]).args([
+        "--swarm",
+        &swarm,
+        "--mode",
+        "client",
+        "--connect",
+        &ep,
+    ]));
+    let pose = watch.wait_line(Duration::from_secs(40), |l| l.contains("\"type\":\"pose\"")).expect("a pose arrives");
+    let v: serde_json::Value = serde_json::from_str(&pose).unwrap();
+    assert!(v["x"].as_f64().unwrap().is_finite());
+
+    // a device driver on stdin: a bad line is reported with its line number and skipped
+    let mut g = bin();
+    g.args(["agent", "--stdin", "--id", "dev-1"]);
+    client(&mut g);
+    let mut device = Proc::start(&mut g);
+    {
+        use std::io::Write;
+        let stdin = device.child.stdin.as_mut().unwrap();
+        writeln!(stdin, "{{\"type\":\"range\",\"t\":0,\"from\":\"dev-1\"}}").unwrap();
+        writeln!(stdin, "{{\"type\":\"range\",\"t\":0,\"from\":\"dev-1\",\"to\":\"n01\",\"range_m\":2.0}}").unwrap();
+    }
+    let err = device.err.recv_timeout(Duration::from_secs(20)).expect("the bad line is reported");
+    assert!(err.contains("stdin:1"), "{err}");
+
+    // garbage on a measurement key, from a plain zenoh client: dropped and counted
+    let z = swarmloc::transport::ZenohArgs { mode: "client".into(), connect: vec![ep.clone()], ..Default::default() };
+    let session = swarmloc::transport::open_session(&z).expect("client session");
+    use zenoh::Wait;
+    for _ in 0..3 {
+        session.put(format!("swarmloc/{swarm}/meas/n00"), b"not a swarmloc message".to_vec()).wait().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    swarmloc::transport::close(session);
+    drop(watch);
+    let _ = device.stop();
+    let _ = agent.stop();
+    let log = leader.stop();
+    let stopped = log.lines().find(|l| l.contains("leader stopped")).unwrap_or_else(|| panic!("{log}"));
+    assert!(stopped.contains("bad_header: 3"), "{stopped}");
+    drop(router);
+}
