@@ -10,6 +10,7 @@ use crate::solver::{self, PriorPose, Quiet, SolverConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+use std::sync::Arc;
 
 /// Leader settings (`configs/leader.toml`).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -93,7 +94,8 @@ pub struct LeaderCore {
     first_seen: BTreeMap<u64, u64>,
     newest_round: u64,
     max_epoch: u64,
-    plan: Option<Plan>,
+    /// Shared, so that the per-tick checks do not copy a large swarm's partition.
+    plan: Option<Arc<Plan>>,
     plan_published_round: u64,
     /// Subgraphs this process served at its last tick (to notice take-overs).
     serving: BTreeSet<u32>,
@@ -164,7 +166,7 @@ impl LeaderCore {
     }
 
     pub fn plan(&self) -> Option<&Plan> {
-        self.plan.as_ref()
+        self.plan.as_deref()
     }
 
     /// The live leader serving subgraph `k` (the rule every process evaluates alike).
@@ -238,7 +240,7 @@ impl LeaderCore {
                     if self.aggregating.take().is_some() {
                         tracing::info!(term = ?p.term, "a newer aggregator took over");
                     }
-                    self.plan = Some(p);
+                    self.plan = Some(Arc::new(p));
                 } else if !newer {
                     self.stats.stale += 1;
                 }
@@ -309,14 +311,14 @@ impl LeaderCore {
             self.counters.takeovers += 1;
             self.solutions.clear();
             // keep the partition of the previous aggregator: its subgraphs are re-served
-            if let Some(p) = self.plan.as_mut() {
+            if let Some(p) = self.plan.as_mut().map(Arc::make_mut) {
                 p.term = term.clone();
                 p.round = self.newest_round;
             }
             self.aggregating = Some(term);
             if self.plan.is_some() {
                 self.plan_published_round = self.newest_round;
-                let p = Message::Plan(self.plan.clone().unwrap_or_else(|| unreachable!()));
+                let p = Message::Plan(self.plan.as_deref().cloned().unwrap_or_else(|| unreachable!()));
                 self.publish(self.keys.plan(), &p, out);
                 self.counters.plans += 1;
             }
@@ -328,13 +330,24 @@ impl LeaderCore {
         if !collected {
             return;
         }
-        let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
-        let unplanned = self.latest.keys().filter(|n| !planned.contains(n)).count();
+        // the first plan once two rounds are in (agents start at different moments), later
+        // ones at most every `replan_every_rounds` (a joining node waits until then; the
+        // aggregator's refinement places it meanwhile)
+        let replan_due = match &self.plan {
+            None => self.newest_round >= self.first_seen.keys().next().copied().unwrap_or(u64::MAX).saturating_add(2),
+            Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
+        };
+        let unplanned = if replan_due {
+            let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
+            self.latest.keys().filter(|n| !planned.contains(n)).count()
+        } else {
+            0
+        };
         if unplanned > 0 {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
             let (core, halo) = partition(&self.latest, k.max(1));
             tracing::info!(subgraphs = core.len(), nodes = self.latest.len(), unplanned, "new plan");
-            self.plan = Some(Plan { term, round: self.newest_round, core, halo });
+            self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
             self.basin_round = None;
         } else if self.newest_round < self.plan_published_round + self.cfg.replan_every_rounds {
@@ -342,7 +355,7 @@ impl LeaderCore {
         }
         self.plan_published_round = self.newest_round;
         if let Some(p) = &self.plan {
-            self.publish(self.keys.plan(), &Message::Plan(p.clone()), out);
+            self.publish(self.keys.plan(), &Message::Plan((**p).clone()), out);
             self.counters.plans += 1;
         }
     }
@@ -449,6 +462,10 @@ impl LeaderCore {
             relocation_sweeps: 0,
             relative_tolerance: self.cfg.warm_relative_tolerance,
             exact_std_max_nodes: if final_map { s.exact_std_max_nodes } else { 0 },
+            // where the map does not cover a component yet (cold start, joining nodes) one
+            // angle start is enough: the basin checks try them all
+            init_seeds: 1,
+            range_start_max_nodes: 0,
             ..s.clone()
         }
     }
@@ -622,7 +639,8 @@ enum Start {
 }
 
 /// Solves the network of `members`' latest batches (ranges between members only), warm from
-/// `prior` where it covers them. Returns the poses and the oldest publication time used.
+/// `prior` where it covers them. Returns the poses, the earliest publication time of the
+/// newest round's batches, and the final cost.
 fn solve_members(
     members: &[String],
     latest: &HashMap<String, MeasBatch>,
@@ -633,10 +651,14 @@ fn solve_members(
 ) -> (Vec<WirePose>, u64, f64) {
     let set: HashSet<&str> = members.iter().map(String::as_str).collect();
     let mut records: Vec<Record> = Vec::new();
+    // latency counts the newest round's batches (a silent node's old batch is not news)
+    let newest = members.iter().filter_map(|m| latest.get(m)).map(|b| b.round).max().unwrap_or(0);
     let mut oldest = u64::MAX;
     for m in members {
         let Some(b) = latest.get(m) else { continue };
-        oldest = oldest.min(b.sent_unix_us);
+        if b.round == newest {
+            oldest = oldest.min(b.sent_unix_us);
+        }
         records.extend(b.records().into_iter().filter(|r| match r {
             Record::Range(x) => set.contains(x.to.as_str()),
             _ => true,
