@@ -47,7 +47,7 @@ pub struct LaunchArgs {
     /// Run time (e.g. 30s, 500ms, 2m)
     #[arg(long, default_value = "30s", value_parser = parse_duration)]
     pub duration: Duration,
-    /// Simulated nodes per agent process (default: 1 up to 64 nodes, else 64 processes)
+    /// Simulated nodes per agent process (default: 1 up to 64 nodes, else 16 processes)
     #[arg(long)]
     pub nodes_per_agent: Option<usize>,
     /// Round period (ms): 50 = 20 Hz
@@ -134,7 +134,9 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     if a.leaders == 0 {
         bail!("--leaders must be at least 1");
     }
-    let per = a.nodes_per_agent.unwrap_or(if n <= 64 { 1 } else { n.div_ceil(64) }).max(1);
+    // one process per node up to 64 nodes, else 16 processes (each a zenoh peer: a full mesh
+    // of many processes costs more than it shows)
+    let per = a.nodes_per_agent.unwrap_or(if n <= 64 { 1 } else { n.div_ceil(16) }).max(1);
     let swarm = format!("launch-{}", std::process::id());
     let keys = Keys::new(&swarm)?;
     // the swarm name (unique per launch) isolates the shared-memory service; a unique iceoryx2

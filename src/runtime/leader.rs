@@ -27,8 +27,11 @@ pub struct LeaderConfig {
     pub round_period_ms: u64,
     /// Exchange slot of the latency model (ms).
     pub slot_ms: f64,
-    /// The aggregator re-issues its plan this often (rounds), for leaders that join late.
+    /// The aggregator re-issues its plan this often (rounds), for leaders that join late, and
+    /// re-partitions at most this often when new nodes appeared.
     pub replan_every_rounds: u64,
+    /// The first partition waits until no new node has appeared for this many rounds.
+    pub settle_rounds: u64,
     /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement).
     pub refine_iterations: usize,
     /// Publish each node's pose on its own key as well as the table.
@@ -53,6 +56,7 @@ impl Default for LeaderConfig {
             round_period_ms: 50,
             slot_ms: 50.0,
             replan_every_rounds: 20,
+            settle_rounds: 5,
             refine_iterations: 20,
             per_node_poses: true,
             basin_check_rounds: 10,
@@ -93,6 +97,8 @@ pub struct LeaderCore {
     /// Local arrival time of each recent round's first batch.
     first_seen: BTreeMap<u64, u64>,
     newest_round: u64,
+    /// The round in which a node was first heard from, most recently.
+    last_new_node_round: u64,
     max_epoch: u64,
     /// Shared, so that the per-tick checks do not copy a large swarm's partition.
     plan: Option<Arc<Plan>>,
@@ -115,6 +121,8 @@ pub struct LeaderCore {
     first_solution_us: BTreeMap<u64, u64>,
     pub stats: WireStats,
     pub counters: LeaderCounters,
+    /// Return every accepted batch as [`Output::Handled`] (for recording).
+    pub emit_handled: bool,
 }
 
 impl LeaderCore {
@@ -133,6 +141,7 @@ impl LeaderCore {
             history: HashMap::new(),
             first_seen: BTreeMap::new(),
             newest_round: 0,
+            last_new_node_round: 0,
             max_epoch: 0,
             plan: None,
             plan_published_round: 0,
@@ -149,6 +158,7 @@ impl LeaderCore {
             first_solution_us: BTreeMap::new(),
             stats: WireStats::default(),
             counters: LeaderCounters::default(),
+            emit_handled: false,
         })
     }
 
@@ -212,6 +222,9 @@ impl LeaderCore {
                 self.counters.batches += 1;
                 self.first_seen.entry(b.round).or_insert(now_us);
                 self.newest_round = self.newest_round.max(b.round);
+                if !self.latest.contains_key(&b.node) {
+                    self.last_new_node_round = b.round;
+                }
                 let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen {
                     alive: true,
                     last_round: b.round,
@@ -219,7 +232,7 @@ impl LeaderCore {
                 });
                 a.last_round = a.last_round.max(b.round);
                 a.last_heard_us = now_us;
-                let out = vec![Output::Handled(b.clone())];
+                let out = if self.emit_handled { vec![Output::Handled(b.clone())] } else { Vec::new() };
                 match self.latest.get(&b.node) {
                     Some(old) if old.round >= b.round => self.stats.stale += 1,
                     _ => {
@@ -330,13 +343,15 @@ impl LeaderCore {
         if !collected {
             return;
         }
-        // the first plan once two rounds are in (agents start at different moments), later
-        // ones at most every `replan_every_rounds` (a joining node waits until then; the
-        // aggregator's refinement places it meanwhile)
-        let replan_due = match &self.plan {
-            None => self.newest_round >= self.first_seen.keys().next().copied().unwrap_or(u64::MAX).saturating_add(2),
-            Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
-        };
+        // a plan once no new node has appeared for `settle_rounds` (agents start at different
+        // moments), later ones at most every `replan_every_rounds` (a joining node waits until
+        // then; the aggregator's refinement places it meanwhile)
+        let settled = self.newest_round >= self.last_new_node_round + self.cfg.settle_rounds;
+        let replan_due = settled
+            && match &self.plan {
+                None => true,
+                Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
+            };
         let unplanned = if replan_due {
             let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
             self.latest.keys().filter(|n| !planned.contains(n)).count()

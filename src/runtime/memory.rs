@@ -252,7 +252,7 @@ mod tests {
     #[test]
     fn garbage_is_dropped_and_counted_and_lost_agents_are_reported() {
         let (mut bus, world) = building_bus();
-        for _ in 0..20 {
+        for _ in 0..60 {
             bus.step(5_000);
         }
         bus.inject("swarmloc/t/meas/n00", b"not bincode".to_vec());

@@ -184,6 +184,7 @@ pub struct LeaderRun {
 
 /// Runs a leader candidate until `stop` is set.
 pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: LeaderRun) -> anyhow::Result<()> {
+    core.emit_handled = run.record.is_some();
     let (tx, rx) = mpsc::channel();
     let keys = core.keys().clone();
     let _subs = subscribe(session, &keys, &core.subscriptions(), &tx)?;
