@@ -232,6 +232,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         a.duration.as_secs_f64(),
         log_dir.display()
     );
+    eprintln!("launch: watch with `swarmloc watch --swarm {swarm} --connect {hub}` (or `--local`)");
 
     let cfg = shm::config(Some(&prefix))?;
     let reader = shm::PoseTableReader::new(&cfg, &keys.shm_service())?;
