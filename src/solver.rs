@@ -309,6 +309,17 @@ fn solve_from(
     sol
 }
 
+/// The nodes held fixed: the hard anchors, or (none) the first placed node (the gauge).
+fn gauge(fixed: &[bool], placed: &[bool]) -> Vec<bool> {
+    let mut hold = fixed.to_vec();
+    if !hold.iter().any(|&h| h) {
+        if let Some(first) = placed.iter().position(|&p| p) {
+            hold[first] = true;
+        }
+    }
+    hold
+}
+
 /// A refined start: final cost, state, held nodes, unplaced-node neighbour counts, nodes placed by ranges.
 type Refined = (f64, State, Vec<bool>, HashMap<usize, usize>, usize);
 
@@ -370,18 +381,9 @@ impl LocalProblem {
         obs: &mut dyn StageObserver,
     ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
         let n = self.net.node_count();
-        let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
-        let anchors = self.net.anchors.len();
-        let mut report = ComponentReport {
-            id,
-            nodes: n,
-            edges: self.net.edges.len(),
-            anchors,
-            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
-            ..Default::default()
-        };
+        let (has_angles, mut report) = self.component_report(cfg, id);
         let mut unplaced = Vec::new();
-        let fixed: Vec<bool> = (0..n).map(|i| self.net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0)).collect();
+        let fixed = self.hard_anchors();
 
         // candidate starts: the angle initialisation (completed by SMACOF over ranges) and,
         // when angles do not reach every node of a small component, a pure range start too
@@ -439,12 +441,7 @@ impl LocalProblem {
                 let weak = self.place_by_ranges(&mut st, cfg);
                 let by_ranges = st.placed.iter().filter(|&&p| p).count() - before;
                 // gauge: hard anchors, else the first placed node
-                let mut hold = fixed.clone();
-                if !hold.iter().any(|&h| h) {
-                    if let Some(first) = (0..n).find(|&i| st.placed[i]) {
-                        hold[first] = true;
-                    }
-                }
+                let hold = gauge(&fixed, &st.placed);
                 let run_cfg = if several { &screen_cfg } else { cfg };
                 let cost = self.refine(&mut st, &hold, run_cfg, has_angles, k, &mut rep);
                 ((cost, st, hold, weak, by_ranges), rep)
@@ -495,24 +492,9 @@ impl LocalProblem {
         id: usize,
         obs: &mut dyn StageObserver,
     ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
-        let n = self.net.node_count();
-        let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
-        let anchors = self.net.anchors.len();
-        let mut report = ComponentReport {
-            id,
-            nodes: n,
-            edges: self.net.edges.len(),
-            anchors,
-            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
-            ..Default::default()
-        };
+        let (has_angles, mut report) = self.component_report(cfg, id);
         let mut st = self.prior_state(prior, has_angles);
-        let mut hold: Vec<bool> = (0..n).map(|i| self.net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0)).collect();
-        if !hold.iter().any(|&h| h) {
-            if let Some(first) = (0..n).find(|&i| st.placed[i]) {
-                hold[first] = true;
-            }
-        }
+        let hold = gauge(&self.hard_anchors(), &st.placed);
         let before = st.placed.iter().filter(|&&p| p).count();
         obs.enter(Stage::Init);
         let weak = self.place_by_ranges(&mut st, cfg);
@@ -523,6 +505,26 @@ impl LocalProblem {
         obs.leave(Stage::Refine);
         let (poses, unplaced) = self.finish(&st, &hold, &weak, cfg, has_angles, &report, obs);
         (poses, report, unplaced)
+    }
+
+    /// Whether the component's angles are used, and its report before solving.
+    fn component_report(&self, cfg: &SolverConfig, id: usize) -> (bool, ComponentReport) {
+        let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
+        let anchors = self.net.anchors.len();
+        let report = ComponentReport {
+            id,
+            nodes: self.net.node_count(),
+            edges: self.net.edges.len(),
+            anchors,
+            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
+            ..Default::default()
+        };
+        (has_angles, report)
+    }
+
+    /// Nodes that are anchors with a known position (`std_m` 0).
+    fn hard_anchors(&self) -> Vec<bool> {
+        (0..self.net.node_count()).map(|i| self.net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0)).collect()
     }
 
     /// A state from a prior estimate; hard anchors at their known positions.
