@@ -340,7 +340,8 @@ pub fn run(cli: Cli) -> Result<()> {
     }
 }
 
-fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+/// A TOML config file, with the file named in errors.
+pub fn load_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("{}: invalid config", path.display()))
 }

@@ -7,7 +7,7 @@ use crate::format::{PoseRecord, Record, TruthRecord};
 use crate::network::Network;
 use crate::runtime::keys::Keys;
 use crate::runtime::leader::LeaderConfig;
-use crate::runtime::wire::{self, MeasBatch, Message, WireStats};
+use crate::runtime::wire::{MeasBatch, Message, WireStats};
 use crate::sim::World;
 use crate::solver::{pose_records, solve, Quiet};
 use crate::transport::{self, now_us, shm, ZenohArgs};
@@ -124,6 +124,8 @@ struct Observed {
     history: HashMap<String, VecDeque<MeasBatch>>,
     lost: Vec<String>,
     term_leader: String,
+    /// The aggregator's schedule length of its latest round (latency model).
+    round_latency_ms: f64,
     stats: WireStats,
 }
 
@@ -150,13 +152,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     let session = transport::open_session(&ZenohArgs::default())?;
     let hub = transport::locators(&session).into_iter().next().context("the launch session has no locator")?;
     let observed = Arc::new(Mutex::new(Observed::default()));
-    let window = a
-        .leader_config
-        .as_ref()
-        .map(|p| -> Result<LeaderConfig> { Ok(toml::from_str(&std::fs::read_to_string(p)?)?) })
-        .transpose()?
-        .unwrap_or_default()
-        .window_rounds;
+    let window = crate::process::config_or_default::<LeaderConfig>(a.leader_config.as_deref())?.window_rounds;
     let o = observed.clone();
     let _meas = session
         .declare_subscriber(keys.meas_all())
@@ -182,6 +178,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             if let Some(Message::Poses(t)) = g.stats.accept(s.key_expr().as_str(), &bytes) {
                 g.lost = t.lost;
                 g.term_leader = t.term.leader;
+                g.round_latency_ms = t.round_latency_ms;
             }
         })
         .wait()
@@ -306,7 +303,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         }
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
-            let s = summary(&truth, last_table.as_ref(), &e2e_ms);
+            let s = summary(&truth, last_table.as_ref());
             if last_table.is_some() {
                 samples.push((s.1.median_3d_m, s.1.p90_3d_m));
             }
@@ -326,7 +323,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     drop(procs);
     // the same measurements, solved offline
     let g = observed.lock().unwrap_or_else(|e| e.into_inner());
-    let (localized, last, _) = summary(&truth, last_table.as_ref(), &e2e_ms);
+    let (localized, last) = summary(&truth, last_table.as_ref());
     // the run's figures: the median over the once-a-second samples of the map (the last map
     // alone can be a transient)
     let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);
@@ -345,6 +342,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         (evaluate(&truth, &pose_records(&net, &sol, 0.0)).0, t0.elapsed().as_secs_f64())
     });
     let dropped = g.stats.dropped();
+    let rl = if tables > 0 { g.round_latency_ms } else { f64::NAN };
     tracing::info!(nodes = g.history.len(), received = g.stats.received, "observed measurements");
     drop(g);
     transport::close(session);
@@ -353,7 +351,6 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     }
     let e2e50 = pct(&e2e_ms, 0.5);
     let e2e99 = pct(&e2e_ms, 0.99);
-    let rl = last_table.as_ref().map_or(f64::NAN, |_| live_round_latency(&world));
     println!("\nlaunch summary ({} s, {} tables read over iceoryx2)", a.duration.as_secs_f64(), tables);
     let rows = vec![
         vec!["nodes".into(), n.to_string()],
@@ -398,19 +395,6 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Round latency of a cold round (every node measures every reachable peer).
-fn live_round_latency(world: &World) -> f64 {
-    let mut edges = Vec::new();
-    for i in 0..world.node_count() {
-        for j in world.neighbours(i) {
-            if i < j {
-                edges.push((i, j));
-            }
-        }
-    }
-    crate::schedule::round_latency_ms(&edges, world.node_count(), 50.0)
-}
-
 fn pct(v: &[f64], q: f64) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
@@ -439,13 +423,14 @@ fn table_records(t: &shm::LocalTable) -> Vec<PoseRecord> {
         .collect()
 }
 
-fn summary(truth: &[TruthRecord], t: Option<&shm::LocalTable>, _e2e: &[f64]) -> (usize, crate::eval::EvalSummary, f64) {
+/// Nodes in the table and their errors.
+fn summary(truth: &[TruthRecord], t: Option<&shm::LocalTable>) -> (usize, crate::eval::EvalSummary) {
     match t {
         Some(t) => {
             let recs = table_records(t);
-            (recs.len(), evaluate(truth, &recs).0, 0.0)
+            (recs.len(), evaluate(truth, &recs).0)
         }
-        None => (0, crate::eval::EvalSummary { median_3d_m: f64::NAN, p90_3d_m: f64::NAN, ..Default::default() }, 0.0),
+        None => (0, crate::eval::EvalSummary { median_3d_m: f64::NAN, p90_3d_m: f64::NAN, ..Default::default() }),
     }
 }
 
@@ -591,6 +576,5 @@ pub fn router(a: RouterArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(50));
     }
     transport::close(session);
-    let _ = wire::VERSION;
     Ok(())
 }

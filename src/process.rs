@@ -1,7 +1,7 @@
 //! The `swarmloc-leader` and `swarmloc-agent` processes: arguments and main loops (the
 //! binaries in `leader/` and `agent/` call these).
 
-use crate::cli::{sim_config, ScenarioArgs};
+use crate::cli::{load_toml, sim_config, ScenarioArgs};
 use crate::format::{parse_bytes, Record};
 use crate::runtime::agent::{log_nodes, replay_rounds, AgentConfig, AgentCore, Source};
 use crate::runtime::leader::{LeaderConfig, LeaderCore};
@@ -13,14 +13,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
-fn load_toml<T: serde::de::DeserializeOwned + Default>(p: Option<&Path>) -> Result<T> {
-    match p {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("{}: invalid config", p.display()))
-        }
-        None => Ok(T::default()),
-    }
+/// The config at `p`, or the defaults.
+pub fn config_or_default<T: serde::de::DeserializeOwned + Default>(p: Option<&Path>) -> Result<T> {
+    Ok(p.map(load_toml).transpose()?.unwrap_or_default())
 }
 
 #[derive(Args, Debug, Clone)]
@@ -53,7 +48,7 @@ pub struct LeaderArgs {
 }
 
 pub fn leader_main(a: LeaderArgs) -> Result<()> {
-    let mut cfg: LeaderConfig = load_toml(a.config.as_deref())?;
+    let mut cfg: LeaderConfig = config_or_default(a.config.as_deref())?;
     if let Some(s) = &a.swarm {
         cfg.swarm = s.clone();
     }
@@ -157,7 +152,7 @@ fn default_id_file() -> PathBuf {
 }
 
 pub fn agent_main(a: AgentArgs) -> Result<()> {
-    let mut cfg: AgentConfig = load_toml(a.agent_config.as_deref())?;
+    let mut cfg: AgentConfig = config_or_default(a.agent_config.as_deref())?;
     if let Some(s) = &a.swarm {
         cfg.swarm = s.clone();
     }

@@ -380,11 +380,6 @@ impl World {
         self.ids.len()
     }
 
-    /// The peers node `i` can reach.
-    pub fn neighbours(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
-        self.links[i].iter().map(|l| l.0)
-    }
-
     /// Node `i`'s reports of round `round` (time `t`), ranging with `peers` (all reachable
     /// peers when `None`; unreachable ones are skipped).
     pub fn measure(&self, i: usize, round: u64, t: f64, peers: Option<&[usize]>) -> Vec<RangeRecord> {

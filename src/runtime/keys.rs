@@ -70,10 +70,6 @@ impl Keys {
         Ok(Self { root: format!("swarmloc/{swarm}") })
     }
 
-    pub fn root(&self) -> &str {
-        &self.root
-    }
-
     pub fn meas(&self, node: &str) -> String {
         format!("{}/meas/{node}", self.root)
     }
@@ -97,9 +93,6 @@ impl Keys {
     }
     pub fn pose(&self, node: &str) -> String {
         format!("{}/pose/{node}", self.root)
-    }
-    pub fn pose_all(&self) -> String {
-        format!("{}/pose/*", self.root)
     }
     pub fn alive(&self, role: Role, id: &str) -> String {
         format!("{}/alive/{}/{id}", self.root, role.as_str())

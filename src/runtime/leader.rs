@@ -81,7 +81,6 @@ pub struct LeaderCounters {
 struct AgentSeen {
     alive: bool,
     last_round: u64,
-    last_heard_us: u64,
 }
 
 /// One leader candidate (and, when elected, the aggregator).
@@ -185,7 +184,7 @@ impl LeaderCore {
         (n > 0).then(|| self.leaders.iter().nth(k as usize % n)).flatten()
     }
 
-    pub fn on_liveliness(&mut self, l: &Liveliness, now_us: u64) {
+    pub fn on_liveliness(&mut self, l: &Liveliness) {
         match l.role {
             Role::Leader => {
                 if l.alive {
@@ -196,11 +195,10 @@ impl LeaderCore {
                 }
             }
             Role::Agent => {
-                let a = self.agents.entry(l.id.clone()).or_insert(AgentSeen {
-                    alive: l.alive,
-                    last_round: self.newest_round,
-                    last_heard_us: now_us,
-                });
+                let a = self
+                    .agents
+                    .entry(l.id.clone())
+                    .or_insert(AgentSeen { alive: l.alive, last_round: self.newest_round });
                 a.alive = l.alive;
                 if !l.alive {
                     tracing::warn!(node = %l.id, "agent left: node lost");
@@ -225,13 +223,8 @@ impl LeaderCore {
                 if !self.latest.contains_key(&b.node) {
                     self.last_new_node_round = b.round;
                 }
-                let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen {
-                    alive: true,
-                    last_round: b.round,
-                    last_heard_us: now_us,
-                });
+                let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
                 a.last_round = a.last_round.max(b.round);
-                a.last_heard_us = now_us;
                 let out = if self.emit_handled { vec![Output::Handled(b.clone())] } else { Vec::new() };
                 match self.latest.get(&b.node) {
                     Some(old) if old.round >= b.round => self.stats.stale += 1,
@@ -329,10 +322,10 @@ impl LeaderCore {
                 p.round = self.newest_round;
             }
             self.aggregating = Some(term);
-            if self.plan.is_some() {
+            if let Some(p) = self.plan.as_deref() {
+                let msg = Message::Plan(p.clone());
+                self.publish(self.keys.plan(), &msg, out);
                 self.plan_published_round = self.newest_round;
-                let p = Message::Plan(self.plan.as_deref().cloned().unwrap_or_else(|| unreachable!()));
-                self.publish(self.keys.plan(), &p, out);
                 self.counters.plans += 1;
             }
         }

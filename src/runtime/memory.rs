@@ -60,9 +60,8 @@ impl MemoryBus {
     }
 
     fn liveliness(&mut self, l: Liveliness) {
-        let now = self.now_us;
         for x in self.leaders.iter_mut().flatten() {
-            x.on_liveliness(&l, now);
+            x.on_liveliness(&l);
         }
     }
 

@@ -19,7 +19,7 @@ pub mod memory;
 pub mod wire;
 
 use crate::format::{AnchorRecord, AttitudeRecord, PoseRecord, RangeRecord, Record};
-use crate::geometry::{rotation_from_ypr, ypr_from_rotation, Mat3, Vec3};
+use crate::geometry::{ypr_from_rotation, Mat3, Vec3};
 use crate::solver::{NodePose, PriorPose};
 use nalgebra::{Quaternion, Rotation3, UnitQuaternion};
 use wire::{MeasBatch, WirePose, WireRange};
@@ -152,9 +152,4 @@ impl WirePose {
             anchored: self.anchored,
         }
     }
-}
-
-/// Rotation of a pose record (for tests and readers).
-pub fn rotation_of_record(p: &PoseRecord) -> Option<Mat3> {
-    Some(rotation_from_ypr(p.yaw_rad?, p.pitch_rad?, p.roll_rad?))
 }

@@ -207,7 +207,7 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
             let now = now_us();
             match e {
                 Event::Message(k, b) => outs.extend(core.on_message(&k, &b, now)),
-                Event::Alive(l) => core.on_liveliness(&l, now),
+                Event::Alive(l) => core.on_liveliness(&l),
                 Event::Basin(r) => core.on_basin_result(r),
             }
         }
