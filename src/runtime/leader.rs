@@ -90,9 +90,10 @@ pub struct LeaderCore {
     keys: Keys,
     leaders: BTreeSet<String>,
     agents: BTreeMap<String, AgentSeen>,
-    latest: HashMap<String, MeasBatch>,
-    /// The last `window_rounds` batches of each node.
+    /// The last `window_rounds` batches of each node, oldest first.
     history: HashMap<String, VecDeque<MeasBatch>>,
+    /// [`Self::fused`] as of a batch count: built once for the solves and checks of a tick.
+    fused_cache: Option<(u64, Arc<HashMap<String, MeasBatch>>)>,
     /// Local arrival time of each recent round's first batch.
     first_seen: BTreeMap<u64, u64>,
     newest_round: u64,
@@ -136,8 +137,8 @@ impl LeaderCore {
             keys,
             leaders,
             agents: BTreeMap::new(),
-            latest: HashMap::new(),
             history: HashMap::new(),
+            fused_cache: None,
             first_seen: BTreeMap::new(),
             newest_round: 0,
             last_new_node_round: 0,
@@ -220,21 +221,19 @@ impl LeaderCore {
                 self.counters.batches += 1;
                 self.first_seen.entry(b.round).or_insert(now_us);
                 self.newest_round = self.newest_round.max(b.round);
-                if !self.latest.contains_key(&b.node) {
+                if !self.history.contains_key(&b.node) {
                     self.last_new_node_round = b.round;
                 }
                 let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
                 a.last_round = a.last_round.max(b.round);
                 let out = if self.emit_handled { vec![Output::Handled(b.clone())] } else { Vec::new() };
-                match self.latest.get(&b.node) {
-                    Some(old) if old.round >= b.round => self.stats.stale += 1,
-                    _ => {
-                        let h = self.history.entry(b.node.clone()).or_default();
-                        h.push_back(b.clone());
-                        while h.len() > self.cfg.window_rounds.max(1) {
-                            h.pop_front();
-                        }
-                        self.latest.insert(b.node.clone(), b);
+                let h = self.history.entry(b.node.clone()).or_default();
+                if h.back().is_some_and(|old| old.round >= b.round) {
+                    self.stats.stale += 1;
+                } else {
+                    h.push_back(b);
+                    while h.len() > self.cfg.window_rounds.max(1) {
+                        h.pop_front();
                     }
                 }
                 out
@@ -347,14 +346,15 @@ impl LeaderCore {
             };
         let unplanned = if replan_due {
             let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
-            self.latest.keys().filter(|n| !planned.contains(n)).count()
+            self.history.keys().filter(|n| !planned.contains(n)).count()
         } else {
             0
         };
         if unplanned > 0 {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
-            let (core, halo) = partition(&self.latest, k.max(1));
-            tracing::info!(subgraphs = core.len(), nodes = self.latest.len(), unplanned, "new plan");
+            let newest: Vec<&MeasBatch> = self.latest().collect();
+            let (core, halo) = partition(&newest, k.max(1));
+            tracing::info!(subgraphs = core.len(), nodes = newest.len(), unplanned, "new plan");
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
             self.basin_round = None;
@@ -441,14 +441,14 @@ impl LeaderCore {
         let mut newest = 0;
         let mut complete = u64::MAX;
         for m in members {
-            let r = self.latest.get(m).map_or(0, |b| b.round);
+            let r = self.history.get(m).and_then(VecDeque::back).map_or(0, |b| b.round);
             newest = newest.max(r);
             let alive = self.agents.get(m).is_none_or(|a| a.alive && !self.silent(a));
             if alive {
                 complete = complete.min(r);
             }
         }
-        if self.latest.is_empty() {
+        if self.history.is_empty() {
             return None;
         }
         if complete != u64::MAX && complete >= newest {
@@ -480,16 +480,30 @@ impl LeaderCore {
 
     /// Each node's batches of the last `window_rounds` rounds as one batch (the newest's
     /// header, every range).
-    fn fused(&self) -> HashMap<String, MeasBatch> {
+    fn fused(&mut self) -> Arc<HashMap<String, MeasBatch>> {
+        if let Some((at, f)) = &self.fused_cache {
+            if *at == self.counters.batches {
+                return f.clone();
+            }
+        }
         let from = (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64);
-        self.history
-            .iter()
-            .filter_map(|(id, h)| {
-                let mut b = h.back()?.clone();
-                b.ranges = h.iter().filter(|x| x.round >= from).flat_map(|x| x.ranges.iter().cloned()).collect();
-                Some((id.clone(), b))
-            })
-            .collect()
+        let f: Arc<HashMap<String, MeasBatch>> = Arc::new(
+            self.history
+                .iter()
+                .filter_map(|(id, h)| {
+                    let mut b = h.back()?.clone();
+                    b.ranges = h.iter().filter(|x| x.round >= from).flat_map(|x| x.ranges.iter().cloned()).collect();
+                    Some((id.clone(), b))
+                })
+                .collect(),
+        );
+        self.fused_cache = Some((self.counters.batches, f.clone()));
+        f
+    }
+
+    /// Each node's newest batch.
+    fn latest(&self) -> impl Iterator<Item = &MeasBatch> {
+        self.history.values().filter_map(VecDeque::back)
     }
 
     fn silent(&self, a: &AgentSeen) -> bool {
@@ -520,7 +534,7 @@ impl LeaderCore {
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
         // refine the whole map on every node's latest batch
         let members: Vec<String> = {
-            let mut m: Vec<String> = self.latest.keys().cloned().collect();
+            let mut m: Vec<String> = self.history.keys().cloned().collect();
             m.sort();
             m
         };
@@ -545,7 +559,7 @@ impl LeaderCore {
         let table = PoseTable {
             term,
             round: newest,
-            t: self.latest.values().map(|b| b.t).fold(0.0, f64::max),
+            t: self.latest().map(|b| b.t).fold(0.0, f64::max),
             oldest_sent_unix_us: oldest,
             published_unix_us: now_us,
             poses,
@@ -593,12 +607,12 @@ impl LeaderCore {
     fn round_edges(&self, round: u64) -> (u32, f64) {
         let mut index: HashMap<&str, usize> = HashMap::new();
         let mut pairs: BTreeSet<(usize, usize)> = BTreeSet::new();
-        let mut names: Vec<&String> = self.latest.keys().collect();
+        let mut names: Vec<&String> = self.history.keys().collect();
         names.sort();
         for (i, n) in names.iter().enumerate() {
             index.insert(n.as_str(), i);
         }
-        for b in self.latest.values().filter(|b| b.round == round) {
+        for b in self.latest().filter(|b| b.round == round) {
             let a = index[b.node.as_str()];
             for r in &b.ranges {
                 if let Some(&c) = index.get(r.to.as_str()) {
@@ -620,7 +634,7 @@ impl LeaderCore {
 pub struct BasinJob {
     pub round: u64,
     members: Vec<String>,
-    batches: HashMap<String, MeasBatch>,
+    batches: Arc<HashMap<String, MeasBatch>>,
     prior: HashMap<String, PriorPose>,
     cfg: SolverConfig,
 }
@@ -691,13 +705,13 @@ fn solve_members(
 /// Partition of the measurement graph into `k` connected regions (multi-source BFS from
 /// seeds spread by hop distance), each with a halo: the outside nodes with two or more links
 /// into it. Deterministic in the node ids.
-pub fn partition(latest: &HashMap<String, MeasBatch>, k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
-    let mut ids: Vec<&String> = latest.keys().collect();
+pub fn partition(latest: &[&MeasBatch], k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
+    let mut ids: Vec<&String> = latest.iter().map(|b| &b.node).collect();
     ids.sort();
     let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
     let n = ids.len();
     let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
-    for b in latest.values() {
+    for b in latest {
         let a = index[b.node.as_str()];
         for r in &b.ranges {
             if let Some(&c) = index.get(r.to.as_str()) {

@@ -36,10 +36,15 @@ pub struct MemoryBus {
     pub tables: Vec<(u64, PoseTable)>,
     queue: VecDeque<(String, Vec<u8>)>,
     jobs: Vec<super::leader::BasinJob>,
+    /// Each process's subscriptions (fixed for its life), by index.
+    leader_subs: Vec<Vec<String>>,
+    agent_subs: Vec<Vec<String>>,
 }
 
 impl MemoryBus {
     pub fn new(leaders: Vec<LeaderCore>, agents: Vec<AgentCore>, start_us: u64) -> Self {
+        let leader_subs = leaders.iter().map(LeaderCore::subscriptions).collect();
+        let agent_subs = agents.iter().map(AgentCore::subscriptions).collect();
         let mut bus = Self {
             now_us: start_us,
             leaders: leaders.into_iter().map(Some).collect(),
@@ -47,6 +52,8 @@ impl MemoryBus {
             tables: Vec::new(),
             queue: VecDeque::new(),
             jobs: Vec::new(),
+            leader_subs,
+            agent_subs,
         };
         let ids: Vec<String> = bus.leaders.iter().flatten().map(|l| l.id.clone()).collect();
         let nodes: Vec<String> = bus.agents.iter().flatten().flat_map(|a| a.nodes.clone()).collect();
@@ -112,13 +119,14 @@ impl MemoryBus {
         let now = self.now_us;
         while let Some((key, bytes)) = self.queue.pop_front() {
             let mut outs = Vec::new();
-            for l in self.leaders.iter_mut().flatten() {
-                if l.subscriptions().iter().any(|p| key_matches(p, &key)) {
+            let wants = |subs: &[String]| subs.iter().any(|p| key_matches(p, &key));
+            for (l, subs) in self.leaders.iter_mut().zip(&self.leader_subs) {
+                if let (Some(l), true) = (l.as_mut(), wants(subs)) {
                     outs.extend(l.on_message(&key, &bytes, now));
                 }
             }
-            for a in self.agents.iter_mut().flatten() {
-                if a.subscriptions().iter().any(|p| key_matches(p, &key)) {
+            for (a, subs) in self.agents.iter_mut().zip(&self.agent_subs) {
+                if let (Some(a), true) = (a.as_mut(), wants(subs)) {
                     outs.extend(a.on_message(&key, &bytes));
                 }
             }
