@@ -21,6 +21,7 @@ pub mod network;
 pub mod orientation;
 pub mod process;
 pub mod report;
+pub mod rigidity;
 pub mod robust;
 pub mod runtime;
 pub mod schedule;
