@@ -4,10 +4,48 @@
 //! a node takes part in one exchange at a time. The round's latency is the length of a
 //! greedy schedule of its exchanges.
 
-/// Slots of a greedy schedule of `edges` (pairs of node indices below `nodes`): each
-/// exchange, in the order given, takes the first slot in which both its ends are free
-/// (greedy edge colouring: at most 2Δ − 1 slots for maximum degree Δ).
+/// Slots of a schedule of `edges` (pairs of node indices below `nodes`): greedy edge
+/// colouring — each exchange takes the first slot in which both its ends are free — in the
+/// better of two orders: as given, and breadth-first from the busiest node (edges by the
+/// discovery index of their earlier end). Breadth-first greedy colours a tree in Δ slots
+/// (optimal: each edge meets at most Δ − 1 coloured ones at its parent end and none at its
+/// child end); any graph takes at most 2Δ − 1.
 pub fn schedule_slots(edges: &[(usize, usize)], nodes: usize) -> usize {
+    let mut degree = vec![0usize; nodes];
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); nodes];
+    for &(a, b) in edges {
+        degree[a] += 1;
+        degree[b] += 1;
+        adj[a].push(b);
+        adj[b].push(a);
+    }
+    let mut seen = vec![usize::MAX; nodes];
+    let mut next = 0;
+    let mut roots: Vec<usize> = (0..nodes).collect();
+    roots.sort_by_key(|&i| std::cmp::Reverse(degree[i]));
+    for r in roots {
+        if seen[r] != usize::MAX {
+            continue;
+        }
+        let mut queue = std::collections::VecDeque::from([r]);
+        seen[r] = next;
+        next += 1;
+        while let Some(v) = queue.pop_front() {
+            for &w in &adj[v] {
+                if seen[w] == usize::MAX {
+                    seen[w] = next;
+                    next += 1;
+                    queue.push_back(w);
+                }
+            }
+        }
+    }
+    let mut bfs: Vec<(usize, usize)> = edges.to_vec();
+    bfs.sort_by_key(|&(a, b)| (seen[a].min(seen[b]), seen[a].max(seen[b])));
+    greedy_slots(edges, nodes).min(greedy_slots(&bfs, nodes))
+}
+
+fn greedy_slots(edges: &[(usize, usize)], nodes: usize) -> usize {
     let mut busy: Vec<Vec<bool>> = vec![Vec::new(); nodes];
     let mut len = 0;
     for &(a, b) in edges {
@@ -40,5 +78,8 @@ mod tests {
         assert_eq!(schedule_slots(&[(0, 1), (2, 3), (4, 5)], 6), 1);
         assert_eq!(schedule_slots(&[(0, 1), (1, 2), (2, 3)], 4), 2);
         assert_eq!(round_latency_ms(&[], 3, 50.0), 0.0);
+        // a tree colours in Δ slots whatever order it comes in
+        let path = [(0, 1), (3, 4), (1, 2), (2, 3)];
+        assert_eq!((greedy_slots(&path, 5), schedule_slots(&path, 5)), (3, 2));
     }
 }

@@ -409,6 +409,195 @@ impl World {
     }
 }
 
+/// How nodes move over the rounds of a multi-round simulation: random waypoints at
+/// pedestrian speed with pauses; anchors and the rest of the nodes stay put.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionConfig {
+    /// Fraction of the non-anchor nodes that walk (0: a static swarm).
+    pub mobile_fraction: f64,
+    pub speed_mps: f64,
+    /// Each leg's speed is drawn uniformly within ± this of `speed_mps`.
+    pub speed_spread_mps: f64,
+    /// Pause at each waypoint, uniform in [0, this].
+    pub pause_max_s: f64,
+}
+
+impl Default for MotionConfig {
+    fn default() -> Self {
+        Self { mobile_fraction: 0.0, speed_mps: 1.4, speed_spread_mps: 0.4, pause_max_s: 5.0 }
+    }
+}
+
+impl MotionConfig {
+    /// Half of the nodes walking, the rest static.
+    pub fn walking() -> Self {
+        Self { mobile_fraction: 0.5, ..Self::default() }
+    }
+}
+
+/// One leg of a random-waypoint walk: leave `from` at `t0`, reach `to` at `t1`, pause to `t2`.
+#[derive(Clone, Copy, Debug)]
+struct Leg {
+    t0: f64,
+    t1: f64,
+    t2: f64,
+    from: Vec3,
+    to: Vec3,
+}
+
+/// A world whose nodes move: positions are a function of time, links (NLOS, bias) follow the
+/// positions, and each round's reports come from a stream seeded by (seed, round, pair), so
+/// any two runs over the same world — different edge selections included — see the same
+/// motion and the same noise on every edge they both measure.
+pub struct MobileWorld {
+    pub cfg: SimConfig,
+    pub motion: MotionConfig,
+    pub ids: Vec<String>,
+    pub rotations: Vec<Mat3>,
+    pub is_anchor: Vec<bool>,
+    pub attitude: Vec<Option<AttitudeRecord>>,
+    pub mobile: Vec<bool>,
+    ypr: Vec<(f64, f64, f64)>,
+    start: Vec<Vec3>,
+    legs: Vec<Vec<Leg>>,
+    unit: Normal<f64>,
+    bias: Exp<f64>,
+}
+
+impl MobileWorld {
+    /// Walks are drawn up to `horizon_s`; after it nodes stay where they are.
+    pub fn new(cfg: &SimConfig, motion: &MotionConfig, horizon_s: f64) -> Result<Self, SimError> {
+        if !(0.0..=1.0).contains(&motion.mobile_fraction) || motion.speed_mps <= 0.0 || motion.pause_max_s < 0.0 {
+            return Err(SimError::Invalid("motion: mobile_fraction in [0, 1], speed_mps > 0, pause_max_s >= 0".into()));
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
+        let Nodes { ids, positions, rotations, ypr, is_anchor, attitude } = draw_nodes(cfg, &mut rng)?;
+        let [ax, ay, az] = cfg.area_m;
+        let mut walk = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x3A1C_5EED_0000_0001);
+        let mobile: Vec<bool> =
+            (0..cfg.nodes).map(|i| !is_anchor[i] && walk.random::<f64>() < motion.mobile_fraction).collect();
+        let legs = (0..cfg.nodes)
+            .map(|i| {
+                let mut out = Vec::new();
+                if !mobile[i] {
+                    return out;
+                }
+                let (mut t, mut at) = (0.0, positions[i]);
+                while t < horizon_s {
+                    let z = if cfg.floors > 0 {
+                        at.z
+                    } else {
+                        cfg.node_height_m.min(az) + walk.random::<f64>() * (az - cfg.node_height_m.min(az))
+                    };
+                    let to = Vec3::new(walk.random::<f64>() * ax, walk.random::<f64>() * ay, z);
+                    let v = (motion.speed_mps + (walk.random::<f64>() * 2.0 - 1.0) * motion.speed_spread_mps).max(0.2);
+                    let t1 = t + (to - at).norm() / v;
+                    let t2 = t1 + walk.random::<f64>() * motion.pause_max_s;
+                    out.push(Leg { t0: t, t1, t2, from: at, to });
+                    (t, at) = (t2, to);
+                }
+                out
+            })
+            .collect();
+        let unit = Normal::new(0.0, 1.0).map_err(|e| SimError::Invalid(e.to_string()))?;
+        let bias = Exp::new(1.0 / cfg.nlos_bias_mean_m.max(1e-9)).map_err(|e| SimError::Invalid(e.to_string()))?;
+        Ok(Self {
+            cfg: cfg.clone(),
+            motion: motion.clone(),
+            ids,
+            rotations,
+            is_anchor,
+            attitude,
+            mobile,
+            ypr,
+            start: positions,
+            legs,
+            unit,
+            bias,
+        })
+    }
+
+    pub fn node_count(&self) -> usize {
+        self.ids.len()
+    }
+
+    pub fn positions_at(&self, t: f64) -> Vec<Vec3> {
+        (0..self.node_count())
+            .map(|i| {
+                let legs = &self.legs[i];
+                let k = legs.partition_point(|l| l.t2 <= t);
+                match legs.get(k) {
+                    None => legs.last().map_or(self.start[i], |l| l.to),
+                    Some(l) if t <= l.t0 => l.from,
+                    Some(l) if t < l.t1 => l.from + (l.to - l.from) * ((t - l.t0) / (l.t1 - l.t0)),
+                    Some(l) => l.to,
+                }
+            })
+            .collect()
+    }
+
+    /// Truth at time `t`.
+    pub fn truth_at(&self, t: f64) -> Vec<TruthRecord> {
+        truth_records(&self.ids, &self.positions_at(t), &self.ypr, &self.is_anchor)
+            .into_iter()
+            .filter_map(|r| match r {
+                Record::Truth(t) => Some(t),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The records that do not change from round to round: anchors and IMU attitude.
+    pub fn static_records(&self) -> Vec<Record> {
+        let positions = self.positions_at(0.0);
+        let mut out: Vec<Record> = (0..self.node_count())
+            .filter_map(|i| anchor_record(&self.ids, &positions, &self.is_anchor, i))
+            .map(Record::Anchor)
+            .collect();
+        out.extend(self.attitude.iter().flatten().cloned().map(Record::Attitude));
+        out
+    }
+
+    /// The pairs the radios reach at time `t`: each node's `max_neighbors` nearest within range.
+    pub fn reachable(&self, t: f64) -> Vec<(usize, usize)> {
+        neighbour_pairs(&self.positions_at(t), self.cfg.radio_range_m, self.cfg.max_neighbors)
+    }
+
+    /// Both ends' reports of each exchange in `pairs` (out-of-range pairs give nothing) at
+    /// round `round`, time `t`.
+    pub fn measure(&self, round: u64, t: f64, pairs: &[(usize, usize)]) -> Vec<RangeRecord> {
+        let pos = self.positions_at(t);
+        let n = self.node_count() as u64;
+        let radio =
+            Radio { cfg: &self.cfg, ids: &self.ids, positions: &pos, rotations: &self.rotations, unit: self.unit };
+        let mut out = Vec::with_capacity(2 * pairs.len());
+        for &(a, b) in pairs {
+            let (a, b) = (a.min(b), a.max(b));
+            let d = (pos[b] - pos[a]).norm();
+            if a == b || d > self.cfg.radio_range_m || d < 1e-6 {
+                continue;
+            }
+            let pair = a as u64 * n + b as u64;
+            // the link's own draws (random NLOS, bias per obstruction) stay with the pair
+            let mut link =
+                rand::rngs::StdRng::seed_from_u64(self.cfg.seed ^ pair.wrapping_mul(0xA24B_AED4_963E_E407) ^ 0x11);
+            let walls = obstructions(&self.cfg, &pos[a], &pos[b]);
+            let nlos = walls > 0 || link.random::<f64>() < self.cfg.random_nlos_prob;
+            let link_bias: f64 = if nlos { (0..walls.max(1)).map(|_| self.bias.sample(&mut link)).sum() } else { 0.0 };
+            let mut rng = rand::rngs::StdRng::seed_from_u64(
+                self.cfg.seed ^ round.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ pair.wrapping_mul(0xC2B2_AE3D_27D4_EB4F),
+            );
+            for (i, j) in [(a, b), (b, a)] {
+                if let Some(r) = radio.report(i, j, d, nlos, link_bias, t, &mut rng) {
+                    out.push(r);
+                }
+            }
+        }
+        out
+    }
+}
+
 /// One radio exchange's report, shared by the snapshot simulator and the live [`World`].
 struct Radio<'a> {
     cfg: &'a SimConfig,
