@@ -119,6 +119,9 @@ pub struct Network {
     pub anchors: HashMap<usize, Anchor>,
     /// IMU (roll, pitch) per node index.
     pub attitude: HashMap<usize, (f64, f64)>,
+    /// Known yaw per node index (attitude records with `yaw_rad`: a compass, or the previous
+    /// round's estimate), circular mean of the reports.
+    pub heading: HashMap<usize, f64>,
     pub stats: BuildStats,
 }
 
@@ -162,11 +165,46 @@ impl Network {
         self.attitude.get(&i).map_or_else(Mat3::identity, |&(r, p)| rotation_from_ypr(0.0, p, r))
     }
 
+    /// The prior angle filter: where node `i`'s roll/pitch are known (IMU) and `poses` gives
+    /// its position and rotation and its peer's position, a bearing of `i` is wrong when the
+    /// predicted direction to the peer in `i`'s body frame lies outside `limit_rad` (the field
+    /// of view plus a margin for the prior's error) in azimuth or elevation. Wrong bearings are
+    /// dropped, the range kept; returns how many.
+    pub fn drop_bearings_outside_fov(&mut self, poses: &[Option<(Vec3, Mat3)>], limit_rad: f64) -> usize {
+        let outside = |i: usize, j: usize| -> bool {
+            match (poses.get(i).copied().flatten(), poses.get(j).copied().flatten()) {
+                (Some((p, r)), Some((q, _))) if self.attitude.contains_key(&i) => {
+                    let (az, el) = crate::geometry::angles_from_direction(&(r.transpose() * (q - p)));
+                    az.abs() > limit_rad || el.abs() > limit_rad
+                }
+                _ => false,
+            }
+        };
+        let mut dropped = 0;
+        let flags: Vec<(bool, bool)> = self
+            .edges
+            .iter()
+            .map(|e| (e.bearing_ab.is_some() && outside(e.a, e.b), e.bearing_ba.is_some() && outside(e.b, e.a)))
+            .collect();
+        for (e, (ab, ba)) in self.edges.iter_mut().zip(flags) {
+            if ab {
+                e.bearing_ab = None;
+                dropped += 1;
+            }
+            if ba {
+                e.bearing_ba = None;
+                dropped += 1;
+            }
+        }
+        dropped
+    }
+
     pub fn from_records<'a>(recs: impl IntoIterator<Item = &'a Record>, d: &MeasurementDefaults) -> Self {
         let mut net = Network::default();
         let mut acc: HashMap<(usize, usize), EdgeAcc> = HashMap::new();
         let mut order: Vec<(usize, usize)> = Vec::new();
         let mut att: HashMap<usize, (f64, f64, usize)> = HashMap::new();
+        let mut yaw: HashMap<usize, (f64, f64)> = HashMap::new();
         let fov_limit = (d.fov_deg - d.fov_tolerance_deg).to_radians();
         for rec in recs {
             match rec {
@@ -226,6 +264,11 @@ impl Network {
                     s.0 += a.roll_rad;
                     s.1 += a.pitch_rad;
                     s.2 += 1;
+                    if let Some(y) = a.yaw_rad {
+                        let h = yaw.entry(i).or_insert((0.0, 0.0));
+                        h.0 += y.sin();
+                        h.1 += y.cos();
+                    }
                 }
                 Record::CameraTrack(_) => net.stats.camera_tracks_ignored += 1,
                 Record::Pose(_) | Record::Truth(_) => {}
@@ -233,6 +276,9 @@ impl Network {
         }
         for (i, (r, p, n)) in att {
             net.attitude.insert(i, (r / n as f64, p / n as f64));
+        }
+        for (i, (s, c)) in yaw {
+            net.heading.insert(i, s.atan2(c));
         }
         for key in order {
             let e = &acc[&key];
@@ -299,5 +345,30 @@ mod tests {
         // 1.2 rad ≈ 68.8° is outside the ±60° field of view: dropped, range kept
         assert!(net.edges[1].bearing_ab.is_none() && net.edges[1].bearing_ba.is_none());
         assert_eq!(net.stats.angles_outside_fov, 1);
+    }
+
+    #[test]
+    fn prior_flags_angles_the_array_cannot_see() {
+        // b sits behind a (a faces +x): a's reported angle is inside the field of view, so the
+        // plain filter keeps it, but with a's attitude known and the prior, it is wrong
+        let mut recs = vec![range("a", "b", 5.0, Some(0.3)), range("b", "a", 5.0, Some(0.1))];
+        recs.push(Record::Attitude(crate::format::AttitudeRecord {
+            t: 0.0,
+            node: "a".into(),
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: None,
+        }));
+        let mut net = Network::from_records(&recs, &MeasurementDefaults::default());
+        assert!(net.edges[0].bearing_ab.is_some() && net.stats.angles_outside_fov == 0);
+        let poses = vec![Some((Vec3::zeros(), Mat3::identity())), Some((Vec3::new(-5.0, 0.0, 0.0), rot_z_pi()))];
+        assert_eq!(net.drop_bearings_outside_fov(&poses, 70f64.to_radians()), 1);
+        assert!(net.edges[0].bearing_ab.is_none(), "a's angle dropped, the range kept");
+        assert!(net.edges[0].bearing_ba.is_some(), "b has no IMU attitude: not judged");
+        assert!((net.edges[0].range_m - 5.0).abs() < 1e-12);
+    }
+
+    fn rot_z_pi() -> Mat3 {
+        rotation_from_ypr(std::f64::consts::PI, 0.0, 0.0)
     }
 }

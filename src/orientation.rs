@@ -9,7 +9,8 @@
 //! start, then robust Gauss–Seidel sweeps of the weighted circular mean with a Huber kernel, so a
 //! wrong angle that survived the field-of-view filter is down-weighted rather than propagated.
 //! A cluster's yaws are relative to its root (its lowest-index node): the solver estimates one
-//! rotation per cluster, the cluster holding the first node fixing the frame.
+//! rotation per cluster, the cluster holding the first node fixing the frame. Known headings
+//! (attitude records with `yaw_rad`) enter as relative observations between those nodes.
 //!
 //! **Wahba.** Once positions are known, [`wahba`] gives a node's rotation from its own bearings:
 //! `min_R Σ w ‖R u − d‖²`, with `d` the unit vector to the peer's estimated position. Yaw only
@@ -48,9 +49,21 @@ fn find(parent: &mut [usize], mut x: usize) -> usize {
     x
 }
 
-/// Relative yaw observations of all reciprocal edges with usable horizontal components.
+/// Standard deviation given to a known heading (attitude `yaw_rad`).
+pub const HEADING_STD_RAD: f64 = 0.035;
+
+/// Relative yaw observations of all reciprocal edges with usable horizontal components, and
+/// one from each node with a known heading to the lowest-index such node (so every known
+/// heading lands in one cluster, at its known yaw relative to the others).
 fn relative_yaws(net: &Network) -> Vec<RelYaw> {
     let mut out = Vec::new();
+    let mut known: Vec<(usize, f64)> = net.heading.iter().map(|(&i, &y)| (i, y)).collect();
+    known.sort_by_key(|k| k.0);
+    if let Some(&(r, yr)) = known.first() {
+        for &(i, y) in &known[1..] {
+            out.push(RelYaw { i, j: r, delta: wrap_angle(y - yr), std: HEADING_STD_RAD * 2f64.sqrt() });
+        }
+    }
     for e in &net.edges {
         let (Some(ba), Some(bb)) = (e.bearing_ab, e.bearing_ba) else { continue };
         let a = net.leveling(e.a) * ba.u_body;

@@ -154,6 +154,9 @@ pub enum UnplacedReason {
     Underdetermined { ranges: usize },
     /// The component's linear system could not be solved.
     SolveFailed,
+    /// Only critical edges reach it (`ranges` range-only edges to other rigid subgraphs): it
+    /// can still move, so it is not placed.
+    NotRigid { ranges: usize },
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -196,7 +199,21 @@ pub struct PriorPose {
 
 /// Solves every connected component of `net`.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
-    solve_from(net, cfg, None, obs)
+    solve_from(net, cfg, None, None, obs)
+}
+
+/// Solves each rigid subgraph of `net` on its own (`subgraph_of` from
+/// [`crate::rigidity::decompose`]): edges between subgraphs (the critical edges) are not used,
+/// and a lone node that only critical edges reach is reported [`UnplacedReason::NotRigid`].
+/// `prior`, when given, is the warm start as in [`solve_warm`].
+pub fn solve_subgraphs(
+    net: &Network,
+    cfg: &SolverConfig,
+    subgraph_of: &[usize],
+    prior: Option<&[Option<PriorPose>]>,
+    obs: &mut dyn StageObserver,
+) -> Solution {
+    solve_from(net, cfg, prior.map(|p| (p, true)), Some(subgraph_of), obs)
 }
 
 /// Like [`solve`], but starts each component from `prior` (indexed like `net.ids`) when it
@@ -209,7 +226,7 @@ pub fn solve_warm(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
-    solve_from(net, cfg, Some((prior, true)), obs)
+    solve_from(net, cfg, Some((prior, true)), None, obs)
 }
 
 /// Like [`solve`] (every cold start is tried), with `prior` as one more candidate start
@@ -220,14 +237,16 @@ pub fn solve_with_candidate(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
-    solve_from(net, cfg, Some((prior, false)), obs)
+    solve_from(net, cfg, Some((prior, false)), None, obs)
 }
 
-/// `prior`: the estimate and whether it replaces the cold starts (warm) or joins them.
+/// `prior`: the estimate and whether it replaces the cold starts (warm) or joins them;
+/// `partition`: solve these groups (rigid subgraphs) instead of the connected components.
 fn solve_from(
     net: &Network,
     cfg: &SolverConfig,
     prior: Option<(&[Option<PriorPose>], bool)>,
+    partition: Option<&[usize]>,
     obs: &mut dyn StageObserver,
 ) -> Solution {
     let n = net.node_count();
@@ -259,26 +278,31 @@ fn solve_from(
         if degree[i] == 0 {
             if let Some(a) = net.anchors.get(&i) {
                 // an anchor with no edges is still a known position
-                sol.poses.push(NodePose {
-                    node: i,
-                    position: a.position,
-                    rotation: None,
-                    roll_pitch: net.attitude.get(&i).copied(),
-                    std_m: Some(a.std_m),
-                    subgraph: usize::MAX,
-                    anchored: true,
-                });
+                sol.poses.push(known_anchor(net, i, a));
             } else {
                 sol.report.unplaced.push((i, UnplacedReason::NoUsableEdge));
             }
             continue;
         }
-        let r = find(&mut parent, i);
+        let r = partition.map_or_else(|| find(&mut parent, i), |p| p[i]);
         let g = *gid.entry(r).or_insert_with(|| {
             groups.push(Vec::new());
             groups.len() - 1
         });
         groups[g].push(i);
+    }
+    if partition.is_some() {
+        // a lone node of a partition has only critical edges: not placed (anchors are known)
+        groups.retain(|nodes| {
+            let &[i] = nodes.as_slice() else { return true };
+            if let Some(a) = net.anchors.get(&i) {
+                sol.poses.push(known_anchor(net, i, a));
+            } else {
+                let ranges = net.edges.iter().filter(|e| (e.a == i || e.b == i) && !e.has_angle()).count();
+                sol.report.unplaced.push((i, UnplacedReason::NotRigid { ranges }));
+            }
+            false
+        });
     }
     let total = groups.len();
     for (k, nodes) in groups.iter().enumerate() {
@@ -307,6 +331,20 @@ fn solve_from(
     }
     sol.poses.sort_by_key(|p| p.node);
     sol
+}
+
+/// An anchor placed by its known position alone (no edge solves it); its subgraph id is
+/// assigned after the solved ones.
+fn known_anchor(net: &Network, i: usize, a: &crate::network::Anchor) -> NodePose {
+    NodePose {
+        node: i,
+        position: a.position,
+        rotation: None,
+        roll_pitch: net.attitude.get(&i).copied(),
+        std_m: Some(a.std_m),
+        subgraph: usize::MAX,
+        anchored: true,
+    }
 }
 
 /// The nodes held fixed: the hard anchors, or (none) the first placed node (the gauge).
@@ -363,6 +401,11 @@ impl LocalProblem {
         for (g, a) in &net.attitude {
             if let Some(&l) = local_of.get(g) {
                 sub.attitude.insert(l, *a);
+            }
+        }
+        for (g, h) in &net.heading {
+            if let Some(&l) = local_of.get(g) {
+                sub.heading.insert(l, *h);
             }
         }
         let adj = sub.adjacency();
@@ -1112,6 +1155,45 @@ impl LocalProblem {
                 let w = kernel.weight(s, delta);
                 let blocks = [JBlock::mat(lay.pos[*i], Some(*i), &(Mat3::identity() / a.std_m), 3)];
                 acc.add(&blocks, &[res.x, res.y, res.z], 3, w);
+            }
+        }
+        if !cfg.range_only {
+            cost += self.heading_terms(st, lay, cfg, acc);
+        }
+        cost
+    }
+
+    /// Known headings (attitude `yaw_rad`) as relative yaw residuals: node `i`'s offset from its
+    /// heading, `ψᵢ − ψ̂ᵢ`, should equal the reference node's (the lowest-index node with a
+    /// heading and a rotation), so the headings hold the nodes' relative yaws whatever frame the
+    /// solve is in. Yaw-parameterised nodes only.
+    fn heading_terms(&self, st: &State, lay: &Layout, cfg: &SolverConfig, mut acc: Option<&mut Accum>) -> f64 {
+        let yaw_of = |i: usize| st.rot[i].map(|r| r[(1, 0)].atan2(r[(0, 0)]));
+        let mut known: Vec<(usize, f64)> = self
+            .net
+            .heading
+            .iter()
+            .filter(|(&i, _)| st.placed[i] && !lay.rot_full[i])
+            .filter_map(|(&i, &h)| yaw_of(i).map(|y| (i, crate::geometry::wrap_angle(y - h))))
+            .collect();
+        known.sort_by_key(|k| k.0);
+        let Some(&(k, off_k)) = known.first() else { return 0.0 };
+        let sig = crate::orientation::HEADING_STD_RAD * 2f64.sqrt();
+        let mut cost = 0.0;
+        for &(i, off_i) in &known[1..] {
+            let res = crate::geometry::wrap_angle(off_i - off_k) / sig;
+            cost += cfg.robust.cost(res.abs(), cfg.robust_delta);
+            if let Some(acc) = acc.as_deref_mut() {
+                let w = cfg.robust.weight(res.abs(), cfg.robust_delta);
+                let mut blocks: Vec<JBlock> = Vec::with_capacity(2);
+                for (node, sign) in [(i, 1.0), (k, -1.0)] {
+                    if lay.rot[node] != usize::MAX {
+                        let mut m = Mat3::zeros();
+                        m[(0, 0)] = sign / sig;
+                        blocks.push(JBlock::mat(lay.rot[node], None, &m, 1));
+                    }
+                }
+                acc.add(&blocks, &[res, 0.0, 0.0], 1, w);
             }
         }
         cost
