@@ -82,13 +82,122 @@ pub fn method_table(rows: &[MethodRow]) -> String {
     )
 }
 
-pub fn run(which: &str, json: bool, seeds: u64, deployment: &std::path::Path) -> Result<()> {
-    match which {
+pub fn run(a: &crate::cli::BenchArgs) -> Result<()> {
+    let (json, seeds) = (a.json, a.seeds);
+    match a.which.as_str() {
         "core" => bench_core(json, seeds),
         "field50" => bench_field50(json, seeds),
-        "selfloc" => bench_selfloc(json, seeds, deployment),
-        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc)"),
+        "selfloc" => bench_selfloc(json, seeds, &a.deployment),
+        "ablation" => bench_ablation(a),
+        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation)"),
     }
+}
+
+/// Locate3D's Fig. 14: the ablation ladder over the same motion and noise, one process.
+fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
+    use crate::rounds::{ablation_ladder, run as run_rounds, summarize, RoundsConfig};
+    use crate::sim::{MobileWorld, MotionConfig, SimConfig};
+    let mut cfg = SimConfig::preset(&a.preset)?;
+    cfg.seed = a.seed;
+    let rounds = RoundsConfig { rounds: a.rounds.max(1), ..RoundsConfig::default() };
+    let motion = if a.mobile { MotionConfig::walking() } else { MotionConfig::default() };
+    let world = MobileWorld::new(&cfg, &motion, rounds.rounds as f64 * rounds.period_s)?;
+    let mut summaries = Vec::new();
+    let mut full_rows = Vec::new();
+    for strategy in ablation_ladder(&crate::solver::SolverConfig::default()) {
+        let t0 = Instant::now();
+        let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+        let rows = run_rounds(&world, &strategy, &rounds, &mut |r| {
+            if tty {
+                eprint!("\r{:<22} round {:>3}/{}", strategy.name, r.round + 1, rounds.rounds);
+            }
+        });
+        eprintln!(
+            "{}{:<22} {} rounds in {:.1} s",
+            if tty { "\r" } else { "" },
+            strategy.name,
+            rows.len(),
+            t0.elapsed().as_secs_f64()
+        );
+        summaries.push(summarize(&strategy.name, &rows));
+        full_rows = rows;
+    }
+    let base = &summaries[0];
+    let full = &summaries[summaries.len() - 1];
+    let latency_ratio = full.round_latency_ms / base.round_latency_ms.max(1e-9);
+    let error_ratio = full.median_error_m / base.median_error_m.max(1e-9);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&serde_json::json!({
+                "preset": a.preset,
+                "rounds": rounds.rounds,
+                "mobile": a.mobile,
+                "slot_ms": rounds.slot_ms,
+                "variants": summaries,
+                "latency_ratio_full_vs_range_only": latency_ratio,
+                "median_error_ratio_full_vs_range_only": error_ratio,
+            }))?
+        );
+        return Ok(());
+    }
+    println!(
+        "{} ({} nodes{}), {} rounds every {} s, {} ms per exchange",
+        a.preset,
+        cfg.nodes,
+        if a.mobile { ", half walking at 1.4 m/s" } else { ", static" },
+        rounds.rounds,
+        rounds.period_s,
+        rounds.slot_ms
+    );
+    println!("\nfull system, per round:");
+    let body: Vec<Vec<String>> = full_rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.round.to_string(),
+                r.edges.to_string(),
+                format!("{:.0}", r.latency_ms),
+                format!("{}/{}", r.localized, r.nodes),
+                fmt_m(r.median_error_m),
+                fmt_m(r.p90_error_m),
+                r.critical_added.to_string(),
+                (r.angles_outside_fov + r.angles_wrong_by_prior).to_string(),
+            ]
+        })
+        .collect();
+    print!(
+        "{}",
+        table(&["round", "edges", "latency ms", "localized", "median m", "p90 m", "critical", "wrong angles"], &body)
+    );
+    println!("\nablation (pooled over rounds and nodes):");
+    let body: Vec<Vec<String>> = summaries
+        .iter()
+        .map(|s| {
+            vec![
+                s.name.clone(),
+                format!("{:.0}", s.round_latency_ms),
+                format!("{:.1}", s.edges_per_round),
+                fmt_m(s.median_error_m),
+                fmt_m(s.p90_error_m),
+                format!("{:.0} %", 100.0 * s.localized_fraction),
+                format!("{} + {}", s.angles_outside_fov, s.angles_wrong_by_prior),
+            ]
+        })
+        .collect();
+    print!(
+        "{}",
+        table(
+            &["variant", "latency ms", "edges/round", "median m", "p90 m", "localized", "wrong angles (fov + prior)"],
+            &body
+        )
+    );
+    println!(
+        "\nfull system vs range-only: latency {:.0} % (target <= 25 %), median error {:+.0} % (target within 10 %)",
+        100.0 * latency_ratio,
+        100.0 * (error_ratio - 1.0)
+    );
+    Ok(())
 }
 
 /// The paper's Table 1: error and time against the number of random starts, on the simulated

@@ -278,8 +278,20 @@ pub struct DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// core | field50 | selfloc
+    /// core | field50 | selfloc | ablation | trees
     pub which: String,
+    /// Scenario of `bench ablation` / `bench trees`.
+    #[arg(long, default_value = "building")]
+    pub preset: String,
+    /// Measurement rounds of `bench ablation`.
+    #[arg(long, default_value_t = 20)]
+    pub rounds: usize,
+    /// `bench ablation`: half of the nodes walk (random waypoints, 1.4 m/s).
+    #[arg(long)]
+    pub mobile: bool,
+    /// Scenario seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
     /// Deployment TSV for `bench selfloc` (the 38-anchor PLANT layout).
     #[arg(long, default_value = "../shared/data/selfloc-plant/deployment.tsv")]
     pub deployment: PathBuf,
@@ -322,7 +334,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Eval(a) => cmd_eval(a),
         Command::Crlb(a) => cmd_crlb(a),
         Command::Demo(a) => cmd_demo(a),
-        Command::Bench(a) => crate::bench::run(&a.which, a.json, a.seeds, &a.deployment),
+        Command::Bench(a) => crate::bench::run(&a),
         Command::Selfloc(c) => match (c.sub, c.args) {
             (Some(SelflocSub::Suggest { samples, count, min_samples }), _) => {
                 cmd_selfloc_suggest(&samples, count, min_samples)
@@ -540,6 +552,9 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
                     "underdetermined: no angle reaches it and its {ranges} range(s) cannot fix it against the rest"
                 ),
                 crate::solver::UnplacedReason::SolveFailed => "its subgraph could not be solved".into(),
+                crate::solver::UnplacedReason::NotRigid { ranges } => {
+                    format!("only {ranges} range-only edge(s) join it to the rest: it can still move")
+                }
             };
             println!("    {}: {why}", net.ids[*i]);
         }

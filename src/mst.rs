@@ -1,0 +1,291 @@
+//! Optimal edge selection (Locate3D, Algorithm 1): measure a minimum spanning tree of the
+//! candidate edges weighted by their area of uncertainty, plus the critical edges that make
+//! the selection rigid.
+//!
+//! **Weight.** An edge's area of uncertainty is `π(α σ_r)² · (α σ_θ)/(2π)`: `σ_r` its range
+//! standard deviation, `σ_θ` its angle standard deviation, `α = 1` on LOS links and
+//! [`SelectionConfig::nlos_alpha`] on NLOS ones. An edge without a usable angle takes
+//! `σ_θ = 2π` (a full circle), so any angle edge is preferred to it; an edge seen in angle from
+//! both ends takes `σ_θ/√2` (two observations). Edges to static anchors are multiplied by
+//! [`SelectionConfig::anchor_factor`] (< 1: favoured). Ties break on the estimated distance, then
+//! on the input order, so the selection is deterministic.
+//!
+//! **Tree.** Kruskal over the candidates (a forest when they do not connect the nodes).
+//!
+//! **Rigidity.** A tree whose edges all carry angles is rigid; a range-only tree edge is not
+//! (see [`crate::rigidity`]). While the selection has degrees of freedom left, the candidates
+//! joining two different rigid subgraphs of it (the critical edges) are added, shortest
+//! estimated distance first, at most three bars per pair of subgraphs per pass (an angle edge
+//! counts three), and the decomposition is recomputed.
+
+use crate::rigidity::{decompose, RigidEdge};
+use petgraph::unionfind::UnionFind;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::f64::consts::PI;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct SelectionConfig {
+    /// α of NLOS edges in the area of uncertainty (LOS: 1).
+    pub nlos_alpha: f64,
+    /// Angle standard deviation of an edge without a usable angle.
+    pub no_angle_std_rad: f64,
+    /// Weight factor of edges to static anchors (< 1 favours them).
+    pub anchor_factor: f64,
+    /// Add critical edges until the selection is rigid.
+    pub rigidify: bool,
+    /// Passes of critical-edge addition at most.
+    pub max_rigidify_passes: usize,
+    /// Degree cap of the selection (0: none). A node takes part in one exchange at a time, so
+    /// the round lasts at least its busiest node's degree in slots; edges over the cap are
+    /// only used where nothing else connects or rigidifies.
+    pub max_degree: usize,
+}
+
+impl Default for SelectionConfig {
+    fn default() -> Self {
+        Self {
+            nlos_alpha: 2.0,
+            no_angle_std_rad: 2.0 * PI,
+            anchor_factor: 0.25,
+            rigidify: true,
+            max_rigidify_passes: 20,
+            max_degree: 3,
+        }
+    }
+}
+
+/// A candidate edge, with what is expected of it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    pub a: usize,
+    pub b: usize,
+    pub range_std_m: f64,
+    pub los: bool,
+    /// Angle standard deviation and how many ends (1 or 2) are expected to see the other
+    /// inside their field of view; `None`: no usable angle.
+    pub angle: Option<(f64, u8)>,
+    pub to_anchor: bool,
+    /// Estimated length (from the prior or the last measurement).
+    pub distance_m: f64,
+}
+
+impl Candidate {
+    pub fn has_angle(&self) -> bool {
+        self.angle.is_some()
+    }
+}
+
+/// The area of uncertainty of one candidate (the module docs give the formula).
+pub fn area_of_uncertainty(c: &Candidate, cfg: &SelectionConfig) -> f64 {
+    let alpha = if c.los { 1.0 } else { cfg.nlos_alpha };
+    let std_theta = match c.angle {
+        Some((s, ends)) if ends >= 2 => s / 2f64.sqrt(),
+        Some((s, _)) => s,
+        None => cfg.no_angle_std_rad,
+    };
+    let area = PI * (alpha * c.range_std_m).powi(2) * (alpha * std_theta) / (2.0 * PI);
+    if c.to_anchor {
+        area * cfg.anchor_factor
+    } else {
+        area
+    }
+}
+
+/// Kruskal's minimum spanning forest: indices into `cands`, in the order chosen. With a degree
+/// cap, the angle edges go first, capped then uncapped, then the range-only edges the same way:
+/// the cap reorders edges within a tier but never lets a range-only edge displace an angle
+/// edge, and the forest spans exactly what the candidates connect.
+pub fn kruskal(n: usize, cands: &[Candidate], cfg: &SelectionConfig) -> Vec<usize> {
+    let w: Vec<f64> = cands.iter().map(|c| area_of_uncertainty(c, cfg)).collect();
+    let mut order: Vec<usize> = (0..cands.len()).collect();
+    order.sort_by(|&x, &y| {
+        w[x].total_cmp(&w[y]).then(cands[x].distance_m.total_cmp(&cands[y].distance_m)).then(x.cmp(&y))
+    });
+    let mut uf = UnionFind::new(n);
+    let mut tree = Vec::with_capacity(n.saturating_sub(1));
+    let mut degree = vec![0usize; n];
+    let cap = if cfg.max_degree == 0 { usize::MAX } else { cfg.max_degree };
+    for (angles, limit) in [(true, cap), (true, usize::MAX), (false, cap), (false, usize::MAX)] {
+        for &k in &order {
+            let c = &cands[k];
+            if c.has_angle() != angles
+                || c.a == c.b
+                || degree[c.a] >= limit
+                || degree[c.b] >= limit
+                || uf.equiv(c.a, c.b)
+            {
+                continue;
+            }
+            uf.union(c.a, c.b);
+            degree[c.a] += 1;
+            degree[c.b] += 1;
+            tree.push(k);
+            if tree.len() + 1 == n {
+                return tree;
+            }
+        }
+    }
+    tree
+}
+
+/// What to measure, and what it leaves.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Selection {
+    /// Indices into the candidates: the tree first, then the critical edges added.
+    pub edges: Vec<usize>,
+    pub tree_edges: usize,
+    pub critical_added: usize,
+    /// Degrees of freedom and rigid subgraphs of the selection (0 and 1 when rigid and connected).
+    pub dof: usize,
+    pub subgraphs: usize,
+}
+
+/// Algorithm 1: the minimum spanning tree by area of uncertainty, made rigid with critical edges.
+pub fn select(n: usize, cands: &[Candidate], anchors: &[usize], cfg: &SelectionConfig) -> Selection {
+    let mut chosen = vec![false; cands.len()];
+    let mut edges = kruskal(n, cands, cfg);
+    for &k in &edges {
+        chosen[k] = true;
+    }
+    let tree_edges = edges.len();
+    let rigid_of = |edges: &[usize]| -> Vec<RigidEdge> {
+        edges.iter().map(|&k| RigidEdge { a: cands[k].a, b: cands[k].b, full: cands[k].has_angle() }).collect()
+    };
+    let mut d = decompose(n, &rigid_of(&edges), anchors);
+    let mut degree = vec![0usize; n];
+    for &k in &edges {
+        degree[cands[k].a] += 1;
+        degree[cands[k].b] += 1;
+    }
+    let cap = if cfg.max_degree == 0 { usize::MAX } else { cfg.max_degree };
+    let mut passes = 0;
+    while cfg.rigidify && d.dof > 0 && passes < cfg.max_rigidify_passes {
+        passes += 1;
+        let key = |c: &Candidate| {
+            let (ga, gb) = (d.subgraph_of[c.a], d.subgraph_of[c.b]);
+            (ga.min(gb), ga.max(gb))
+        };
+        let bars = |c: &Candidate| if c.has_angle() { 3 } else { 1 };
+        // the bars already between two subgraphs count against the three they need
+        let mut budget: HashMap<(usize, usize), u32> = HashMap::new();
+        for &k in &edges {
+            let c = &cands[k];
+            if d.subgraph_of[c.a] != d.subgraph_of[c.b] {
+                *budget.entry(key(c)).or_insert(0) += bars(c);
+            }
+        }
+        let before = edges.len();
+        // shortest first, among edges that keep both ends under the degree cap first
+        let mut by_distance: Vec<usize> = (0..cands.len()).filter(|&k| !chosen[k]).collect();
+        let over = |k: usize| degree[cands[k].a] >= cap || degree[cands[k].b] >= cap;
+        by_distance.sort_by(|&x, &y| {
+            over(x).cmp(&over(y)).then(cands[x].distance_m.total_cmp(&cands[y].distance_m)).then(x.cmp(&y))
+        });
+        for &k in &by_distance {
+            let c = &cands[k];
+            if chosen[k] || d.subgraph_of[c.a] == d.subgraph_of[c.b] {
+                continue;
+            }
+            let used = budget.entry(key(c)).or_insert(0);
+            if *used >= 3 {
+                continue;
+            }
+            *used += bars(c);
+            chosen[k] = true;
+            degree[c.a] += 1;
+            degree[c.b] += 1;
+            edges.push(k);
+        }
+        if edges.len() == before {
+            break;
+        }
+        d = decompose(n, &rigid_of(&edges), anchors);
+    }
+    Selection { critical_added: edges.len() - tree_edges, edges, tree_edges, dof: d.dof, subgraphs: d.subgraphs }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cand(a: usize, b: usize, std: f64, los: bool, angle: Option<(f64, u8)>, d: f64) -> Candidate {
+        Candidate { a, b, range_std_m: std, los, angle, to_anchor: false, distance_m: d }
+    }
+
+    #[test]
+    fn weights_follow_the_area_of_uncertainty() {
+        let cfg = SelectionConfig::default();
+        let s = 3f64.to_radians();
+        let los = cand(0, 1, 0.1, true, Some((s, 1)), 5.0);
+        // π (0.1)² · 3°/(2π) = 0.01 · 0.0523599 / 2
+        assert!((area_of_uncertainty(&los, &cfg) - 0.01 * s / 2.0).abs() < 1e-15);
+        let nlos = Candidate { los: false, ..los };
+        assert!((area_of_uncertainty(&nlos, &cfg) / area_of_uncertainty(&los, &cfg) - 8.0).abs() < 1e-12, "α³");
+        let both = Candidate { angle: Some((s, 2)), ..los };
+        assert!(area_of_uncertainty(&both, &cfg) < area_of_uncertainty(&los, &cfg));
+        // any angle edge beats a range-only one, even NLOS against LOS
+        let bare = Candidate { angle: None, ..los };
+        assert!(area_of_uncertainty(&nlos, &cfg) < area_of_uncertainty(&bare, &cfg));
+        let anchor = Candidate { to_anchor: true, ..los };
+        assert!(area_of_uncertainty(&anchor, &cfg) < area_of_uncertainty(&los, &cfg));
+    }
+
+    #[test]
+    fn kruskal_on_a_hand_made_graph() {
+        let s = 0.05;
+        // square 0-1-2-3 with a diagonal; 0-1 range-only, 2-3 NLOS, the diagonal 0-2 the best
+        let c = vec![
+            cand(0, 1, 0.1, true, None, 1.0),
+            cand(1, 2, 0.1, true, Some((s, 1)), 1.0),
+            cand(2, 3, 0.1, false, Some((s, 1)), 1.0),
+            cand(3, 0, 0.1, true, Some((s, 1)), 1.0),
+            cand(0, 2, 0.1, true, Some((s, 2)), 1.4),
+        ];
+        let cfg = SelectionConfig::default();
+        assert_eq!(kruskal(4, &c, &cfg), vec![4, 1, 3], "diagonal, then the LOS angle edges, by input order");
+        // a star centre capped at degree 2 keeps two spokes; the third leaf joins through a
+        // worse angle edge, but a range-only edge never displaces an angle edge
+        let mut star = vec![
+            cand(0, 1, 0.1, true, Some((s, 1)), 1.0),
+            cand(0, 2, 0.1, true, Some((s, 1)), 1.0),
+            cand(0, 3, 0.1, true, Some((s, 1)), 1.0),
+            cand(2, 3, 0.1, false, Some((s, 1)), 1.0),
+        ];
+        let capped = SelectionConfig { max_degree: 2, ..cfg.clone() };
+        assert_eq!(kruskal(4, &star, &capped), vec![0, 1, 3]);
+        assert_eq!(kruskal(4, &star, &SelectionConfig { max_degree: 0, ..cfg.clone() }), vec![0, 1, 2]);
+        star[3].angle = None;
+        assert_eq!(kruskal(4, &star, &capped), vec![0, 1, 2]);
+        // ties break on estimated distance
+        let tie = vec![cand(0, 1, 0.1, true, None, 3.0), cand(0, 1, 0.1, true, None, 2.0)];
+        assert_eq!(kruskal(2, &tie, &cfg), vec![1]);
+        // a forest when the candidates do not connect the nodes
+        assert_eq!(kruskal(4, &c[..1], &cfg), vec![0]);
+    }
+
+    #[test]
+    fn a_range_only_tree_edge_gets_critical_edges() {
+        let s = 0.05;
+        // two angle-rigid triangles; the only link between them in the tree is range-only
+        let mut c = vec![
+            cand(0, 1, 0.1, true, Some((s, 1)), 1.0),
+            cand(1, 2, 0.1, true, Some((s, 1)), 1.0),
+            cand(3, 4, 0.1, true, Some((s, 1)), 1.0),
+            cand(4, 5, 0.1, true, Some((s, 1)), 1.0),
+            cand(2, 3, 0.1, true, None, 1.0),
+        ];
+        // spare range-only links across, the nearest first
+        c.push(cand(0, 5, 0.1, true, None, 9.0));
+        c.push(cand(1, 4, 0.1, true, None, 2.0));
+        c.push(cand(0, 4, 0.1, true, None, 3.0));
+        c.push(cand(1, 3, 0.1, true, None, 4.0));
+        let sel = select(6, &c, &[], &SelectionConfig::default());
+        assert_eq!(sel.tree_edges, 5);
+        assert_eq!((sel.dof, sel.subgraphs), (0, 1));
+        assert_eq!(&sel.edges[5..], &[6, 7], "two more ranges, the shortest");
+        let plain = select(6, &c, &[], &SelectionConfig { rigidify: false, ..Default::default() });
+        assert_eq!((plain.edges.len(), plain.dof, plain.subgraphs), (5, 2, 2));
+    }
+}

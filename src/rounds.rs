@@ -1,0 +1,392 @@
+//! Localization as a sequence of measurement rounds.
+//!
+//! Round 0 is a cold start: every node measures all the neighbours it reaches. Each later
+//! round measures only what the [`Strategy`] asks for — with edge selection, the minimum
+//! spanning tree by area of uncertainty plus its critical edges ([`crate::mst`]) over the
+//! candidates the previous estimate makes feasible — and solves warm from that estimate.
+//!
+//! Per round: measure → network (field-of-view filter) → prior filter (an angle is wrong when
+//! the IMU attitude and the prior say the peer cannot be inside the array's field of view) →
+//! rigid subgraphs ([`crate::rigidity`]) → solve → score against the truth at that time.
+//! Latency: each exchange takes one slot ([`crate::schedule`]); the round's latency is the
+//! length of the schedule of the exchanges it asked for.
+//!
+//! The prior carried to the next round is updated from the largest rigid subgraph's poses (plus
+//! anchored ones): the other subgraphs live in frames of their own, and mixing frames in a warm
+//! start would misplace them. A node the round did not place keeps its last estimate.
+
+use crate::eval::{evaluate, percentile};
+use crate::geometry::{angles_from_direction, Vec3};
+use crate::mst::{select, Candidate, SelectionConfig};
+use crate::network::{MeasurementDefaults, Network};
+use crate::rigidity::{decompose, rigid_edges};
+use crate::sim::MobileWorld;
+use crate::solver::{pose_records, solve, solve_subgraphs, solve_warm, PriorPose, Quiet, SolverConfig};
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// What a run does each round.
+#[derive(Clone, Debug)]
+pub struct Strategy {
+    pub name: String,
+    pub solver: SolverConfig,
+    /// Drop angles the prior says cannot be inside the field of view.
+    pub prior_filter: bool,
+    /// Solve each rigid subgraph on its own.
+    pub rigidity: bool,
+    /// After round 0, measure only the selected edges.
+    pub select: bool,
+    pub selection: SelectionConfig,
+}
+
+/// Round timing and the prior filter.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct RoundsConfig {
+    pub rounds: usize,
+    /// Time between the starts of two rounds (nodes move in between).
+    pub period_s: f64,
+    /// One two-way exchange.
+    pub slot_ms: f64,
+    /// A predicted direction must be this far outside the field of view to flag an angle.
+    pub prior_margin_deg: f64,
+    /// Candidates must be estimated within this fraction of the radio range.
+    pub range_fraction: f64,
+}
+
+impl Default for RoundsConfig {
+    fn default() -> Self {
+        Self { rounds: 20, period_s: 1.0, slot_ms: 50.0, prior_margin_deg: 10.0, range_fraction: 0.95 }
+    }
+}
+
+/// One round's figures.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct RoundRow {
+    pub round: usize,
+    pub t_s: f64,
+    /// Exchanges asked for, and the schedule's length.
+    pub edges: usize,
+    pub latency_ms: f64,
+    pub localized: usize,
+    pub nodes: usize,
+    pub median_error_m: f64,
+    pub p90_error_m: f64,
+    pub angles_outside_fov: usize,
+    pub angles_wrong_by_prior: usize,
+    pub subgraphs: usize,
+    pub critical_added: usize,
+    /// Per-node 3D errors of this round (for pooled statistics).
+    #[serde(skip)]
+    pub errors_m: Vec<f64>,
+}
+
+/// What one exchange looked like the last time it was measured.
+#[derive(Clone, Copy, Debug)]
+struct LinkMemory {
+    range_std_m: f64,
+    los: bool,
+    angle_std_rad: f64,
+    /// Ends whose angle survived the filters.
+    ends: u8,
+    round: usize,
+}
+
+/// Runs `cfg.rounds` rounds of `strategy` over `world`; `each` sees every round as it ends.
+pub fn run(
+    world: &MobileWorld,
+    strategy: &Strategy,
+    cfg: &RoundsConfig,
+    each: &mut dyn FnMut(&RoundRow),
+) -> Vec<RoundRow> {
+    let n = world.node_count();
+    let index: HashMap<&str, usize> = world.ids.iter().enumerate().map(|(i, id)| (id.as_str(), i)).collect();
+    let statics = world.static_records();
+    let anchors: Vec<usize> = (0..n).filter(|&i| world.is_anchor[i]).collect();
+    let defaults = &strategy.solver.measurement;
+    let mut prior: Vec<Option<PriorPose>> = vec![None; n];
+    let mut memory: HashMap<(usize, usize), LinkMemory> = HashMap::new();
+    let mut rows = Vec::with_capacity(cfg.rounds);
+    for round in 0..cfg.rounds {
+        let t = round as f64 * cfg.period_s;
+        let have_prior = prior.iter().any(Option::is_some);
+        let (pairs, critical_added) = if strategy.select && round > 0 && have_prior {
+            let cands = candidates(world, &prior, &memory, round, &anchors, defaults, cfg);
+            let sel = select(n, &cands, &anchors, &strategy.selection);
+            (sel.edges.iter().map(|&k| (cands[k].a, cands[k].b)).collect(), sel.critical_added)
+        } else {
+            (world.reachable(t), 0)
+        };
+        let latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
+        let ranges = world.measure(round as u64, t, &pairs);
+        // the previous round's yaw estimates travel as known headings
+        let records: Vec<crate::format::Record> = statics
+            .iter()
+            .map(|r| match r {
+                crate::format::Record::Attitude(a) if !strategy.solver.range_only => {
+                    let yaw = index.get(a.node.as_str()).and_then(|&w| prior[w]).and_then(|p| p.rotation);
+                    let mut a = a.clone();
+                    a.yaw_rad = yaw.map(|r| crate::geometry::ypr_from_rotation(&r).0);
+                    crate::format::Record::Attitude(a)
+                }
+                other => other.clone(),
+            })
+            .chain(ranges.into_iter().map(crate::format::Record::Range))
+            .collect();
+        let mut net = Network::from_records(&records, defaults);
+        let to_world: Vec<usize> = net.ids.iter().map(|id| index[id.as_str()]).collect();
+        let local_prior: Vec<Option<PriorPose>> = to_world.iter().map(|&w| prior[w]).collect();
+        let wrong_by_prior = if strategy.prior_filter && have_prior {
+            net.drop_bearings_outside_fov(
+                &local_prior.iter().map(|p| p.and_then(|p| p.rotation.map(|r| (p.position, r)))).collect::<Vec<_>>(),
+                (defaults.fov_deg + cfg.prior_margin_deg).to_radians(),
+            )
+        } else {
+            0
+        };
+        remember(&net, &to_world, round, &mut memory);
+        let warm = have_prior.then_some(local_prior.as_slice());
+        let (sol, subgraphs) = if strategy.rigidity {
+            let local_anchors: Vec<usize> =
+                net.anchors.iter().filter(|(_, a)| a.std_m == 0.0).map(|(&i, _)| i).collect();
+            let d = decompose(net.node_count(), &rigid_edges(&net), &local_anchors);
+            (solve_subgraphs(&net, &strategy.solver, &d.subgraph_of, warm, &mut Quiet), d.subgraphs)
+        } else {
+            let sol = match warm {
+                Some(p) => solve_warm(&net, &strategy.solver, p, &mut Quiet),
+                None => solve(&net, &strategy.solver, &mut Quiet),
+            };
+            let k = sol.report.components.len();
+            (sol, k)
+        };
+        // next prior: the largest subgraph and whatever is anchored
+        let mut size: HashMap<usize, usize> = HashMap::new();
+        for p in &sol.poses {
+            *size.entry(p.subgraph).or_insert(0) += 1;
+        }
+        let main = size.iter().max_by_key(|(g, c)| (**c, std::cmp::Reverse(**g))).map(|(g, _)| *g);
+        // nodes the round did not place in the main frame keep their last estimate (same frame)
+        for p in &sol.poses {
+            if p.anchored || Some(p.subgraph) == main {
+                let w = to_world[p.node];
+                let rotation = p.rotation.or(prior[w].and_then(|q| q.rotation));
+                prior[w] = Some(PriorPose { position: p.position, rotation });
+            }
+        }
+        let truth = world.truth_at(t);
+        let (summary, per_node) = evaluate(&truth, &pose_records(&net, &sol, t));
+        let row = RoundRow {
+            round,
+            t_s: t,
+            edges: pairs.len(),
+            latency_ms,
+            localized: per_node.len(),
+            nodes: n - anchors.len(),
+            median_error_m: summary.median_3d_m,
+            p90_error_m: summary.p90_3d_m,
+            angles_outside_fov: net.stats.angles_outside_fov,
+            angles_wrong_by_prior: wrong_by_prior,
+            subgraphs,
+            critical_added,
+            errors_m: per_node.iter().map(|e| e.error_3d_m).collect(),
+        };
+        each(&row);
+        rows.push(row);
+    }
+    rows
+}
+
+/// Keeps the latest look of every measured exchange (world indices).
+fn remember(net: &Network, to_world: &[usize], round: usize, memory: &mut HashMap<(usize, usize), LinkMemory>) {
+    for e in &net.edges {
+        let (a, b) = (to_world[e.a], to_world[e.b]);
+        let angle = [e.bearing_ab, e.bearing_ba].iter().flatten().map(|b| b.std_rad).fold(f64::NAN, f64::min);
+        memory.insert(
+            (a.min(b), a.max(b)),
+            LinkMemory {
+                range_std_m: e.range_std_m * (e.reports.max(1) as f64).sqrt(),
+                los: e.los != Some(false),
+                angle_std_rad: angle,
+                ends: u8::from(e.bearing_ab.is_some()) + u8::from(e.bearing_ba.is_some()),
+                round,
+            },
+        );
+    }
+}
+
+/// Candidate edges the prior makes feasible: estimated within radio range; an angle is
+/// expected from each end that sees the other inside its field of view (less the tolerance)
+/// given the estimated poses. Pairs never measured take NLOS defaults.
+fn candidates(
+    world: &MobileWorld,
+    prior: &[Option<PriorPose>],
+    memory: &HashMap<(usize, usize), LinkMemory>,
+    round: usize,
+    anchors: &[usize],
+    defaults: &MeasurementDefaults,
+    cfg: &RoundsConfig,
+) -> Vec<Candidate> {
+    let placed: Vec<usize> = (0..prior.len()).filter(|&i| prior[i].is_some()).collect();
+    let pos: Vec<Vec3> = placed.iter().filter_map(|&i| prior[i].map(|p| p.position)).collect();
+    let reach = world.cfg.radio_range_m * cfg.range_fraction;
+    let limit = (defaults.fov_deg - defaults.fov_tolerance_deg).to_radians();
+    // does i see j inside its field of view? None: the prior cannot tell
+    let sees = |i: usize, j: usize| -> Option<bool> {
+        match (prior[i], prior[j]) {
+            (Some(p), Some(q)) => p.rotation.map(|r| {
+                let (az, el) = angles_from_direction(&(r.transpose() * (q.position - p.position)));
+                az.abs() <= limit && el.abs() <= limit
+            }),
+            _ => None,
+        }
+    };
+    // the prior's neighbourhoods, plus every remembered link (a node that left the prior
+    // keeps its last links as candidates)
+    let mut pairs: Vec<(usize, usize)> = crate::sim::neighbour_pairs(&pos, reach, world.cfg.max_neighbors * 2)
+        .into_iter()
+        .map(|(x, y)| (placed[x].min(placed[y]), placed[x].max(placed[y])))
+        .collect();
+    pairs.extend(memory.keys().copied());
+    pairs.sort_unstable();
+    pairs.dedup();
+    pairs
+        .into_iter()
+        .filter_map(|(a, b)| {
+            let distance_m = match (prior[a], prior[b]) {
+                (Some(p), Some(q)) => (q.position - p.position).norm(),
+                _ => reach, // unknown: as far as may still work
+            };
+            if distance_m > reach {
+                return None;
+            }
+            let m = memory.get(&(a, b));
+            // a link measured in the last two rounds tells which angles it gives; otherwise
+            // the estimated poses predict it
+            let ends = match m {
+                Some(m) if m.round + 2 >= round => m.ends,
+                _ => u8::from(sees(a, b).unwrap_or(false)) + u8::from(sees(b, a).unwrap_or(false)),
+            };
+            let angle_std = m.map_or(defaults.angle_std_rad, |m| {
+                if m.angle_std_rad.is_finite() {
+                    m.angle_std_rad
+                } else {
+                    defaults.angle_std_rad
+                }
+            });
+            Some(Candidate {
+                a,
+                b,
+                range_std_m: m.map_or(defaults.nlos_range_std_m, |m| m.range_std_m),
+                los: m.is_some_and(|m| m.los),
+                angle: (ends > 0).then_some((angle_std, ends)),
+                to_anchor: anchors.contains(&a) || anchors.contains(&b),
+                distance_m,
+            })
+        })
+        .collect()
+}
+
+/// Pooled statistics of a run.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct RunSummary {
+    pub name: String,
+    pub round_latency_ms: f64,
+    pub edges_per_round: f64,
+    pub median_error_m: f64,
+    pub p90_error_m: f64,
+    /// Localized node-rounds over all node-rounds.
+    pub localized_fraction: f64,
+    pub angles_outside_fov: usize,
+    pub angles_wrong_by_prior: usize,
+}
+
+pub fn summarize(name: &str, rows: &[RoundRow]) -> RunSummary {
+    let k = rows.len().max(1) as f64;
+    let mut errs: Vec<f64> = rows.iter().flat_map(|r| r.errors_m.iter().copied()).collect();
+    errs.sort_by(f64::total_cmp);
+    RunSummary {
+        name: name.to_string(),
+        round_latency_ms: rows.iter().map(|r| r.latency_ms).sum::<f64>() / k,
+        edges_per_round: rows.iter().map(|r| r.edges as f64).sum::<f64>() / k,
+        median_error_m: percentile(&errs, 0.5),
+        p90_error_m: percentile(&errs, 0.9),
+        localized_fraction: rows.iter().map(|r| r.localized).sum::<usize>() as f64
+            / rows.iter().map(|r| r.nodes).sum::<usize>().max(1) as f64,
+        angles_outside_fov: rows.iter().map(|r| r.angles_outside_fov).sum(),
+        angles_wrong_by_prior: rows.iter().map(|r| r.angles_wrong_by_prior).sum(),
+    }
+}
+
+/// The ablation ladder of Locate3D's Fig. 14, in order: range-only; range + raw angles;
+/// + angle filter; + rigidity; + MST edge selection.
+pub fn ablation_ladder(base: &SolverConfig) -> Vec<Strategy> {
+    let raw = SolverConfig {
+        measurement: MeasurementDefaults { filter_angles: false, ..base.measurement.clone() },
+        ..base.clone()
+    };
+    let filtered = SolverConfig {
+        measurement: MeasurementDefaults { filter_angles: true, ..base.measurement.clone() },
+        ..base.clone()
+    };
+    let strategy = |name: &str, solver: &SolverConfig, prior_filter, rigidity, select| Strategy {
+        name: name.into(),
+        solver: solver.clone(),
+        prior_filter,
+        rigidity,
+        select,
+        selection: SelectionConfig::default(),
+    };
+    vec![
+        strategy("range-only", &SolverConfig { range_only: true, ..filtered.clone() }, false, false, false),
+        strategy("range + raw angles", &raw, false, false, false),
+        strategy("+ angle filter", &filtered, true, false, false),
+        strategy("+ rigidity", &filtered, true, true, false),
+        strategy("+ MST edge selection", &filtered, true, true, true),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::{MotionConfig, SimConfig};
+
+    #[test]
+    fn error_stays_bounded_while_nodes_walk() {
+        let cfg = SimConfig::preset("building").unwrap_or_default();
+        let rounds = RoundsConfig { rounds: 8, ..RoundsConfig::default() };
+        let world = MobileWorld::new(&cfg, &MotionConfig::walking(), 8.0).expect("world");
+        assert!(world.mobile.iter().filter(|&&m| m).count() >= 8, "a good share of the nodes walk");
+        let moved = (world.positions_at(7.0)[..])
+            .iter()
+            .zip(world.positions_at(0.0))
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(moved > 3.0, "nodes really move ({moved:.1} m)");
+        let ladder = ablation_ladder(&SolverConfig::default());
+        let full = ladder.last().expect("full system");
+        let rows = run(&world, full, &rounds, &mut |_| {});
+        assert_eq!(rows.len(), 8);
+        for r in &rows {
+            assert!(r.localized * 4 >= r.nodes * 3, "round {}: {}/{} localized", r.round, r.localized, r.nodes);
+            assert!(r.median_error_m < 5.0, "round {}: median {:.2} m", r.round, r.median_error_m);
+        }
+        let s = summarize(&full.name, &rows);
+        assert!(s.median_error_m < 2.5, "pooled median {:.2} m", s.median_error_m);
+        // after the cold start, rounds measure a tree-like selection: far fewer exchanges and slots
+        let later = &rows[1..];
+        assert!(later.iter().all(|r| r.edges * 2 < rows[0].edges && r.latency_ms < rows[0].latency_ms));
+    }
+
+    #[test]
+    fn same_world_same_noise_for_every_strategy() {
+        let cfg = SimConfig::preset("room").unwrap_or_default();
+        let world = MobileWorld::new(&cfg, &MotionConfig::walking(), 5.0).expect("world");
+        let pairs = world.reachable(2.0);
+        assert_eq!(world.measure(3, 2.0, &pairs), world.measure(3, 2.0, &pairs));
+        // a subset of the pairs gets exactly the same reports on those pairs
+        let some = &pairs[..2];
+        let sub = world.measure(3, 2.0, some);
+        let all = world.measure(3, 2.0, &pairs);
+        assert!(sub.iter().all(|r| all.contains(r)));
+    }
+}
