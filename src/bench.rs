@@ -89,8 +89,254 @@ pub fn run(a: &crate::cli::BenchArgs) -> Result<()> {
         "field50" => bench_field50(json, seeds),
         "selfloc" => bench_selfloc(json, seeds, &a.deployment),
         "ablation" => bench_ablation(a),
-        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation)"),
+        "trees" => bench_trees(a),
+        "graph" => bench_graph(a),
+        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation, trees, graph)"),
     }
+}
+
+/// Edge selection and rigidity at city density: 1,000, 10,000 and 100,000 nodes (15 anchors).
+fn bench_graph(a: &crate::cli::BenchArgs) -> Result<()> {
+    use crate::mst::{select, Candidate, SelectionConfig};
+    use crate::rigidity::{decompose, rigid_edges};
+    #[derive(Serialize)]
+    struct Row {
+        nodes: usize,
+        edges: usize,
+        angle_edges: usize,
+        sim_ms: f64,
+        network_ms: f64,
+        rigidity_ms: f64,
+        subgraphs: usize,
+        dof: usize,
+        approximate_components: usize,
+        mst_ms: f64,
+        selected: usize,
+        selected_dof: usize,
+    }
+    let mut rows = Vec::new();
+    for nodes in [1_000usize, 10_000, 100_000] {
+        let mut cfg = SimConfig::preset("city")?.with_city_density(nodes);
+        cfg.seed = a.seed;
+        let t0 = Instant::now();
+        let sc = simulate(&cfg)?;
+        let sim_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let t0 = Instant::now();
+        let net = Network::from_records(&sc.records, &crate::network::MeasurementDefaults::default());
+        let network_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let anchors: Vec<usize> = net.anchors.keys().copied().collect();
+        let t0 = Instant::now();
+        let d = decompose(net.node_count(), &rigid_edges(&net), &anchors);
+        let rigidity_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let cands: Vec<Candidate> = net
+            .edges
+            .iter()
+            .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
+            .collect();
+        let t0 = Instant::now();
+        let sel = select(net.node_count(), &cands, &anchors, &SelectionConfig::default());
+        let mst_ms = t0.elapsed().as_secs_f64() * 1e3;
+        eprintln!("{nodes} nodes: rigidity {rigidity_ms:.0} ms, selection {mst_ms:.0} ms");
+        rows.push(Row {
+            nodes,
+            edges: net.edges.len(),
+            angle_edges: net.edges.iter().filter(|e| e.has_angle()).count(),
+            sim_ms,
+            network_ms,
+            rigidity_ms,
+            subgraphs: d.subgraphs,
+            dof: d.dof,
+            approximate_components: d.approximate_components,
+            mst_ms,
+            selected: sel.edges.len(),
+            selected_dof: sel.dof,
+        });
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&serde_json::json!({ "rows": rows }))?);
+        return Ok(());
+    }
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            vec![
+                r.nodes.to_string(),
+                r.edges.to_string(),
+                r.angle_edges.to_string(),
+                format!("{:.0}", r.sim_ms),
+                format!("{:.0}", r.rigidity_ms),
+                format!("{} / {}", r.subgraphs, r.dof),
+                r.approximate_components.to_string(),
+                format!("{:.0}", r.mst_ms),
+                format!("{} / {}", r.selected, r.selected_dof),
+            ]
+        })
+        .collect();
+    print!(
+        "{}",
+        table(
+            &[
+                "nodes",
+                "edges",
+                "angle edges",
+                "sim ms",
+                "rigidity ms",
+                "subgraphs / dof",
+                "approx.",
+                "selection ms",
+                "selected / dof"
+            ],
+            &body
+        )
+    );
+    Ok(())
+}
+
+/// Where Algorithm 1's tree ranks among the spanning trees of one measured graph.
+#[derive(Clone, Debug, Serialize)]
+pub struct TreeRank {
+    pub seed: u64,
+    pub mst_median_error_m: f64,
+    pub sampled_median_error_m: f64,
+    pub best_sampled_error_m: f64,
+    /// Share of the sampled trees that beat the MST, in percent (NaN when the MST itself
+    /// leaves half of the nodes unplaced).
+    pub percentile: f64,
+    pub samples: usize,
+}
+
+/// One cold-start round of measurements of `cfg`'s world; the MST by area of uncertainty (no
+/// degree cap, as in the paper) and `samples` uniformly random spanning trees (Wilson) are
+/// each solved from their own edges only — with the cold start's yaws as known headings, as
+/// in the rounds, and as one frame — and scored by the median error over all nodes (a node
+/// left unplaced counts as infinitely wrong).
+pub fn tree_rank(cfg: &SimConfig, samples: usize) -> Result<TreeRank> {
+    use crate::mst::{kruskal, random_spanning_tree, Candidate, SelectionConfig};
+    use crate::sim::{MobileWorld, MotionConfig};
+    use rand::SeedableRng;
+    use rayon::prelude::*;
+    // one frame per tree: split into rigid subgraphs, each aligned on its own, a loose tree
+    // would score as if it were rigid
+    let scfg = SolverConfig { rigid_subgraphs: false, ..SolverConfig::default() };
+    let world = MobileWorld::new(cfg, &MotionConfig::default(), 0.0)?;
+    let ranges = world.measure(0, 0.0, &world.reachable(0.0));
+    let all: Vec<Record> =
+        world.static_records().into_iter().chain(ranges.iter().cloned().map(Record::Range)).collect();
+    let net = Network::from_records(&all, &scfg.measurement);
+    let full = solve(&net, &scfg, &mut Quiet);
+    let yaw: std::collections::HashMap<&str, f64> = full
+        .poses
+        .iter()
+        .filter_map(|p| p.rotation.map(|r| (net.ids[p.node].as_str(), crate::geometry::ypr_from_rotation(&r).0)))
+        .collect();
+    let statics: Vec<Record> = world
+        .static_records()
+        .into_iter()
+        .map(|r| match r {
+            Record::Attitude(mut at) => {
+                at.yaw_rad = yaw.get(at.node.as_str()).copied();
+                Record::Attitude(at)
+            }
+            other => other,
+        })
+        .collect();
+    let cands: Vec<Candidate> = net
+        .edges
+        .iter()
+        .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
+        .collect();
+    let truth = world.truth_at(0.0);
+    let movers = truth.iter().filter(|t| !t.anchor).count();
+    let score = |tree: &[usize]| -> f64 {
+        let keep: std::collections::HashSet<(&str, &str)> = tree
+            .iter()
+            .flat_map(|&k| {
+                let (x, y) = (net.ids[cands[k].a].as_str(), net.ids[cands[k].b].as_str());
+                [(x, y), (y, x)]
+            })
+            .collect();
+        let recs: Vec<Record> = statics
+            .iter()
+            .cloned()
+            .chain(
+                ranges.iter().filter(|r| keep.contains(&(r.from.as_str(), r.to.as_str()))).cloned().map(Record::Range),
+            )
+            .collect();
+        let sub = Network::from_records(&recs, &scfg.measurement);
+        let sol = solve(&sub, &scfg, &mut Quiet);
+        let (_, errs) = evaluate(&truth, &pose_records(&sub, &sol, 0.0));
+        let mut e: Vec<f64> = errs.iter().map(|e| e.error_3d_m).collect();
+        e.resize(movers.max(e.len()), f64::INFINITY);
+        e.sort_by(f64::total_cmp);
+        e.get(e.len() / 2).copied().unwrap_or(f64::INFINITY)
+    };
+    let mst = kruskal(net.node_count(), &cands, &SelectionConfig { max_degree: 0, ..SelectionConfig::default() });
+    let mst_score = score(&mst);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed ^ 0x7EE5);
+    let trees: Vec<Vec<usize>> =
+        (0..samples).filter_map(|_| random_spanning_tree(net.node_count(), &cands, &mut rng)).collect();
+    if trees.is_empty() {
+        bail!("seed {}: the measured graph is not connected", cfg.seed);
+    }
+    let mut scores: Vec<f64> = trees.par_iter().map(|t| score(t)).collect();
+    scores.sort_by(f64::total_cmp);
+    let better = scores.iter().filter(|&&s| s < mst_score).count();
+    Ok(TreeRank {
+        seed: cfg.seed,
+        mst_median_error_m: mst_score,
+        sampled_median_error_m: scores[scores.len() / 2],
+        best_sampled_error_m: scores[0],
+        percentile: if mst_score.is_finite() { 100.0 * better as f64 / scores.len() as f64 } else { f64::NAN },
+        samples: scores.len(),
+    })
+}
+
+/// `bench trees`: [`tree_rank`] over `--seeds` seeds of `--preset`.
+fn bench_trees(a: &crate::cli::BenchArgs) -> Result<()> {
+    const SAMPLES: usize = 1000;
+    let mut rows = Vec::new();
+    for seed in a.seed..a.seed + a.seeds {
+        let mut cfg = SimConfig::preset(&a.preset)?;
+        cfg.seed = seed;
+        let row = tree_rank(&cfg, SAMPLES)?;
+        eprintln!("seed {seed}: {:.1} % of {} sampled trees beat the MST", row.percentile, row.samples);
+        rows.push(row);
+    }
+    let ranked: Vec<f64> = rows.iter().map(|r| r.percentile).filter(|p| p.is_finite()).collect();
+    let mean_pct = ranked.iter().sum::<f64>() / ranked.len().max(1) as f64;
+    if a.json {
+        let json =
+            serde_json::json!({ "preset": a.preset, "samples": SAMPLES, "rows": rows, "mean_percentile": mean_pct });
+        println!("{}", serde_json::to_string(&json)?);
+        return Ok(());
+    }
+    println!(
+        "{}: Algorithm 1's tree against {SAMPLES} uniformly sampled spanning trees per seed (median error, all nodes)",
+        a.preset
+    );
+    let body: Vec<Vec<String>> = rows
+        .iter()
+        .map(|r| {
+            let rank = match r.percentile {
+                p if p.is_nan() => "n/a (MST leaves half unplaced)".to_string(),
+                0.0 => "beats all".to_string(),
+                p => format!("top {p:.1} %"),
+            };
+            vec![
+                r.seed.to_string(),
+                fmt_m(r.mst_median_error_m),
+                fmt_m(r.sampled_median_error_m),
+                fmt_m(r.best_sampled_error_m),
+                rank,
+            ]
+        })
+        .collect();
+    print!("{}", table(&["seed", "MST m", "sampled median m", "best sampled m", "MST rank"], &body));
+    println!(
+        "sampled trees better than the MST, mean over {} ranked seeds: {mean_pct:.2} % (the paper: top 1 %)",
+        ranked.len()
+    );
+    Ok(())
 }
 
 /// Locate3D's Fig. 14: the ablation ladder over the same motion and noise, one process.

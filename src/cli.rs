@@ -552,9 +552,6 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
                     "underdetermined: no angle reaches it and its {ranges} range(s) cannot fix it against the rest"
                 ),
                 crate::solver::UnplacedReason::SolveFailed => "its subgraph could not be solved".into(),
-                crate::solver::UnplacedReason::NotRigid { ranges } => {
-                    format!("only {ranges} range-only edge(s) join it to the rest: it can still move")
-                }
             };
             println!("    {}: {why}", net.ids[*i]);
         }

@@ -206,6 +206,74 @@ pub fn select(n: usize, cands: &[Candidate], anchors: &[usize], cfg: &SelectionC
     Selection { critical_added: edges.len() - tree_edges, edges, tree_edges, dof: d.dof, subgraphs: d.subgraphs }
 }
 
+/// A uniformly random spanning tree of the candidate graph (Wilson's algorithm: loop-erased
+/// random walks), as candidate indices; `None` when the candidates do not connect the nodes.
+/// For ranking a selected tree against the others.
+pub fn random_spanning_tree(n: usize, cands: &[Candidate], rng: &mut impl rand::Rng) -> Option<Vec<usize>> {
+    use rand::RngExt;
+    let mut adj: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, c) in cands.iter().enumerate() {
+        if c.a != c.b {
+            adj[c.a].push(k);
+            adj[c.b].push(k);
+        }
+    }
+    if n == 0 || adj.iter().any(Vec::is_empty) && n > 1 {
+        return None;
+    }
+    let mut in_tree = vec![false; n];
+    let mut next = vec![usize::MAX; n];
+    in_tree[0] = true;
+    let mut tree = Vec::with_capacity(n - 1);
+    for start in 1..n {
+        let mut u = start;
+        let mut steps = 0usize;
+        while !in_tree[u] {
+            let k = adj[u][rng.random_range(0..adj[u].len())];
+            next[u] = k;
+            u = cands[k].other(u);
+            steps += 1;
+            if steps > 1000 * n * n {
+                return None; // disconnected: the walk never reaches the tree
+            }
+        }
+        let mut u = start;
+        while !in_tree[u] {
+            in_tree[u] = true;
+            tree.push(next[u]);
+            u = cands[next[u]].other(u);
+        }
+    }
+    Some(tree)
+}
+
+impl Candidate {
+    /// A measured edge as a candidate: its per-report range spread, LOS flag, the angles
+    /// that survived the filters, its measured length.
+    pub fn from_edge(e: &crate::network::Edge, to_anchor: bool) -> Self {
+        let ends = u8::from(e.bearing_ab.is_some()) + u8::from(e.bearing_ba.is_some());
+        let std = [e.bearing_ab, e.bearing_ba].iter().flatten().map(|b| b.std_rad).fold(f64::INFINITY, f64::min);
+        Self {
+            a: e.a,
+            b: e.b,
+            range_std_m: e.range_std_m * (e.reports.max(1) as f64).sqrt(),
+            los: e.los != Some(false),
+            angle: (ends > 0).then_some((std, ends)),
+            to_anchor,
+            distance_m: e.range_m,
+        }
+    }
+
+    /// The other end of the edge.
+    pub fn other(&self, i: usize) -> usize {
+        if i == self.a {
+            self.b
+        } else {
+            self.a
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,6 +331,30 @@ mod tests {
         assert_eq!(kruskal(2, &tie, &cfg), vec![1]);
         // a forest when the candidates do not connect the nodes
         assert_eq!(kruskal(4, &c[..1], &cfg), vec![0]);
+    }
+
+    #[test]
+    fn random_spanning_trees_span_and_vary() {
+        use rand::SeedableRng;
+        let mut c = Vec::new();
+        for a in 0..5 {
+            for b in a + 1..5 {
+                c.push(cand(a, b, 0.1, true, None, 1.0));
+            }
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut seen = std::collections::HashSet::new();
+        for _ in 0..400 {
+            let mut t = random_spanning_tree(5, &c, &mut rng).expect("K5 is connected");
+            assert_eq!(t.len(), 4);
+            let mut uf = UnionFind::new(5);
+            assert!(t.iter().all(|&k| uf.union(c[k].a, c[k].b)), "no cycle");
+            t.sort_unstable();
+            seen.insert(t);
+        }
+        // K5 has 125 spanning trees; 400 uniform draws see most of them
+        assert!(seen.len() > 100, "{} distinct trees", seen.len());
+        assert!(random_spanning_tree(5, &c[..3], &mut rng).is_none(), "nodes 3 and 4 unreachable");
     }
 
     #[test]

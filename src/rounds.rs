@@ -19,9 +19,8 @@ use crate::eval::{evaluate, percentile};
 use crate::geometry::{angles_from_direction, Vec3};
 use crate::mst::{select, Candidate, SelectionConfig};
 use crate::network::{MeasurementDefaults, Network};
-use crate::rigidity::{decompose, rigid_edges};
 use crate::sim::MobileWorld;
-use crate::solver::{pose_records, solve, solve_subgraphs, solve_warm, PriorPose, Quiet, SolverConfig};
+use crate::solver::{pose_records, solve, solve_warm, PriorPose, Quiet, SolverConfig};
 use serde::Serialize;
 use std::collections::HashMap;
 
@@ -32,8 +31,6 @@ pub struct Strategy {
     pub solver: SolverConfig,
     /// Drop angles the prior says cannot be inside the field of view.
     pub prior_filter: bool,
-    /// Solve each rigid subgraph on its own.
-    pub rigidity: bool,
     /// After round 0, measure only the selected edges.
     pub select: bool,
     pub selection: SelectionConfig,
@@ -145,20 +142,13 @@ pub fn run(
             0
         };
         remember(&net, &to_world, round, &mut memory);
-        let warm = have_prior.then_some(local_prior.as_slice());
-        let (sol, subgraphs) = if strategy.rigidity {
-            let local_anchors: Vec<usize> =
-                net.anchors.iter().filter(|(_, a)| a.std_m == 0.0).map(|(&i, _)| i).collect();
-            let d = decompose(net.node_count(), &rigid_edges(&net), &local_anchors);
-            (solve_subgraphs(&net, &strategy.solver, &d.subgraph_of, warm, &mut Quiet), d.subgraphs)
+        // rigid subgraphs or connected components, as the solver config says
+        let sol = if have_prior {
+            solve_warm(&net, &strategy.solver, &local_prior, &mut Quiet)
         } else {
-            let sol = match warm {
-                Some(p) => solve_warm(&net, &strategy.solver, p, &mut Quiet),
-                None => solve(&net, &strategy.solver, &mut Quiet),
-            };
-            let k = sol.report.components.len();
-            (sol, k)
+            solve(&net, &strategy.solver, &mut Quiet)
         };
+        let subgraphs = sol.report.components.len();
         // next prior: the largest subgraph and whatever is anchored
         let mut size: HashMap<usize, usize> = HashMap::new();
         for p in &sol.poses {
@@ -320,28 +310,24 @@ pub fn summarize(name: &str, rows: &[RoundRow]) -> RunSummary {
 /// The ablation ladder of Locate3D's Fig. 14, in order: range-only; range + raw angles;
 /// + angle filter; + rigidity; + MST edge selection.
 pub fn ablation_ladder(base: &SolverConfig) -> Vec<Strategy> {
-    let raw = SolverConfig {
-        measurement: MeasurementDefaults { filter_angles: false, ..base.measurement.clone() },
+    let with = |filter_angles: bool, rigid_subgraphs: bool| SolverConfig {
+        measurement: MeasurementDefaults { filter_angles, ..base.measurement.clone() },
+        rigid_subgraphs,
         ..base.clone()
     };
-    let filtered = SolverConfig {
-        measurement: MeasurementDefaults { filter_angles: true, ..base.measurement.clone() },
-        ..base.clone()
-    };
-    let strategy = |name: &str, solver: &SolverConfig, prior_filter, rigidity, select| Strategy {
+    let strategy = |name: &str, solver: SolverConfig, prior_filter, select| Strategy {
         name: name.into(),
-        solver: solver.clone(),
+        solver,
         prior_filter,
-        rigidity,
         select,
         selection: SelectionConfig::default(),
     };
     vec![
-        strategy("range-only", &SolverConfig { range_only: true, ..filtered.clone() }, false, false, false),
-        strategy("range + raw angles", &raw, false, false, false),
-        strategy("+ angle filter", &filtered, true, false, false),
-        strategy("+ rigidity", &filtered, true, true, false),
-        strategy("+ MST edge selection", &filtered, true, true, true),
+        strategy("range-only", SolverConfig { range_only: true, ..with(true, false) }, false, false),
+        strategy("range + raw angles", with(false, false), false, false),
+        strategy("+ angle filter", with(true, false), true, false),
+        strategy("+ rigidity", with(true, true), true, false),
+        strategy("+ MST edge selection", with(true, true), true, true),
     ]
 }
 

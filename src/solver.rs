@@ -70,6 +70,9 @@ pub struct SolverConfig {
     pub screen_iterations: usize,
     /// Skip the range-only candidate when angles already place this fraction of the nodes.
     pub range_start_skip_fraction: f64,
+    /// Solve each rigid subgraph on its own ([`crate::rigidity`]) instead of each connected
+    /// component; the critical edges between subgraphs are not used.
+    pub rigid_subgraphs: bool,
 }
 
 impl Default for SolverConfig {
@@ -91,6 +94,7 @@ impl Default for SolverConfig {
             step_tolerance_m: 1e-4,
             screen_iterations: 30,
             range_start_skip_fraction: 0.9,
+            rigid_subgraphs: true,
         }
     }
 }
@@ -154,9 +158,6 @@ pub enum UnplacedReason {
     Underdetermined { ranges: usize },
     /// The component's linear system could not be solved.
     SolveFailed,
-    /// Only critical edges reach it (`ranges` range-only edges to other rigid subgraphs): it
-    /// can still move, so it is not placed.
-    NotRigid { ranges: usize },
 }
 
 #[derive(Clone, Debug, Default, Serialize)]
@@ -197,23 +198,20 @@ pub struct PriorPose {
     pub rotation: Option<Mat3>,
 }
 
-/// Solves every connected component of `net`.
+/// Solves every rigid subgraph of `net` (every connected component when
+/// `cfg.rigid_subgraphs` is off).
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
-    solve_from(net, cfg, None, None, obs)
+    let part = rigid_partition(net, cfg);
+    solve_from(net, cfg, None, part.as_deref(), obs)
 }
 
-/// Solves each rigid subgraph of `net` on its own (`subgraph_of` from
-/// [`crate::rigidity::decompose`]): edges between subgraphs (the critical edges) are not used,
-/// and a lone node that only critical edges reach is reported [`UnplacedReason::NotRigid`].
-/// `prior`, when given, is the warm start as in [`solve_warm`].
-pub fn solve_subgraphs(
-    net: &Network,
-    cfg: &SolverConfig,
-    subgraph_of: &[usize],
-    prior: Option<&[Option<PriorPose>]>,
-    obs: &mut dyn StageObserver,
-) -> Solution {
-    solve_from(net, cfg, prior.map(|p| (p, true)), Some(subgraph_of), obs)
+/// The rigid subgraph of each node, when the config asks for them (range-only solves keep
+/// connected components: without angles the translation-only model does not apply).
+fn rigid_partition(net: &Network, cfg: &SolverConfig) -> Option<Vec<usize>> {
+    (cfg.rigid_subgraphs && !cfg.range_only).then(|| {
+        let hard: Vec<usize> = net.anchors.iter().filter(|(_, a)| a.std_m == 0.0).map(|(&i, _)| i).collect();
+        crate::rigidity::decompose(net.node_count(), &crate::rigidity::rigid_edges(net), &hard).subgraph_of
+    })
 }
 
 /// Like [`solve`], but starts each component from `prior` (indexed like `net.ids`) when it
@@ -226,7 +224,8 @@ pub fn solve_warm(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
-    solve_from(net, cfg, Some((prior, true)), None, obs)
+    let part = rigid_partition(net, cfg);
+    solve_from(net, cfg, Some((prior, true)), part.as_deref(), obs)
 }
 
 /// Like [`solve`] (every cold start is tried), with `prior` as one more candidate start
@@ -237,7 +236,8 @@ pub fn solve_with_candidate(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
-    solve_from(net, cfg, Some((prior, false)), None, obs)
+    let part = rigid_partition(net, cfg);
+    solve_from(net, cfg, Some((prior, false)), part.as_deref(), obs)
 }
 
 /// `prior`: the estimate and whether it replaces the cold starts (warm) or joins them;
@@ -298,8 +298,8 @@ fn solve_from(
             if let Some(a) = net.anchors.get(&i) {
                 sol.poses.push(known_anchor(net, i, a));
             } else {
-                let ranges = net.edges.iter().filter(|e| (e.a == i || e.b == i) && !e.has_angle()).count();
-                sol.report.unplaced.push((i, UnplacedReason::NotRigid { ranges }));
+                let ranges = net.edges.iter().filter(|e| e.a == i || e.b == i).count();
+                sol.report.unplaced.push((i, UnplacedReason::Underdetermined { ranges }));
             }
             false
         });
