@@ -371,6 +371,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     let base = &summaries[0];
     let full = &summaries[summaries.len() - 1];
     let latency_ratio = full.round_latency_ms / base.round_latency_ms.max(1e-9);
+    let steady_ratio = full.steady_round_latency_ms / base.steady_round_latency_ms.max(1e-9);
     let error_ratio = full.median_error_m / base.median_error_m.max(1e-9);
     if a.json {
         println!(
@@ -382,6 +383,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
                 "slot_ms": rounds.slot_ms,
                 "variants": summaries,
                 "latency_ratio_full_vs_range_only": latency_ratio,
+                "steady_latency_ratio_full_vs_range_only": steady_ratio,
                 "median_error_ratio_full_vs_range_only": error_ratio,
             }))?
         );
@@ -423,6 +425,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
             vec![
                 s.name.clone(),
                 format!("{:.0}", s.round_latency_ms),
+                format!("{:.0}", s.steady_round_latency_ms),
                 format!("{:.1}", s.edges_per_round),
                 fmt_m(s.median_error_m),
                 fmt_m(s.p90_error_m),
@@ -434,13 +437,24 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     print!(
         "{}",
         table(
-            &["variant", "latency ms", "edges/round", "median m", "p90 m", "localized", "wrong angles (fov + prior)"],
+            &[
+                "variant",
+                "latency ms",
+                "after round 0",
+                "edges/round",
+                "median m",
+                "p90 m",
+                "localized",
+                "wrong angles (fov + prior)"
+            ],
             &body
         )
     );
     println!(
-        "\nfull system vs range-only: latency {:.0} % (target <= 25 %), median error {:+.0} % (target within 10 %)",
+        "\nfull system vs range-only: latency {:.0} % ({:.0} % after the cold start; target <= 25 %), \
+         median error {:+.0} % (target within 10 %)",
         100.0 * latency_ratio,
+        100.0 * steady_ratio,
         100.0 * (error_ratio - 1.0)
     );
     Ok(())

@@ -280,7 +280,10 @@ fn candidates(
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct RunSummary {
     pub name: String,
+    /// Mean over all rounds, the cold start included.
     pub round_latency_ms: f64,
+    /// Mean over the rounds after the cold start.
+    pub steady_round_latency_ms: f64,
     pub edges_per_round: f64,
     pub median_error_m: f64,
     pub p90_error_m: f64,
@@ -297,6 +300,11 @@ pub fn summarize(name: &str, rows: &[RoundRow]) -> RunSummary {
     RunSummary {
         name: name.to_string(),
         round_latency_ms: rows.iter().map(|r| r.latency_ms).sum::<f64>() / k,
+        steady_round_latency_ms: if rows.len() > 1 {
+            rows[1..].iter().map(|r| r.latency_ms).sum::<f64>() / (rows.len() - 1) as f64
+        } else {
+            f64::NAN
+        },
         edges_per_round: rows.iter().map(|r| r.edges as f64).sum::<f64>() / k,
         median_error_m: percentile(&errs, 0.5),
         p90_error_m: percentile(&errs, 0.9),
