@@ -345,7 +345,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     use crate::sim::{MobileWorld, MotionConfig, SimConfig};
     let mut cfg = SimConfig::preset(&a.preset)?;
     cfg.seed = a.seed;
-    let rounds = RoundsConfig { rounds: a.rounds.max(1), ..RoundsConfig::default() };
+    let rounds = RoundsConfig { rounds: a.rounds.max(1), repair: a.repair, ..RoundsConfig::default() };
     let motion = if a.mobile { MotionConfig::walking() } else { MotionConfig::default() };
     let world = MobileWorld::new(&cfg, &motion, rounds.rounds as f64 * rounds.period_s)?;
     let mut summaries = Vec::new();
@@ -380,6 +380,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
                 "preset": a.preset,
                 "rounds": rounds.rounds,
                 "mobile": a.mobile,
+                "repair": a.repair,
                 "slot_ms": rounds.slot_ms,
                 "variants": summaries,
                 "latency_ratio_full_vs_range_only": latency_ratio,

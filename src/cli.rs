@@ -289,6 +289,9 @@ pub struct BenchArgs {
     /// `bench ablation`: half of the nodes walk (random waypoints, 1.4 m/s).
     #[arg(long)]
     pub mobile: bool,
+    /// `bench ablation`: a selection that came out loose gets one extra slot of critical edges.
+    #[arg(long)]
+    pub repair: bool,
     /// Scenario seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

@@ -14,9 +14,11 @@
 //!
 //! **Rigidity.** A tree whose edges all carry angles is rigid; a range-only tree edge is not
 //! (see [`crate::rigidity`]). While the selection has degrees of freedom left, the candidates
-//! joining two different rigid subgraphs of it (the critical edges) are added, shortest
-//! estimated distance first, at most three bars per pair of subgraphs per pass (an angle edge
-//! counts three), and the decomposition is recomputed.
+//! joining two different rigid subgraphs of it (the critical edges) are added — those that keep
+//! both ends under the degree cap first, then angle edges before ranges (one angle edge joins
+//! two subgraphs rigidly in one exchange, ranges need three), then by shortest estimated
+//! distance — at most three bars per pair of subgraphs per pass (an angle edge counts three),
+//! and the decomposition is recomputed.
 
 use crate::rigidity::{decompose, RigidEdge};
 use petgraph::unionfind::UnionFind;
@@ -144,8 +146,21 @@ pub struct Selection {
 
 /// Algorithm 1: the minimum spanning tree by area of uncertainty, made rigid with critical edges.
 pub fn select(n: usize, cands: &[Candidate], anchors: &[usize], cfg: &SelectionConfig) -> Selection {
+    rigidify(n, cands, kruskal(n, cands, cfg), anchors, cfg)
+}
+
+/// Adds critical edges from `cands` to the edges `start` (indices into `cands`, reported as
+/// the tree) until the whole is rigid, as the module docs describe; also the repair pass of a
+/// round whose measured selection came out loose.
+pub fn rigidify(
+    n: usize,
+    cands: &[Candidate],
+    start: Vec<usize>,
+    anchors: &[usize],
+    cfg: &SelectionConfig,
+) -> Selection {
     let mut chosen = vec![false; cands.len()];
-    let mut edges = kruskal(n, cands, cfg);
+    let mut edges = start;
     for &k in &edges {
         chosen[k] = true;
     }
@@ -181,7 +196,11 @@ pub fn select(n: usize, cands: &[Candidate], anchors: &[usize], cfg: &SelectionC
         let mut by_distance: Vec<usize> = (0..cands.len()).filter(|&k| !chosen[k]).collect();
         let over = |k: usize| degree[cands[k].a] >= cap || degree[cands[k].b] >= cap;
         by_distance.sort_by(|&x, &y| {
-            over(x).cmp(&over(y)).then(cands[x].distance_m.total_cmp(&cands[y].distance_m)).then(x.cmp(&y))
+            over(x)
+                .cmp(&over(y))
+                .then(cands[y].has_angle().cmp(&cands[x].has_angle()))
+                .then(cands[x].distance_m.total_cmp(&cands[y].distance_m))
+                .then(x.cmp(&y))
         });
         for &k in &by_distance {
             let c = &cands[k];

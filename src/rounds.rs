@@ -16,8 +16,9 @@
 //! start would misplace them. A node the round did not place keeps its last estimate.
 
 use crate::eval::{evaluate, percentile};
+use crate::format::Record;
 use crate::geometry::{angles_from_direction, Vec3};
-use crate::mst::{select, Candidate, SelectionConfig};
+use crate::mst::{rigidify, select, Candidate, SelectionConfig};
 use crate::network::{MeasurementDefaults, Network};
 use crate::sim::MobileWorld;
 use crate::solver::{pose_records, solve, solve_warm, PriorPose, Quiet, SolverConfig};
@@ -49,11 +50,14 @@ pub struct RoundsConfig {
     pub prior_margin_deg: f64,
     /// Candidates must be estimated within this fraction of the radio range.
     pub range_fraction: f64,
+    /// Measure the most urgent critical edges of a selection that came out loose in one extra
+    /// slot of the same round (more nodes localized in the main frame, for latency).
+    pub repair: bool,
 }
 
 impl Default for RoundsConfig {
     fn default() -> Self {
-        Self { rounds: 20, period_s: 1.0, slot_ms: 50.0, prior_margin_deg: 10.0, range_fraction: 0.95 }
+        Self { rounds: 20, period_s: 1.0, slot_ms: 50.0, prior_margin_deg: 10.0, range_fraction: 0.95, repair: false }
     }
 }
 
@@ -114,34 +118,56 @@ pub fn run(
         } else {
             (world.reachable(t), 0)
         };
-        let latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
-        let ranges = world.measure(round as u64, t, &pairs);
-        // the previous round's yaw estimates travel as known headings
-        let records: Vec<crate::format::Record> = statics
-            .iter()
-            .map(|r| match r {
-                crate::format::Record::Attitude(a) if !strategy.solver.range_only => {
-                    let yaw = index.get(a.node.as_str()).and_then(|&w| prior[w]).and_then(|p| p.rotation);
-                    let mut a = a.clone();
-                    a.yaw_rad = yaw.map(|r| crate::geometry::ypr_from_rotation(&r).0);
-                    crate::format::Record::Attitude(a)
-                }
-                other => other.clone(),
-            })
-            .chain(ranges.into_iter().map(crate::format::Record::Range))
-            .collect();
-        let mut net = Network::from_records(&records, defaults);
-        let to_world: Vec<usize> = net.ids.iter().map(|id| index[id.as_str()]).collect();
-        let local_prior: Vec<Option<PriorPose>> = to_world.iter().map(|&w| prior[w]).collect();
-        let wrong_by_prior = if strategy.prior_filter && have_prior {
-            net.drop_bearings_outside_fov(
-                &local_prior.iter().map(|p| p.and_then(|p| p.rotation.map(|r| (p.position, r)))).collect::<Vec<_>>(),
-                (defaults.fov_deg + cfg.prior_margin_deg).to_radians(),
-            )
-        } else {
-            0
-        };
+        let mut latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
+        let mut ranges = world.measure(round as u64, t, &pairs);
+        let headings = headings(&statics, &index, &prior, strategy.solver.range_only);
+        let (mut net, mut to_world, mut local_prior, mut wrong_by_prior) =
+            measured_network(&headings, &ranges, &index, &prior, strategy, cfg);
         remember(&net, &to_world, round, &mut memory);
+        // repair: a selection that came out loose (an angle lost, an exchange lost) gets its
+        // most urgent critical edges measured at once, in one extra slot of the same round
+        let mut repaired = 0;
+        if cfg.repair && strategy.select && round > 0 && have_prior && strategy.selection.rigidify {
+            let mut cands = candidates(world, &prior, &memory, round, &anchors, defaults, cfg);
+            let mut at: HashMap<(usize, usize), usize> =
+                cands.iter().enumerate().map(|(k, c)| ((c.a.min(c.b), c.a.max(c.b)), k)).collect();
+            let mut measured = Vec::with_capacity(net.edges.len());
+            for e in &net.edges {
+                let (a, b) = (to_world[e.a], to_world[e.b]);
+                let key = (a.min(b), a.max(b));
+                let k = *at.entry(key).or_insert_with(|| {
+                    cands.push(Candidate { a: key.0, b: key.1, ..Candidate::from_edge(e, false) });
+                    cands.len() - 1
+                });
+                cands[k].angle = Candidate::from_edge(e, false).angle;
+                measured.push(k);
+            }
+            let fix = rigidify(n, &cands, measured, &anchors, &strategy.selection);
+            // one extra slot at most: a matching of the critical edges, in their priority order
+            let mut busy = vec![false; n];
+            let extra: Vec<(usize, usize)> = fix.edges[fix.tree_edges..]
+                .iter()
+                .map(|&k| (cands[k].a, cands[k].b))
+                .filter(|&(a, b)| {
+                    let free = !busy[a] && !busy[b];
+                    if free {
+                        busy[a] = true;
+                        busy[b] = true;
+                    }
+                    free
+                })
+                .collect();
+            if !extra.is_empty() {
+                repaired = extra.len();
+                latency_ms += crate::schedule::round_latency_ms(&extra, n, cfg.slot_ms);
+                ranges.extend(world.measure(round as u64, t, &extra));
+                (net, to_world, local_prior, wrong_by_prior) =
+                    measured_network(&headings, &ranges, &index, &prior, strategy, cfg);
+                remember(&net, &to_world, round, &mut memory);
+            }
+        }
+        let critical_added = critical_added + repaired;
+        let pairs_asked = pairs.len() + repaired;
         // rigid subgraphs or connected components, as the solver config says
         let sol = if have_prior {
             solve_warm(&net, &strategy.solver, &local_prior, &mut Quiet)
@@ -168,7 +194,7 @@ pub fn run(
         let row = RoundRow {
             round,
             t_s: t,
-            edges: pairs.len(),
+            edges: pairs_asked,
             latency_ms,
             localized: per_node.len(),
             nodes: n - anchors.len(),
@@ -184,6 +210,53 @@ pub fn run(
         rows.push(row);
     }
     rows
+}
+
+/// The static records with the previous round's yaw estimates as known headings (not for
+/// range-only strategies, which use no angles).
+fn headings(
+    statics: &[Record],
+    index: &HashMap<&str, usize>,
+    prior: &[Option<PriorPose>],
+    range_only: bool,
+) -> Vec<Record> {
+    statics
+        .iter()
+        .map(|r| match r {
+            Record::Attitude(a) if !range_only => {
+                let yaw = index.get(a.node.as_str()).and_then(|&w| prior[w]).and_then(|p| p.rotation);
+                let mut a = a.clone();
+                a.yaw_rad = yaw.map(|r| crate::geometry::ypr_from_rotation(&r).0);
+                Record::Attitude(a)
+            }
+            other => other.clone(),
+        })
+        .collect()
+}
+
+/// A round's network (field-of-view filter, then the prior filter), its node → world index
+/// map, the prior in its indices, and how many angles the prior flagged.
+fn measured_network(
+    statics: &[Record],
+    ranges: &[crate::format::RangeRecord],
+    index: &HashMap<&str, usize>,
+    prior: &[Option<PriorPose>],
+    strategy: &Strategy,
+    cfg: &RoundsConfig,
+) -> (Network, Vec<usize>, Vec<Option<PriorPose>>, usize) {
+    let defaults = &strategy.solver.measurement;
+    let records: Vec<Record> = statics.iter().cloned().chain(ranges.iter().cloned().map(Record::Range)).collect();
+    let mut net = Network::from_records(&records, defaults);
+    let to_world: Vec<usize> = net.ids.iter().map(|id| index[id.as_str()]).collect();
+    let local_prior: Vec<Option<PriorPose>> = to_world.iter().map(|&w| prior[w]).collect();
+    let wrong = if strategy.prior_filter && prior.iter().any(Option::is_some) {
+        let poses: Vec<Option<(Vec3, crate::geometry::Mat3)>> =
+            local_prior.iter().map(|p| p.and_then(|p| p.rotation.map(|r| (p.position, r)))).collect();
+        net.drop_bearings_outside_fov(&poses, (defaults.fov_deg + cfg.prior_margin_deg).to_radians())
+    } else {
+        0
+    };
+    (net, to_world, local_prior, wrong)
 }
 
 /// Keeps the latest look of every measured exchange (world indices).
@@ -369,6 +442,22 @@ mod tests {
         // after the cold start, rounds measure a tree-like selection: far fewer exchanges and slots
         let later = &rows[1..];
         assert!(later.iter().all(|r| r.edges * 2 < rows[0].edges && r.latency_ms < rows[0].latency_ms));
+    }
+
+    #[test]
+    fn repair_costs_at_most_one_slot_and_localizes_more() {
+        let cfg = SimConfig::preset("building").unwrap_or_default();
+        let world = MobileWorld::new(&cfg, &MotionConfig::walking(), 8.0).expect("world");
+        let ladder = ablation_ladder(&SolverConfig::default());
+        let full = ladder.last().expect("full system");
+        let plain = RoundsConfig { rounds: 8, ..RoundsConfig::default() };
+        let fixed = RoundsConfig { repair: true, ..plain.clone() };
+        let a = run(&world, full, &plain, &mut |_| {});
+        let b = run(&world, full, &fixed, &mut |_| {});
+        assert_eq!(a[0], b[0], "the cold start does not repair");
+        let (sa, sb) = (summarize("plain", &a), summarize("repair", &b));
+        assert!(sb.steady_round_latency_ms <= sa.steady_round_latency_ms + plain.slot_ms);
+        assert!(sb.localized_fraction >= sa.localized_fraction, "{sa:?} {sb:?}");
     }
 
     #[test]
