@@ -278,7 +278,7 @@ pub struct DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// core | field50 | selfloc | ablation | trees
+    /// core | field50 | selfloc | ablation | trees | graph | scale
     pub which: String,
     /// Scenario of `bench ablation` / `bench trees`.
     #[arg(long, default_value = "building")]
@@ -303,6 +303,21 @@ pub struct BenchArgs {
     /// Seeds per scenario.
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,
+    /// `bench scale`: city sizes (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    pub sizes: Vec<usize>,
+    /// `bench scale`: a run still going after this many seconds is stopped.
+    #[arg(long, default_value_t = 120.0)]
+    pub cap_s: f64,
+    /// `bench scale-run` (one run, used by `bench scale`): city nodes.
+    #[arg(long)]
+    pub nodes: Option<usize>,
+    /// `bench scale-run`: anchors.
+    #[arg(long)]
+    pub anchors: Option<usize>,
+    /// `bench scale-run`: the range-only baseline.
+    #[arg(long)]
+    pub range_only: bool,
 }
 
 /// Exit code 2 for bad input, 1 for anything else.
@@ -533,7 +548,11 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
         net.node_count(),
         if cfg.range_only { " [range-only]" } else { "" }
     );
-    for c in &sol.report.components {
+    // the largest subgraphs first; a city has thousands of tiny ones
+    let mut shown: Vec<&crate::solver::ComponentReport> = sol.report.components.iter().collect();
+    shown.sort_by_key(|c| std::cmp::Reverse(c.nodes));
+    let hidden = shown.len().saturating_sub(20);
+    for c in shown.into_iter().take(20) {
         println!(
             "  subgraph g{}: {} nodes, {} edges, {} anchors ({}), LM {} iterations, cost {:.1} -> {:.1}",
             c.id,
@@ -545,6 +564,9 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
             c.initial_cost,
             c.final_cost
         );
+    }
+    if hidden > 0 {
+        println!("  … and {hidden} smaller subgraph(s)");
     }
     if !sol.report.unplaced.is_empty() {
         println!("  not localized ({}):", sol.report.unplaced.len());

@@ -73,6 +73,8 @@ pub struct SolverConfig {
     /// Solve each rigid subgraph on its own ([`crate::rigidity`]) instead of each connected
     /// component; the critical edges between subgraphs are not used.
     pub rigid_subgraphs: bool,
+    /// The path for large networks ([`crate::large`]).
+    pub large: crate::large::LargeConfig,
 }
 
 impl Default for SolverConfig {
@@ -95,6 +97,7 @@ impl Default for SolverConfig {
             screen_iterations: 30,
             range_start_skip_fraction: 0.9,
             rigid_subgraphs: true,
+            large: crate::large::LargeConfig::default(),
         }
     }
 }
@@ -199,8 +202,12 @@ pub struct PriorPose {
 }
 
 /// Solves every rigid subgraph of `net` (every connected component when
-/// `cfg.rigid_subgraphs` is off).
+/// `cfg.rigid_subgraphs` is off); networks of `cfg.large.min_nodes` or more take the
+/// large-network path ([`crate::large`]) unless the solve is range-only.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    if !cfg.range_only && net.node_count() >= cfg.large.min_nodes {
+        return crate::large::solve(net, cfg, obs);
+    }
     let part = rigid_partition(net, cfg);
     solve_from(net, cfg, None, part.as_deref(), obs)
 }
@@ -331,6 +338,21 @@ fn solve_from(
     }
     sol.poses.sort_by_key(|p| p.node);
     sol
+}
+
+/// The incremental angle initialisation over a whole network (first seed cluster, ambiguous
+/// yaws deferred), aligned to its anchors: the start of the large-network path. Per node the
+/// position and rotation where it placed them.
+/// Per node: position and rotation where a start placed them.
+pub(crate) type StartPoses = (Vec<Option<Vec3>>, Vec<Option<Mat3>>);
+
+pub(crate) fn angle_growth(net: &Network) -> Option<StartPoses> {
+    let n = net.node_count();
+    let all: Vec<usize> = (0..n).collect();
+    let local = LocalProblem::new(net, &all);
+    let clusters = yaw_clusters(&local.net);
+    let st = local.init_linear(&clusters, 0, true)?;
+    Some(((0..n).map(|i| st.placed[i].then_some(st.x[i])).collect(), st.rot))
 }
 
 /// An anchor placed by its known position alone (no edge solves it); its subgraph id is
@@ -1813,7 +1835,7 @@ fn register_unit_by_ranges(g: &Growth, nodes: &[usize], unit: usize, p: &Placed)
 /// Gauss–Newton multilateration from `(neighbour position, range, σ)`: starts at the
 /// weighted centroid offset up and down (the mirror ambiguity of near-planar neighbours) and
 /// sideways; returns the best position and its RMS whitened residual.
-fn multilaterate(nb: &[(Vec3, f64, f64)]) -> (Vec3, f64) {
+pub(crate) fn multilaterate(nb: &[(Vec3, f64, f64)]) -> (Vec3, f64) {
     let c = nb.iter().map(|p| p.0).sum::<Vec3>() / nb.len().max(1) as f64;
     let spread = nb.iter().map(|p| p.1).sum::<f64>() / nb.len().max(1) as f64;
     let mut best = (c, f64::INFINITY);

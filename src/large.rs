@@ -1,0 +1,808 @@
+//! The solver path for large networks (10⁴–10⁵ nodes): no random restarts and no
+//! per-component search; every stage is a pass over the edges or one sparse factorisation.
+//!
+//! 1. **Orientation**: [`yaw_clusters`] (reciprocal angles) gives each node's yaw relative to
+//!    its cluster, so orienting one node of a cluster orients all of it.
+//! 2. **Global start** without random restarts: *virtual anchors* (Locate3D) — twelve nodes
+//!    of the largest component spread by farthest-point sampling over range-path distance,
+//!    placed horizontally by classical MDS of their path distances — then every node by
+//!    multilateration from its path distances to them (DV-distance, corrected per reference by
+//!    true over path distance). Coarse (path detours: metres to tens of metres) but global: no
+//!    drift and no flips. MDS cannot tell a map from its mirror image; the bearings can (the
+//!    mirror fits them worse). Without a component big enough, the hard anchors (≥ 3) are the
+//!    references, else the incremental angle growth of [`crate::solver`].
+//! 3. **Propagation** of what the start left out (other components, unreachable nodes): from a
+//!    placed, oriented peer's bearing (`xᵢ = xⱼ + r̂ Rⱼ uⱼᵢ`), its own bearing once its cluster is
+//!    oriented, or three placed ranges; orientations by Wahba, spread over reciprocal clusters.
+//!    The map is then moved onto the hard anchors (yaw and translation, two or more). A node
+//!    nothing reaches is reported underdetermined, never put at the origin.
+//! 4. **Refinement**: Levenberg–Marquardt over positions and yaws on the displacement form of
+//!    the Locate3D objective, `Σ (‖dᵢⱼ‖ − r̂)²/σᵣ² + Σ ‖dᵢⱼ − r̂ Rᵢ uᵢⱼ‖²/(r̂σ_θ)²` (the angle term
+//!    is `r̂²·½‖û − Ru‖²`-scaled, equal to Locate3D's `1 − cos θ` at `‖d‖ = r̂`), with the robust
+//!    kernel as IRLS weights. One sparse Cholesky per iteration (symbolic analysis reused), so an
+//!    iteration costs the edges plus one factorisation and long-wavelength errors — which
+//!    sweeps of local updates would take hundreds of iterations to remove — go in one step.
+//!    Roll and pitch come from the IMU (level when unknown); only yaw is estimated here.
+//!
+//! Gauge: the hard anchors where a component has two or more placed; otherwise its first placed
+//! node (position and yaw), translated onto the single anchor if there is one (SPEC: one anchor
+//! pegs translation only). `anchored` is true where two or more anchors fix the world frame.
+
+use crate::geometry::{kabsch, rot_z, Mat3, Vec3};
+use crate::network::Network;
+use crate::orientation::{wahba, yaw_clusters, BearingPair, YawClusters};
+use crate::solver::{
+    ComponentReport, NodePose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
+};
+use crate::sparse::{SymbolicCache, SymmetricBuilder};
+use petgraph::unionfind::UnionFind;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct LargeConfig {
+    /// `solve` takes this path for networks with at least this many nodes (range-only solves
+    /// keep the SMACOF baseline).
+    pub min_nodes: usize,
+    /// Levenberg–Marquardt iterations of the refinement.
+    pub iterations: usize,
+    /// The refinement stops when an iteration lowers the cost by less than this fraction.
+    pub relative_tolerance: f64,
+}
+
+impl Default for LargeConfig {
+    fn default() -> Self {
+        Self { min_nodes: 1000, iterations: 20, relative_tolerance: 1e-5 }
+    }
+}
+
+/// One usable bearing: observer `i` sees peer `j` along `u_body` (its body frame).
+#[derive(Clone, Copy)]
+struct Obs {
+    i: usize,
+    j: usize,
+    u_body: Vec3,
+    range: f64,
+    std_rad: f64,
+}
+
+/// Positions and yaws as the stages leave them.
+struct Estimate {
+    x: Vec<Option<Vec3>>,
+    /// Yaw (world) per oriented node; the rotation is `Rz(yaw)·leveling`.
+    yaw: Vec<Option<f64>>,
+    /// Held by the gauge: position, yaw.
+    hold_x: Vec<bool>,
+    hold_yaw: Vec<bool>,
+}
+
+/// Connected components over the edges; `usize::MAX` for nodes without an edge.
+fn components(net: &Network) -> (Vec<usize>, usize) {
+    let n = net.node_count();
+    let mut uf = UnionFind::<usize>::new(n);
+    let mut degree = vec![0usize; n];
+    for e in &net.edges {
+        uf.union(e.a, e.b);
+        degree[e.a] += 1;
+        degree[e.b] += 1;
+    }
+    let labels = uf.into_labeling();
+    let mut id = vec![usize::MAX; n];
+    let mut of = vec![usize::MAX; n];
+    let mut count = 0;
+    for i in 0..n {
+        if degree[i] == 0 {
+            continue;
+        }
+        let r = labels[i];
+        if id[r] == usize::MAX {
+            id[r] = count;
+            count += 1;
+        }
+        of[i] = id[r];
+    }
+    (of, count)
+}
+
+/// Solves `net` on the large-network path (module docs).
+pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    let n = net.node_count();
+    let (comp, ncomp) = components(net);
+    let bearings: Vec<Obs> = net
+        .edges
+        .iter()
+        .flat_map(|e| {
+            [(e.a, e.b, e.bearing_ab), (e.b, e.a, e.bearing_ba)].into_iter().filter_map(move |(i, j, b)| {
+                b.map(|b| Obs { i, j, u_body: b.u_body, range: e.range_m, std_rad: b.std_rad })
+            })
+        })
+        .collect();
+    let leveling: Vec<Mat3> = (0..n).map(|i| net.leveling(i)).collect();
+
+    obs.enter(Stage::Orientation);
+    let clusters = yaw_clusters(net);
+    obs.leave(Stage::Orientation);
+
+    obs.enter(Stage::Init);
+    obs.step("angle growth", 0, 2, None);
+    let start = range_start(net, &comp, &bearings, &leveling).or_else(|| crate::solver::angle_growth(net));
+    obs.step("propagation", 1, 2, None);
+    let mut est = grow(net, &clusters, &bearings, &leveling, &comp, ncomp, start);
+    let anchored = anchor_gauge(net, &comp, ncomp, &mut est);
+    obs.leave(Stage::Init);
+
+    obs.enter(Stage::Refine);
+    let (iterations, costs) = refine(net, cfg, &bearings, &leveling, &mut est, obs);
+    obs.leave(Stage::Refine);
+
+    // one anchor: translation onto it
+    let mut shift = vec![Vec3::zeros(); ncomp];
+    let mut anchors_in = vec![0usize; ncomp];
+    for &i in net.anchors.keys() {
+        if comp[i] != usize::MAX {
+            anchors_in[comp[i]] += 1;
+        }
+    }
+    for (&i, a) in &net.anchors {
+        if comp[i] != usize::MAX && !anchored[comp[i]] && anchors_in[comp[i]] == 1 {
+            if let Some(x) = est.x[i] {
+                shift[comp[i]] = a.position - x;
+            }
+        }
+    }
+    let mut sol = Solution::default();
+    sol.report.nodes = n;
+    sol.report.edges = net.edges.len();
+    sol.report.bearings_used = bearings.len();
+    let mut reports: Vec<ComponentReport> = (0..ncomp)
+        .map(|c| ComponentReport { id: c, anchors: anchors_in[c], anchored: anchored[c], ..Default::default() })
+        .collect();
+    let mut degree = vec![0usize; n];
+    for e in &net.edges {
+        reports[comp[e.a]].edges += 1;
+        degree[e.a] += 1;
+        degree[e.b] += 1;
+    }
+    for i in 0..n {
+        let c = comp[i];
+        if c == usize::MAX {
+            match net.anchors.get(&i) {
+                Some(a) => sol.poses.push(NodePose {
+                    node: i,
+                    position: a.position,
+                    rotation: None,
+                    roll_pitch: net.attitude.get(&i).copied(),
+                    std_m: Some(a.std_m),
+                    subgraph: ncomp,
+                    anchored: true,
+                }),
+                None => sol.report.unplaced.push((i, UnplacedReason::NoUsableEdge)),
+            }
+            continue;
+        }
+        reports[c].nodes += 1;
+        let Some(x) = est.x[i] else {
+            sol.report.unplaced.push((i, UnplacedReason::Underdetermined { ranges: degree[i] }));
+            continue;
+        };
+        reports[c].placed_by_angles += 1;
+        sol.poses.push(NodePose {
+            node: i,
+            position: x + shift[c],
+            rotation: est.yaw[i].map(|y| rot_z(y) * leveling[i]),
+            roll_pitch: net.attitude.get(&i).copied(),
+            std_m: None,
+            subgraph: c,
+            anchored: anchored[c],
+        });
+    }
+    if let Some(main) = reports.iter_mut().max_by_key(|r| r.nodes) {
+        main.clusters = clusters.size.len();
+        main.reciprocal_outliers = clusters.outlier_edges;
+        main.lm_iterations = iterations;
+        main.initial_cost = costs.0;
+        main.final_cost = costs.1;
+    }
+    sol.report.components = reports;
+    sol
+}
+
+/// With three or more hard anchors: every node's distance to each anchor along the shortest
+/// range path (Dijkstra), corrected per anchor by the ratio of true to path distance between
+/// anchors (DV-distance), then horizontal multilateration; height from the anchors' mean.
+/// Coarse (path detours, errors of metres to tens of metres) but global: no drift, no flips.
+fn range_start(net: &Network, comp: &[usize], bearings: &[Obs], leveling: &[Mat3]) -> Option<StartPoses> {
+    let n = net.node_count();
+    let adj = net.adjacency();
+    let mut anchors: Vec<(usize, Vec3)> =
+        net.anchors.iter().filter(|(_, a)| a.std_m == 0.0).map(|(&i, a)| (i, a.position)).collect();
+    anchors.sort_by_key(|a| a.0);
+    anchors.truncate(32);
+    let mut virtual_frame = false;
+    let dist: Vec<Vec<f64>> = match virtual_anchors(net, &adj, comp, VIRTUAL_ANCHORS) {
+        Some((v, d)) => {
+            anchors = v;
+            virtual_frame = true;
+            d
+        }
+        None if anchors.len() >= 3 => anchors.par_iter().map(|&(s, _)| shortest_paths(net, &adj, s)).collect(),
+        None => return None,
+    };
+    // per-anchor correction: true / path distance to the other anchors
+    let corr: Vec<f64> = (0..anchors.len())
+        .map(|a| {
+            let (mut t, mut p) = (0.0, 0.0);
+            for b in 0..anchors.len() {
+                if a != b && dist[a][anchors[b].0].is_finite() {
+                    t += (anchors[a].1 - anchors[b].1).xy().norm();
+                    p += dist[a][anchors[b].0];
+                }
+            }
+            if p > 0.0 {
+                (t / p).clamp(0.5, 1.0)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let z0 = anchors.iter().map(|a| a.1.z).sum::<f64>() / anchors.len() as f64;
+    let x: Vec<Option<Vec3>> = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            if comp[i] == usize::MAX {
+                return None;
+            }
+            if let Some(&(_, p)) = anchors.iter().find(|a| a.0 == i) {
+                return Some(p);
+            }
+            let obs: Vec<(Vec3, f64)> = (0..anchors.len())
+                .filter(|&a| dist[a][i].is_finite())
+                .map(|a| (anchors[a].1, dist[a][i] * corr[a]))
+                .collect();
+            if obs.len() < 3 {
+                return None;
+            }
+            // linearised horizontal multilateration against the first anchor, then Gauss–Newton
+            let mut p = obs.iter().map(|o| o.0).sum::<Vec3>() / obs.len() as f64;
+            p.z = z0;
+            for _ in 0..10 {
+                let (mut h, mut g) = (nalgebra::Matrix2::<f64>::zeros(), nalgebra::Vector2::<f64>::zeros());
+                for (a, r) in &obs {
+                    let d = (p - a).xy();
+                    let dn = d.norm().max(1e-6);
+                    let u = d / dn;
+                    let w = 1.0 / (1.0 + r * r * 0.01);
+                    h += w * u * u.transpose();
+                    g += w * u * (dn - r);
+                }
+                let Some(hi) = (h + nalgebra::Matrix2::identity() * 1e-9).try_inverse() else { break };
+                let step = hi * g;
+                p.x -= step.x;
+                p.y -= step.y;
+                if step.norm() < 1e-3 {
+                    break;
+                }
+            }
+            Some(p)
+        })
+        .collect();
+    if virtual_frame {
+        // classical MDS cannot tell a map from its mirror image; the angles can
+        let mirrored: Vec<Option<Vec3>> = x.iter().map(|p| p.map(|p| Vec3::new(p.x, -p.y, p.z))).collect();
+        if angle_misfit(net, bearings, leveling, &mirrored) < angle_misfit(net, bearings, leveling, &x) {
+            return Some((mirrored, vec![None; n]));
+        }
+    }
+    Some((x, vec![None; n]))
+}
+
+/// Virtual anchors (node, position in the virtual frame) and each one's path distances.
+type VirtualFrame = (Vec<(usize, Vec3)>, Vec<Vec<f64>>);
+
+/// Reference points of the virtual frame.
+const VIRTUAL_ANCHORS: usize = 12;
+
+/// Shortest range-path distance from `s` to every node (Dijkstra).
+fn shortest_paths(net: &Network, adj: &[Vec<usize>], s: usize) -> Vec<f64> {
+    use std::cmp::Reverse;
+    let mut d = vec![f64::INFINITY; net.node_count()];
+    let mut heap = std::collections::BinaryHeap::new();
+    d[s] = 0.0;
+    heap.push((Reverse(OrdF64(0.0)), s));
+    while let Some((Reverse(OrdF64(du)), u)) = heap.pop() {
+        if du > d[u] {
+            continue;
+        }
+        for &k in &adj[u] {
+            let e = &net.edges[k];
+            let v = e.other(u);
+            let nd = du + e.range_m;
+            if nd < d[v] {
+                d[v] = nd;
+                heap.push((Reverse(OrdF64(nd)), v));
+            }
+        }
+    }
+    d
+}
+
+/// Virtual anchors (Locate3D): `k` nodes of the largest component spread by farthest-point
+/// sampling over path distance, placed in a horizontal frame by classical MDS of their path
+/// distances. Returns them with their distance vectors.
+fn virtual_anchors(net: &Network, adj: &[Vec<usize>], comp: &[usize], k: usize) -> Option<VirtualFrame> {
+    let n = net.node_count();
+    let mut size = std::collections::HashMap::new();
+    for &c in comp.iter().filter(|&&c| c != usize::MAX) {
+        *size.entry(c).or_insert(0usize) += 1;
+    }
+    let (&main, &count) = size.iter().max_by_key(|(&c, &s)| (s, std::cmp::Reverse(c)))?;
+    if count < 4 * k {
+        return None;
+    }
+    let first = (0..n).find(|&i| comp[i] == main)?;
+    // farthest-point sampling: start from the node farthest from `first`
+    let d0 = shortest_paths(net, adj, first);
+    let far = |d: &[f64]| (0..n).filter(|&i| d[i].is_finite()).max_by(|&a, &b| d[a].total_cmp(&d[b]));
+    let mut picks = vec![far(&d0)?];
+    let mut dist = vec![shortest_paths(net, adj, picks[0])];
+    let mut nearest = dist[0].clone();
+    while picks.len() < k {
+        let next = far(&nearest)?;
+        if nearest[next] <= 0.0 {
+            break;
+        }
+        let d = shortest_paths(net, adj, next);
+        for i in 0..n {
+            nearest[i] = nearest[i].min(d[i]);
+        }
+        picks.push(next);
+        dist.push(d);
+    }
+    let m = picks.len();
+    if m < 3 {
+        return None;
+    }
+    // classical MDS of the picks: B = −½ J D² J, top two eigenvectors
+    let d2 = nalgebra::DMatrix::<f64>::from_fn(m, m, |a, b| dist[a][picks[b]].powi(2));
+    let j = nalgebra::DMatrix::<f64>::identity(m, m) - nalgebra::DMatrix::<f64>::from_element(m, m, 1.0 / m as f64);
+    let b = -0.5 * &j * d2 * &j;
+    let eig = nalgebra::SymmetricEigen::new(b);
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let coord = |p: usize, axis: usize| {
+        let c = order[axis];
+        eig.eigenvectors[(p, c)] * eig.eigenvalues[c].max(0.0).sqrt()
+    };
+    let z = picks.iter().filter_map(|&p| net.anchors.get(&p).map(|a| a.position.z)).next().unwrap_or(0.0);
+    let anchors = (0..m).map(|p| (picks[p], Vec3::new(coord(p, 0), coord(p, 1), z))).collect();
+    Some((anchors, dist))
+}
+
+/// Mean angle misfit (1 − cos) of the bearings when every observer takes the yaw that fits
+/// its own bearings best: low for a map, high for its mirror image.
+fn angle_misfit(net: &Network, bearings: &[Obs], leveling: &[Mat3], x: &[Option<Vec3>]) -> f64 {
+    let n = net.node_count();
+    let mut own: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, b) in bearings.iter().enumerate() {
+        own[b.i].push(k);
+    }
+    let (sum, count) = (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let Some(xi) = x[i] else { return (0.0, 0usize) };
+            let pairs: Vec<BearingPair> = own[i]
+                .iter()
+                .filter_map(|&k| {
+                    let d = x[bearings[k].j]? - xi;
+                    (d.norm() > 1e-6).then(|| BearingPair {
+                        u_body: bearings[k].u_body,
+                        d_world: d.normalize(),
+                        weight: 1.0,
+                    })
+                })
+                .collect();
+            if pairs.len() < 2 {
+                return (0.0, 0);
+            }
+            let Some(r) = wahba(&pairs, Some(&leveling[i])) else { return (0.0, 0) };
+            (pairs.iter().map(|p| 1.0 - (r * p.u_body).dot(&p.d_world)).sum::<f64>(), pairs.len())
+        })
+        .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    sum / count.max(1) as f64
+}
+
+#[derive(Clone, Copy, PartialEq)]
+struct OrdF64(f64);
+impl Eq for OrdF64 {}
+impl PartialOrd for OrdF64 {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for OrdF64 {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+/// Step 2 (module docs): breadth-first growth of every component in its seed's frame.
+fn grow(
+    net: &Network,
+    clusters: &YawClusters,
+    bearings: &[Obs],
+    leveling: &[Mat3],
+    comp: &[usize],
+    ncomp: usize,
+    start: Option<StartPoses>,
+) -> Estimate {
+    let n = net.node_count();
+    let mut own: Vec<Vec<usize>> = vec![Vec::new(); n];
+    let mut seen_by: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (k, b) in bearings.iter().enumerate() {
+        own[b.i].push(k);
+        seen_by[b.j].push(k);
+    }
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); clusters.size.len()];
+    for i in 0..n {
+        members[clusters.cluster_of[i]].push(i);
+    }
+    let adj = net.adjacency();
+    let mut est = Estimate { x: vec![None; n], yaw: vec![None; n], hold_x: vec![false; n], hold_yaw: vec![false; n] };
+    let mut started = vec![false; ncomp];
+    let mut queue = VecDeque::new();
+    if let Some((x, rot)) = start {
+        for i in 0..n {
+            if let (Some(p), c) = (x[i], comp[i]) {
+                if c == usize::MAX {
+                    continue;
+                }
+                est.x[i] = Some(p);
+                est.yaw[i] = rot[i].map(|r| {
+                    let m = r * leveling[i].transpose();
+                    m[(1, 0)].atan2(m[(0, 0)])
+                });
+                started[c] = true;
+                queue.extend(adj[i].iter().map(|&e| net.edges[e].other(i)));
+            }
+        }
+    }
+    // seed of each component: a node of its largest cluster, preferring one with bearings
+    let mut seed: Vec<Option<usize>> = vec![None; ncomp];
+    let score = |i: usize| (clusters.size[clusters.cluster_of[i]], own[i].len() + seen_by[i].len());
+    for i in 0..n {
+        let c = comp[i];
+        if c != usize::MAX && !started[c] && seed[c].is_none_or(|s| score(s) < score(i)) {
+            seed[c] = Some(i);
+        }
+    }
+    // orients `i` and the rest of its cluster from `i`'s world yaw
+    let orient_cluster = |est: &mut Estimate, queue: &mut VecDeque<usize>, i: usize, yaw_i: f64| {
+        let c = clusters.cluster_of[i];
+        let base = yaw_i - clusters.yaw_rad[i];
+        for &k in &members[c] {
+            if est.yaw[k].is_none() {
+                est.yaw[k] = Some(crate::geometry::wrap_angle(base + clusters.yaw_rad[k]));
+                queue.extend(adj[k].iter().map(|&e| net.edges[e].other(k)));
+                queue.push_back(k);
+            }
+        }
+    };
+    for s in seed.iter().flatten() {
+        est.x[*s] = Some(Vec3::zeros());
+        est.hold_x[*s] = true;
+        est.hold_yaw[*s] = true;
+        orient_cluster(&mut est, &mut queue, *s, 0.0);
+        queue.extend(adj[*s].iter().map(|&e| net.edges[e].other(*s)));
+    }
+    let rot = |est: &Estimate, i: usize| est.yaw[i].map(|y| rot_z(y) * leveling[i]);
+    while let Some(i) = queue.pop_front() {
+        if est.x[i].is_none() {
+            // bearings: a placed, oriented peer's of i, or i's own (oriented) of a placed peer
+            let (mut sum, mut wsum) = (Vec3::zeros(), 0.0);
+            for &k in &seen_by[i] {
+                let b = &bearings[k];
+                if let (Some(xj), Some(rj)) = (est.x[b.i], rot(&est, b.i)) {
+                    let w = 1.0 / ((b.range * b.std_rad).powi(2) + 1e-4);
+                    sum += w * (xj + b.range * (rj * b.u_body));
+                    wsum += w;
+                }
+            }
+            if let Some(ri) = rot(&est, i) {
+                for &k in &own[i] {
+                    let b = &bearings[k];
+                    if let Some(xj) = est.x[b.j] {
+                        let w = 1.0 / ((b.range * b.std_rad).powi(2) + 1e-4);
+                        sum += w * (xj - b.range * (ri * b.u_body));
+                        wsum += w;
+                    }
+                }
+            }
+            let x = if wsum > 0.0 {
+                Some(sum / wsum)
+            } else {
+                let nb: Vec<(Vec3, f64, f64)> = adj[i]
+                    .iter()
+                    .filter_map(|&k| {
+                        let e = &net.edges[k];
+                        est.x[e.other(i)].map(|p| (p, e.range_m, e.range_std_m))
+                    })
+                    .collect();
+                (nb.len() >= 3).then(|| crate::solver::multilaterate(&nb).0)
+            };
+            let Some(x) = x else { continue };
+            est.x[i] = Some(x);
+            queue.extend(adj[i].iter().map(|&e| net.edges[e].other(i)));
+        }
+        if est.yaw[i].is_none() {
+            if let Some(y) = wahba_yaw(bearings, &own[i], leveling, &est, i) {
+                orient_cluster(&mut est, &mut queue, i, y);
+            }
+        }
+    }
+    est
+}
+
+/// Node `i`'s world yaw from its own bearings of placed peers (`None` without any).
+fn wahba_yaw(bearings: &[Obs], own: &[usize], leveling: &[Mat3], est: &Estimate, i: usize) -> Option<f64> {
+    let xi = est.x[i]?;
+    let pairs: Vec<BearingPair> = own
+        .iter()
+        .filter_map(|&k| {
+            let b = &bearings[k];
+            let d = est.x[b.j]? - xi;
+            let dn = d.norm();
+            (dn > 1e-6).then(|| BearingPair {
+                u_body: b.u_body,
+                d_world: d / dn,
+                weight: 1.0 / (b.std_rad * b.std_rad),
+            })
+        })
+        .collect();
+    let r = wahba(&pairs, Some(&leveling[i]))?;
+    let m = r * leveling[i].transpose();
+    Some(m[(1, 0)].atan2(m[(0, 0)]))
+}
+
+/// Moves each grown component onto its anchors; returns which components are anchored
+/// (two or more hard anchors placed: held from now on).
+fn anchor_gauge(net: &Network, comp: &[usize], ncomp: usize, est: &mut Estimate) -> Vec<bool> {
+    let mut pairs: Vec<(Vec<Vec3>, Vec<Vec3>)> = vec![(Vec::new(), Vec::new()); ncomp];
+    let mut hard: Vec<Vec<usize>> = vec![Vec::new(); ncomp];
+    for (&i, a) in &net.anchors {
+        if comp[i] == usize::MAX || a.std_m > 0.0 {
+            continue;
+        }
+        if let Some(x) = est.x[i] {
+            pairs[comp[i]].0.push(x);
+            pairs[comp[i]].1.push(a.position);
+            hard[comp[i]].push(i);
+        }
+    }
+    let motion: Vec<Option<crate::geometry::RigidMotion>> =
+        pairs.iter().map(|(from, to)| (from.len() >= 2).then(|| kabsch(from, to, None, true))).collect();
+    for i in 0..net.node_count() {
+        let c = comp[i];
+        if c == usize::MAX {
+            continue;
+        }
+        let Some(m) = &motion[c] else { continue };
+        if let Some(x) = est.x[i] {
+            est.x[i] = Some(m.apply(&x));
+        }
+        let dyaw = m.rotation[(1, 0)].atan2(m.rotation[(0, 0)]);
+        if let Some(y) = est.yaw[i] {
+            est.yaw[i] = Some(crate::geometry::wrap_angle(y + dyaw));
+        }
+    }
+    // the gauge of the others: their first placed node (and its yaw, when it has one)
+    let mut held = vec![false; ncomp];
+    for i in 0..net.node_count() {
+        est.hold_x[i] = false;
+        est.hold_yaw[i] = false;
+        let c = comp[i];
+        if c != usize::MAX && motion[c].is_none() && !held[c] && est.x[i].is_some() && est.yaw[i].is_some() {
+            est.hold_x[i] = true;
+            est.hold_yaw[i] = true;
+            held[c] = true;
+        }
+    }
+    for i in 0..net.node_count() {
+        let c = comp[i];
+        if c != usize::MAX && motion[c].is_none() && !held[c] && est.x[i].is_some() {
+            est.hold_x[i] = true;
+            held[c] = true;
+        }
+    }
+    for (c, hs) in hard.iter().enumerate() {
+        if motion[c].is_some() {
+            for &i in hs {
+                est.x[i] = Some(net.anchors[&i].position);
+                est.hold_x[i] = true;
+            }
+        }
+    }
+    motion.iter().map(Option::is_some).collect()
+}
+
+/// One residual block: weight, residual vector (1 or 3 rows), and per variable its column(s).
+struct Block {
+    rows: usize,
+    e: [f64; 3],
+    /// (variable index, column over the rows)
+    cols: Vec<(usize, [f64; 3])>,
+}
+
+/// Step 3 (module docs). Returns iterations and (initial, final) cost.
+fn refine(
+    net: &Network,
+    cfg: &SolverConfig,
+    bearings: &[Obs],
+    leveling: &[Mat3],
+    est: &mut Estimate,
+    obs: &mut dyn StageObserver,
+) -> (usize, (f64, f64)) {
+    let n = net.node_count();
+    // variables: 3 per free placed node, 1 per free oriented placed node with own bearings
+    let mut xv = vec![usize::MAX; n];
+    let mut yv = vec![usize::MAX; n];
+    let mut dim = 0;
+    for i in 0..n {
+        if est.x[i].is_some() && !est.hold_x[i] {
+            xv[i] = dim;
+            dim += 3;
+        }
+    }
+    let mut has_own = vec![false; n];
+    for b in bearings {
+        if est.x[b.j].is_some() {
+            has_own[b.i] = true;
+        }
+    }
+    for i in 0..n {
+        if est.x[i].is_some() && est.yaw[i].is_some() && has_own[i] && !est.hold_yaw[i] {
+            yv[i] = dim;
+            dim += 1;
+        }
+    }
+    if dim == 0 {
+        return (0, (0.0, 0.0));
+    }
+    let ranges: Vec<&crate::network::Edge> =
+        net.edges.iter().filter(|e| est.x[e.a].is_some() && est.x[e.b].is_some()).collect();
+    let angles: Vec<&Obs> =
+        bearings.iter().filter(|b| est.x[b.i].is_some() && est.x[b.j].is_some() && est.yaw[b.i].is_some()).collect();
+    let delta = cfg.robust_delta;
+    let kernel = cfg.robust;
+    let angle_scale = cfg.angle_weight.sqrt();
+    // residual blocks at the current estimate (whitened, before the kernel)
+    let blocks = |x: &[Option<Vec3>], yaw: &[Option<f64>]| -> Vec<Block> {
+        let mut out: Vec<Block> = ranges
+            .par_iter()
+            .map(|e| {
+                let d = x[e.b].unwrap_or_default() - x[e.a].unwrap_or_default();
+                let dn = d.norm().max(1e-9);
+                let u = d / (dn * e.range_std_m);
+                let mut cols = Vec::with_capacity(6);
+                for k in 0..3 {
+                    if xv[e.b] != usize::MAX {
+                        cols.push((xv[e.b] + k, [u[k], 0.0, 0.0]));
+                    }
+                    if xv[e.a] != usize::MAX {
+                        cols.push((xv[e.a] + k, [-u[k], 0.0, 0.0]));
+                    }
+                }
+                Block { rows: 1, e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0], cols }
+            })
+            .collect();
+        out.par_extend(angles.par_iter().map(|b| {
+            let s = angle_scale / (b.range * b.std_rad).max(1e-3);
+            let d = x[b.j].unwrap_or_default() - x[b.i].unwrap_or_default();
+            let ry = yaw[b.i].unwrap_or_default();
+            let m = b.range * (rot_z(ry) * leveling[b.i] * b.u_body);
+            let e = (d - m) * s;
+            let mut cols = Vec::with_capacity(7);
+            for k in 0..3 {
+                let mut c = [0.0; 3];
+                c[k] = s;
+                if xv[b.j] != usize::MAX {
+                    cols.push((xv[b.j] + k, c));
+                }
+                if xv[b.i] != usize::MAX {
+                    cols.push((xv[b.i] + k, [-c[0], -c[1], -c[2]]));
+                }
+            }
+            if yv[b.i] != usize::MAX {
+                // ∂(−m)/∂ψ = −ẑ × m
+                cols.push((yv[b.i], [m.y * s, -m.x * s, 0.0]));
+            }
+            Block { rows: 3, e: [e.x, e.y, e.z], cols }
+        }));
+        out
+    };
+    let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
+    let cost = |bs: &[Block]| bs.par_iter().map(|b| kernel.cost(norm(b), delta)).sum::<f64>();
+    let mut bs = blocks(&est.x, &est.yaw);
+    let mut current = cost(&bs);
+    let initial = current;
+    let mut lambda = 1e-4;
+    let mut cache: Option<SymbolicCache> = None;
+    let mut it = 0;
+    while it < cfg.large.iterations {
+        it += 1;
+        let mut h =
+            SymmetricBuilder::with_capacity(dim, bs.iter().map(|b| b.cols.len() * (b.cols.len() + 1) / 2).sum());
+        let mut g = vec![0.0; dim];
+        let mut diag = vec![0.0; dim];
+        for b in &bs {
+            let w = kernel.weight(norm(b), delta);
+            for (p, &(vp, cp)) in b.cols.iter().enumerate() {
+                let mut gp = 0.0;
+                for r in 0..b.rows {
+                    gp += cp[r] * b.e[r];
+                }
+                g[vp] += w * gp;
+                for &(vq, cq) in &b.cols[..=p] {
+                    let mut hv = 0.0;
+                    for r in 0..b.rows {
+                        hv += cp[r] * cq[r];
+                    }
+                    if vp == vq {
+                        diag[vp] += w * hv;
+                    }
+                    h.add(vp.max(vq), vp.min(vq), w * hv);
+                }
+            }
+        }
+        // Levenberg–Marquardt: retry with more damping until the cost goes down
+        let mut accepted = false;
+        for _ in 0..8 {
+            let mut hd = h.clone();
+            for k in 0..dim {
+                hd.add(k, k, lambda * diag[k].max(1e-9) + 1e-12);
+            }
+            let Ok(chol) = hd.factor_cached(&mut cache) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
+            let step = chol.solve(&neg_g);
+            let mut x = est.x.clone();
+            let mut yaw = est.yaw.clone();
+            for i in 0..n {
+                if xv[i] != usize::MAX {
+                    if let Some(p) = x[i].as_mut() {
+                        *p += Vec3::new(step[xv[i]], step[xv[i] + 1], step[xv[i] + 2]);
+                    }
+                }
+                if yv[i] != usize::MAX {
+                    if let Some(y) = yaw[i].as_mut() {
+                        *y = crate::geometry::wrap_angle(*y + step[yv[i]]);
+                    }
+                }
+            }
+            let nb = blocks(&x, &yaw);
+            let c = cost(&nb);
+            if c < current {
+                let gain = (current - c) / current.max(1e-300);
+                est.x = x;
+                est.yaw = yaw;
+                bs = nb;
+                current = c;
+                lambda = (lambda * 0.3).max(1e-9);
+                accepted = true;
+                obs.step("refinement iteration", it, cfg.large.iterations, Some(current));
+                if gain < cfg.large.relative_tolerance {
+                    return (it, (initial, current));
+                }
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !accepted {
+            break;
+        }
+    }
+    (it, (initial, current))
+}
