@@ -91,7 +91,9 @@ pub fn run(a: &crate::cli::BenchArgs) -> Result<()> {
         "ablation" => bench_ablation(a),
         "trees" => bench_trees(a),
         "graph" => bench_graph(a),
-        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation, trees, graph)"),
+        "scale" => crate::scale::bench(a),
+        "scale-run" => crate::scale::run_child(a),
+        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation, trees, graph, scale)"),
     }
 }
 

@@ -1,0 +1,322 @@
+//! `swarmloc bench scale`: the `city` preset at several sizes (same density), 15 anchors and 1,
+//! Locate3D beside the range-only baseline.
+//!
+//! Every run is its own child process (`bench scale-run`), so its peak memory (`VmHWM`) is its
+//! own and a run over the time cap can be stopped. The pipeline timed as `wall_s` is what a
+//! deployment does with one round of measurements: build the graph (fusion, angle filter),
+//! orientation, the next round's edge selection (Algorithm 1), the rigidity decomposition, and
+//! the solve; the simulator's time is reported beside it, not in it.
+
+use crate::eval::evaluate;
+use crate::format::{Record, TruthRecord};
+use crate::mst::{select, Candidate, SelectionConfig};
+use crate::network::Network;
+use crate::report::table;
+use crate::rigidity::{decompose, rigid_edges};
+use crate::sim::{simulate, SimConfig};
+use crate::solver::{pose_records, solve, SolverConfig, Stage};
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// One run of the pipeline on one simulated city.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ScaleRun {
+    pub nodes: usize,
+    pub anchors: usize,
+    pub method: String,
+    /// `ok`, or why there is no result (`over time cap`, `skipped: …`, `failed: …`).
+    pub status: String,
+    pub edges: usize,
+    pub angle_edges: usize,
+    pub sim_s: f64,
+    pub network_s: f64,
+    pub orientation_s: f64,
+    pub selection_s: f64,
+    pub selected_edges: usize,
+    pub rigidity_s: f64,
+    pub rigid_subgraphs: usize,
+    /// Share of the nodes in the largest rigid subgraph.
+    pub largest_rigid_share: f64,
+    /// Initialisation and refinement (orientation excluded).
+    pub solve_s: f64,
+    pub wall_s: f64,
+    pub peak_rss_mib: f64,
+    /// Non-anchor nodes localized.
+    pub localized: usize,
+    pub median_error_m: f64,
+    pub p90_error_m: f64,
+}
+
+impl ScaleRun {
+    fn unfinished(nodes: usize, anchors: usize, method: &str, status: String) -> Self {
+        Self {
+            nodes,
+            anchors,
+            method: method.into(),
+            status,
+            edges: 0,
+            angle_edges: 0,
+            sim_s: f64::NAN,
+            network_s: f64::NAN,
+            orientation_s: f64::NAN,
+            selection_s: f64::NAN,
+            selected_edges: 0,
+            rigidity_s: f64::NAN,
+            rigid_subgraphs: 0,
+            largest_rigid_share: f64::NAN,
+            solve_s: f64::NAN,
+            wall_s: f64::NAN,
+            peak_rss_mib: f64::NAN,
+            localized: 0,
+            median_error_m: f64::NAN,
+            p90_error_m: f64::NAN,
+        }
+    }
+}
+
+/// The city preset at `nodes` (density kept) with `anchors` anchors.
+pub fn city(nodes: usize, anchors: usize, seed: u64) -> Result<SimConfig> {
+    let mut cfg = SimConfig::preset("city")?.with_city_density(nodes);
+    cfg.anchors = anchors;
+    cfg.seed = seed;
+    Ok(cfg)
+}
+
+/// Peak resident memory of this process, MiB (Linux `VmHWM`; NaN elsewhere).
+fn peak_rss_mib() -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        })
+        .map_or(f64::NAN, |kib| kib / 1024.0)
+}
+
+/// Runs the pipeline once in this process.
+pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
+    let t0 = Instant::now();
+    let sc = simulate(sim)?;
+    let sim_s = t0.elapsed().as_secs_f64();
+    let truth: Vec<TruthRecord> =
+        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let cfg = SolverConfig { range_only, ..SolverConfig::default() };
+    let wall = Instant::now();
+    let t = Instant::now();
+    let net = Network::from_records(&sc.records, &cfg.measurement);
+    drop(sc);
+    let network_s = t.elapsed().as_secs_f64();
+    let anchors: Vec<usize> = net.anchors.keys().copied().collect();
+    let t = Instant::now();
+    let cands: Vec<Candidate> = net
+        .edges
+        .iter()
+        .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
+        .collect();
+    let selection = select(net.node_count(), &cands, &anchors, &SelectionConfig::default());
+    let selection_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let rig = decompose(net.node_count(), &rigid_edges(&net), &anchors);
+    let rigidity_s = t.elapsed().as_secs_f64();
+    let mut sizes = vec![0usize; rig.subgraphs];
+    for &s in &rig.subgraph_of {
+        if s < sizes.len() {
+            sizes[s] += 1;
+        }
+    }
+    let mut timer = crate::cli::StageTimer::new();
+    let sol = solve(&net, &cfg, &mut timer);
+    let wall_s = wall.elapsed().as_secs_f64();
+    let poses = pose_records(&net, &sol, 0.0);
+    let (summary, _) = evaluate(&truth, &poses);
+    let n = net.node_count();
+    Ok(ScaleRun {
+        nodes: sim.nodes,
+        anchors: sim.anchors,
+        method: if range_only { "range-only" } else { "locate3d" }.into(),
+        status: "ok".into(),
+        edges: net.edges.len(),
+        angle_edges: net.edges.iter().filter(|e| e.has_angle()).count(),
+        sim_s,
+        network_s,
+        orientation_s: timer.ms(Stage::Orientation) / 1e3,
+        selection_s,
+        selected_edges: selection.edges.len(),
+        rigidity_s,
+        rigid_subgraphs: rig.subgraphs,
+        largest_rigid_share: sizes.iter().copied().max().unwrap_or(0) as f64 / n.max(1) as f64,
+        solve_s: (timer.ms(Stage::Init) + timer.ms(Stage::Refine) + timer.ms(Stage::Uncertainty)) / 1e3,
+        wall_s,
+        peak_rss_mib: peak_rss_mib(),
+        localized: summary.nodes - summary.missing,
+        median_error_m: summary.median_3d_m,
+        p90_error_m: summary.p90_3d_m,
+    })
+}
+
+/// `bench scale-run`: one run, one JSON line on stdout (the parent's protocol).
+pub fn run_child(a: &crate::cli::BenchArgs) -> Result<()> {
+    let nodes = a.nodes.context("bench scale-run needs --nodes")?;
+    let anchors = a.anchors.context("bench scale-run needs --anchors")?;
+    let r = run_once(&city(nodes, anchors, a.seed)?, a.range_only)?;
+    println!("{}", serde_json::to_string(&r)?);
+    Ok(())
+}
+
+/// Runs one configuration in a child process, stopped after `cap`.
+fn run_in_child(nodes: usize, anchors: usize, seed: u64, range_only: bool, cap: Duration) -> ScaleRun {
+    let method = if range_only { "range-only" } else { "locate3d" };
+    let exe = match std::env::current_exe() {
+        Ok(e) => e,
+        Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
+    };
+    let mut cmd = Command::new(exe);
+    cmd.args(["bench", "scale-run", "--nodes", &nodes.to_string(), "--anchors", &anchors.to_string()])
+        .args(["--seed", &seed.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    if range_only {
+        cmd.arg("--range-only");
+    }
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
+    };
+    let start = Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(status)) => {
+                let mut out = String::new();
+                if let Some(mut s) = child.stdout.take() {
+                    use std::io::Read;
+                    let _ = s.read_to_string(&mut out);
+                }
+                let parsed = out.lines().last().and_then(|l| serde_json::from_str::<ScaleRun>(l).ok());
+                return match parsed {
+                    Some(r) if status.success() => r,
+                    _ => ScaleRun::unfinished(nodes, anchors, method, format!("failed: exit {status}")),
+                };
+            }
+            Ok(None) if start.elapsed() > cap => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return ScaleRun::unfinished(
+                    nodes,
+                    anchors,
+                    method,
+                    format!("over time cap ({:.0} s)", cap.as_secs_f64()),
+                );
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+            Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
+        }
+    }
+}
+
+/// `bench scale`.
+pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
+    let sizes = if a.sizes.is_empty() { vec![1_000, 10_000, 100_000] } else { a.sizes.clone() };
+    if sizes.iter().any(|&n| n < 20) {
+        bail!("--sizes: every size must be at least 20 nodes");
+    }
+    let cap = Duration::from_secs_f64(a.cap_s);
+    let mut runs: Vec<ScaleRun> = Vec::new();
+    let mut range_only_last: Option<(usize, f64)> = None;
+    for &nodes in &sizes {
+        for anchors in [15usize, 1] {
+            eprintln!("bench scale: {nodes} nodes, {anchors} anchor(s), locate3d …");
+            runs.push(run_in_child(nodes, anchors, a.seed, false, cap));
+        }
+        // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
+        // last size's time, scaled linearly, already exceeds the cap
+        let projected = range_only_last.map(|(n0, s)| s * nodes as f64 / n0 as f64);
+        let r = match projected {
+            Some(p) if !p.is_finite() || p > a.cap_s => ScaleRun::unfinished(
+                nodes,
+                15,
+                "range-only",
+                format!("skipped: projected ≥ {:.0} s > cap {:.0} s", p.min(1e9), a.cap_s),
+            ),
+            _ => {
+                eprintln!("bench scale: {nodes} nodes, 15 anchors, range-only (cap {:.0} s) …", a.cap_s);
+                run_in_child(nodes, 15, a.seed, true, cap)
+            }
+        };
+        range_only_last = Some((nodes, if r.status == "ok" { r.wall_s } else { f64::INFINITY }));
+        runs.push(r);
+    }
+    let growth = growth_ratio(&runs);
+    if a.json {
+        println!("{}", serde_json::to_string(&serde_json::json!({ "runs": runs, "time_growth": growth }))?);
+        return Ok(());
+    }
+    print!("{}", render(&runs));
+    for (n0, n1, t) in growth {
+        println!(
+            "wall time {n0} → {n1} nodes (15 anchors, locate3d): ×{t:.2} for ×{:.0} nodes (linear would be ×{:.0})",
+            n1 as f64 / n0 as f64,
+            n1 as f64 / n0 as f64
+        );
+    }
+    Ok(())
+}
+
+/// Wall-time ratios between consecutive sizes (15 anchors, Locate3D).
+fn growth_ratio(runs: &[ScaleRun]) -> Vec<(usize, usize, f64)> {
+    let main: Vec<&ScaleRun> =
+        runs.iter().filter(|r| r.anchors == 15 && r.method == "locate3d" && r.status == "ok").collect();
+    main.windows(2).map(|w| (w[0].nodes, w[1].nodes, w[1].wall_s / w[0].wall_s)).collect()
+}
+
+fn render(runs: &[ScaleRun]) -> String {
+    let f = |v: f64, d: usize| if v.is_finite() { format!("{v:.d$}") } else { "-".into() };
+    let body: Vec<Vec<String>> = runs
+        .iter()
+        .map(|r| {
+            vec![
+                r.nodes.to_string(),
+                r.anchors.to_string(),
+                r.method.clone(),
+                if r.status == "ok" { r.edges.to_string() } else { "-".into() },
+                f(r.sim_s, 2),
+                f(r.network_s, 2),
+                f(r.orientation_s, 2),
+                f(r.selection_s, 2),
+                f(r.rigidity_s, 2),
+                f(r.solve_s, 2),
+                f(r.wall_s, 2),
+                f(r.peak_rss_mib, 0),
+                if r.status == "ok" {
+                    format!("{:.0}%", 100.0 * r.localized as f64 / r.nodes.saturating_sub(r.anchors).max(1) as f64)
+                } else {
+                    "-".into()
+                },
+                f(r.median_error_m, 2),
+                f(r.p90_error_m, 2),
+                if r.status == "ok" { String::new() } else { r.status.clone() },
+            ]
+        })
+        .collect();
+    table(
+        &[
+            "nodes",
+            "anchors",
+            "method",
+            "edges",
+            "sim s",
+            "graph s",
+            "orient. s",
+            "select. s",
+            "rigid. s",
+            "solve s",
+            "wall s",
+            "peak MiB",
+            "localized",
+            "median m",
+            "p90 m",
+            "note",
+        ],
+        &body,
+    )
+}

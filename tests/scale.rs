@@ -1,0 +1,41 @@
+//! City scale (issue 6): a 2,000-node city through the large-network path, with 15 anchors and
+//! with one, accuracy checked against the simulator's truth (fixed seed). Time and memory are
+//! benchmark figures (`swarmloc bench scale`), not asserted here.
+
+use swarmloc::eval::evaluate;
+use swarmloc::format::Record;
+use swarmloc::network::Network;
+use swarmloc::solver::{pose_records, solve, Quiet, SolverConfig};
+
+fn city_run(anchors: usize) -> (swarmloc::eval::EvalSummary, usize) {
+    let sim = swarmloc::scale::city(2000, anchors, 1).unwrap();
+    let sc = swarmloc::sim::simulate(&sim).unwrap();
+    let truth: Vec<_> =
+        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let mut cfg = SolverConfig::default();
+    // 2,000 nodes is below the default threshold: take the large-network path explicitly
+    cfg.large.min_nodes = 1000;
+    let net = Network::from_records(&sc.records, &cfg.measurement);
+    let sol = solve(&net, &cfg, &mut Quiet);
+    let (summary, _) = evaluate(&truth, &pose_records(&net, &sol, 0.0));
+    (summary, sol.report.unplaced.len())
+}
+
+#[test]
+fn city_2000_nodes_with_15_anchors() {
+    let (s, unplaced) = city_run(15);
+    assert!(unplaced <= 20, "{unplaced} unplaced");
+    assert!(s.missing <= 20, "{s:?}");
+    assert!(s.median_3d_m < 1.5, "median {:.2} m", s.median_3d_m);
+    assert!(s.p90_3d_m < 5.0, "p90 {:.2} m", s.p90_3d_m);
+    assert!(s.median_yaw_deg < 5.0, "yaw {:.2}°", s.median_yaw_deg);
+}
+
+#[test]
+fn city_2000_nodes_with_one_anchor() {
+    // one anchor pegs translation only: eval aligns the rest (SPEC)
+    let (s, _) = city_run(1);
+    assert!(s.missing <= 20, "{s:?}");
+    assert!(s.median_3d_m < 1.5, "median {:.2} m", s.median_3d_m);
+    assert!(s.p90_3d_m < 5.0, "p90 {:.2} m", s.p90_3d_m);
+}
