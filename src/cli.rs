@@ -676,13 +676,23 @@ fn cmd_crlb(a: CrlbArgs) -> Result<()> {
             )
         })
         .collect();
-    let r = crate::crlb::crlb(&net, &map, a.imu_std_deg.to_radians(), 6000)?;
+    // dense (pseudo-inverse, any gauge) while it fits; sparse with three or more anchors above
+    let r = match crate::crlb::crlb(&net, &map, a.imu_std_deg.to_radians(), 6000) {
+        Err(crate::crlb::CrlbError::TooLarge(..)) => {
+            crate::crlb::crlb_sparse(&net, &map, a.imu_std_deg.to_radians(), 64, 1)?
+        }
+        other => other?,
+    };
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "Cramér–Rao bound: position RMSE >= {:.3} m over {} nodes ({} parameters); median per-node bound {:.3} m",
-            r.rmse_bound_m, r.nodes, r.parameters, r.median_node_bound_m
+            "Cramér–Rao bound: position RMSE >= {:.3} m{} over {} nodes ({} parameters); median per-node bound {:.3} m",
+            r.rmse_bound_m,
+            r.rmse_bound_stderr_m.map_or(String::new(), |e| format!(" (± {e:.3} m, sparse estimate)")),
+            r.nodes,
+            r.parameters,
+            r.median_node_bound_m
         );
     }
     Ok(())

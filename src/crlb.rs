@@ -22,6 +22,9 @@ pub struct CrlbReport {
     /// √(tr Σ_pos / nodes): a lower bound on the 3D position RMSE.
     pub rmse_bound_m: f64,
     pub median_node_bound_m: f64,
+    /// Standard error of `rmse_bound_m` when it is a stochastic trace estimate (sparse bound).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rmse_bound_stderr_m: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -30,6 +33,10 @@ pub enum CrlbError {
     MissingTruth(String),
     #[error("too many parameters for the dense bound ({0}; limit {1})")]
     TooLarge(usize, usize),
+    #[error("the sparse bound needs at least 3 hard anchors (the log has {0}): without them it has gauge freedom")]
+    NeedsAnchors(usize),
+    #[error("the Fisher information is singular: some node is not localisable from the measurements")]
+    Singular,
 }
 
 pub struct TruthPose {
@@ -48,102 +55,12 @@ pub fn crlb(
     for id in &net.ids {
         tp.push(truth.get(id).ok_or_else(|| CrlbError::MissingTruth(id.clone()))?);
     }
-    let hard = |i: usize| net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0);
-    let mut has_bearing = vec![false; n];
-    for e in &net.edges {
-        has_bearing[e.a] |= e.bearing_ab.is_some();
-        has_bearing[e.b] |= e.bearing_ba.is_some();
-    }
-    let mut pos_idx = vec![usize::MAX; n];
-    let mut rot_idx = vec![usize::MAX; n];
-    let mut np = 0;
-    for i in 0..n {
-        if !hard(i) {
-            pos_idx[i] = np;
-            np += 3;
-        }
-    }
-    let npos = np;
-    for i in 0..n {
-        if has_bearing[i] {
-            rot_idx[i] = np;
-            np += 3;
-        }
-    }
+    let (pos_idx, rot_idx, npos, np) = layout(net);
     if np > max_params {
         return Err(CrlbError::TooLarge(np, max_params));
     }
     let mut f = DMatrix::<f64>::zeros(np, np);
-    let rot = |i: usize, d: &[f64; 3]| {
-        let (y, p, r) = tp[i].ypr;
-        rotation_from_ypr(y + d[2], p + d[1], r + d[0])
-    };
-    for e in &net.edges {
-        let (a, b) = (e.a, e.b);
-        let u = (tp[b].position - tp[a].position).normalize();
-        // range: ∂d/∂x_b = uᵀ
-        let mut rows: Vec<(usize, f64)> = Vec::new();
-        for (node, s) in [(b, 1.0), (a, -1.0)] {
-            if pos_idx[node] != usize::MAX {
-                for k in 0..3 {
-                    rows.push((pos_idx[node] + k, s * u[k]));
-                }
-            }
-        }
-        let w = 1.0 / e.range_std_m.powi(2);
-        for &(p, vp) in &rows {
-            for &(q, vq) in &rows {
-                f[(p, q)] += w * vp * vq;
-            }
-        }
-        for (i, j, bearing) in [(a, b, e.bearing_ab), (b, a, e.bearing_ba)] {
-            let Some(bearing) = bearing else { continue };
-            // measurement h = R_iᵀ (x_j − x_i)/‖·‖ in body frame; numerical Jacobian (3 × k)
-            let h = |xi: Vec3, xj: Vec3, ri: Mat3| ri.transpose() * (xj - xi).normalize();
-            let base_r = rot(i, &[0.0; 3]);
-            let hb = h(tp[i].position, tp[j].position, base_r);
-            let proj = Mat3::identity() - hb * hb.transpose();
-            let mut cols: Vec<(usize, Vec3)> = Vec::new();
-            let eps = 1e-6;
-            for k in 0..3 {
-                let mut dk = Vec3::zeros();
-                dk[k] = eps;
-                if pos_idx[j] != usize::MAX {
-                    let d = (h(tp[i].position, tp[j].position + dk, base_r)
-                        - h(tp[i].position, tp[j].position - dk, base_r))
-                        / (2.0 * eps);
-                    cols.push((pos_idx[j] + k, d));
-                }
-                if pos_idx[i] != usize::MAX {
-                    let d = (h(tp[i].position + dk, tp[j].position, base_r)
-                        - h(tp[i].position - dk, tp[j].position, base_r))
-                        / (2.0 * eps);
-                    cols.push((pos_idx[i] + k, d));
-                }
-                let mut da = [0.0; 3];
-                da[k] = eps;
-                let mut dm = [0.0; 3];
-                dm[k] = -eps;
-                let d = (h(tp[i].position, tp[j].position, rot(i, &da))
-                    - h(tp[i].position, tp[j].position, rot(i, &dm)))
-                    / (2.0 * eps);
-                cols.push((rot_idx[i] + k, d));
-            }
-            let w = 1.0 / bearing.std_rad.powi(2);
-            for (p, jp) in &cols {
-                for (q, jq) in &cols {
-                    f[(*p, *q)] += w * (jp.transpose() * proj * jq)[(0, 0)];
-                }
-            }
-        }
-    }
-    for i in 0..n {
-        if rot_idx[i] != usize::MAX && net.attitude.contains_key(&i) {
-            let w = 1.0 / imu_std_rad.powi(2);
-            f[(rot_idx[i], rot_idx[i])] += w; // roll
-            f[(rot_idx[i] + 1, rot_idx[i] + 1)] += w; // pitch
-        }
-    }
+    fisher(net, &tp, &pos_idx, &rot_idx, imu_std_rad, &mut |p, q, v| f[(p, q)] += v);
     // pseudo-inverse (gauge directions have zero information)
     let eig = f.symmetric_eigen();
     let max_ev = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
@@ -198,5 +115,238 @@ pub fn crlb(
         parameters: np,
         rmse_bound_m: (trace / m.max(1) as f64).sqrt(),
         median_node_bound_m: crate::eval::median(&per_node),
+        rmse_bound_stderr_m: None,
     })
+}
+
+/// The bound for large logs with three or more hard anchors (no gauge freedom): the Fisher
+/// information assembled sparsely and factorised once; `tr Σ_pos` estimated from `probes`
+/// Rademacher vectors on the position entries (Hutchinson), per-node bounds from the same
+/// solves (Bekas et al.'s diagonal estimator). Rotation directions no measurement informs are
+/// decoupled from the positions; a tiny ridge keeps them invertible without touching the bound.
+pub fn crlb_sparse(
+    net: &Network,
+    truth: &HashMap<String, TruthPose>,
+    imu_std_rad: f64,
+    probes: usize,
+    seed: u64,
+) -> Result<CrlbReport, CrlbError> {
+    use rand::{RngExt, SeedableRng};
+    let hard = net.anchors.values().filter(|a| a.std_m == 0.0).count();
+    if hard < 3 {
+        return Err(CrlbError::NeedsAnchors(hard));
+    }
+    let mut tp = Vec::with_capacity(net.node_count());
+    for id in &net.ids {
+        tp.push(truth.get(id).ok_or_else(|| CrlbError::MissingTruth(id.clone()))?);
+    }
+    let (pos_idx, rot_idx, npos, np) = layout(net);
+    let mut b = crate::sparse::SymmetricBuilder::new(np);
+    fisher(net, &tp, &pos_idx, &rot_idx, imu_std_rad, &mut |p, q, v| {
+        if p >= q {
+            b.add(p, q, v);
+        }
+    });
+    for k in npos..np {
+        b.add(k, k, 1e-9);
+    }
+    let chol = b.factor().map_err(|_| CrlbError::Singular)?;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let probes = probes.max(2);
+    let mut diag = vec![0.0; npos];
+    let mut traces = Vec::with_capacity(probes);
+    for batch in (0..probes).collect::<Vec<_>>().chunks(16) {
+        let zs: Vec<Vec<f64>> = batch
+            .iter()
+            .map(|_| {
+                (0..np)
+                    .map(|k| {
+                        if k < npos {
+                            if rng.random::<bool>() {
+                                1.0
+                            } else {
+                                -1.0
+                            }
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let ys = chol.solve_many(&zs);
+        for (z, y) in zs.iter().zip(&ys) {
+            let mut t = 0.0;
+            for k in 0..npos {
+                diag[k] += z[k] * y[k];
+                t += z[k] * y[k];
+            }
+            traces.push(t);
+        }
+    }
+    let m = npos / 3;
+    let mean = traces.iter().sum::<f64>() / probes as f64;
+    let var = traces.iter().map(|t| (t - mean).powi(2)).sum::<f64>() / (probes - 1) as f64;
+    let stderr_trace = (var / probes as f64).sqrt();
+    let rmse = (mean.max(0.0) / m.max(1) as f64).sqrt();
+    let per_node: Vec<f64> =
+        (0..m).map(|k| ((diag[3 * k] + diag[3 * k + 1] + diag[3 * k + 2]) / probes as f64).max(0.0).sqrt()).collect();
+    Ok(CrlbReport {
+        nodes: m,
+        parameters: np,
+        rmse_bound_m: rmse,
+        median_node_bound_m: crate::eval::median(&per_node),
+        // d√T = dT / (2√T), with T = mean / m
+        rmse_bound_stderr_m: Some(stderr_trace / m.max(1) as f64 / (2.0 * rmse.max(1e-12))),
+    })
+}
+
+/// Parameter layout: 3 position entries per non-hard-anchor node, then 3 rotation entries
+/// (roll, pitch, yaw perturbations) per node with a bearing of its own.
+fn layout(net: &Network) -> (Vec<usize>, Vec<usize>, usize, usize) {
+    let n = net.node_count();
+    let hard = |i: usize| net.anchors.get(&i).is_some_and(|a| a.std_m == 0.0);
+    let mut has_bearing = vec![false; n];
+    for e in &net.edges {
+        has_bearing[e.a] |= e.bearing_ab.is_some();
+        has_bearing[e.b] |= e.bearing_ba.is_some();
+    }
+    let mut pos_idx = vec![usize::MAX; n];
+    let mut rot_idx = vec![usize::MAX; n];
+    let mut np = 0;
+    for i in 0..n {
+        if !hard(i) {
+            pos_idx[i] = np;
+            np += 3;
+        }
+    }
+    let npos = np;
+    for i in 0..n {
+        if has_bearing[i] {
+            rot_idx[i] = np;
+            np += 3;
+        }
+    }
+    (pos_idx, rot_idx, npos, np)
+}
+
+/// Adds every measurement's Fisher information at the truth through `add(p, q, v)` (both
+/// triangles; the diagonal once).
+fn fisher(
+    net: &Network,
+    tp: &[&TruthPose],
+    pos_idx: &[usize],
+    rot_idx: &[usize],
+    imu_std_rad: f64,
+    add: &mut dyn FnMut(usize, usize, f64),
+) {
+    let n = net.node_count();
+    let rot = |i: usize, d: &[f64; 3]| {
+        let (y, p, r) = tp[i].ypr;
+        rotation_from_ypr(y + d[2], p + d[1], r + d[0])
+    };
+    for e in &net.edges {
+        let (a, b) = (e.a, e.b);
+        let u = (tp[b].position - tp[a].position).normalize();
+        // range: ∂d/∂x_b = uᵀ
+        let mut rows: Vec<(usize, f64)> = Vec::new();
+        for (node, s) in [(b, 1.0), (a, -1.0)] {
+            if pos_idx[node] != usize::MAX {
+                for k in 0..3 {
+                    rows.push((pos_idx[node] + k, s * u[k]));
+                }
+            }
+        }
+        let w = 1.0 / e.range_std_m.powi(2);
+        for &(p, vp) in &rows {
+            for &(q, vq) in &rows {
+                add(p, q, w * vp * vq);
+            }
+        }
+        for (i, j, bearing) in [(a, b, e.bearing_ab), (b, a, e.bearing_ba)] {
+            let Some(bearing) = bearing else { continue };
+            // measurement h = R_iᵀ (x_j − x_i)/‖·‖ in body frame; numerical Jacobian (3 × k)
+            let h = |xi: Vec3, xj: Vec3, ri: Mat3| ri.transpose() * (xj - xi).normalize();
+            let base_r = rot(i, &[0.0; 3]);
+            let hb = h(tp[i].position, tp[j].position, base_r);
+            let proj = Mat3::identity() - hb * hb.transpose();
+            let mut cols: Vec<(usize, Vec3)> = Vec::new();
+            let eps = 1e-6;
+            for k in 0..3 {
+                let mut dk = Vec3::zeros();
+                dk[k] = eps;
+                if pos_idx[j] != usize::MAX {
+                    let d = (h(tp[i].position, tp[j].position + dk, base_r)
+                        - h(tp[i].position, tp[j].position - dk, base_r))
+                        / (2.0 * eps);
+                    cols.push((pos_idx[j] + k, d));
+                }
+                if pos_idx[i] != usize::MAX {
+                    let d = (h(tp[i].position + dk, tp[j].position, base_r)
+                        - h(tp[i].position - dk, tp[j].position, base_r))
+                        / (2.0 * eps);
+                    cols.push((pos_idx[i] + k, d));
+                }
+                let mut da = [0.0; 3];
+                da[k] = eps;
+                let mut dm = [0.0; 3];
+                dm[k] = -eps;
+                let d = (h(tp[i].position, tp[j].position, rot(i, &da))
+                    - h(tp[i].position, tp[j].position, rot(i, &dm)))
+                    / (2.0 * eps);
+                cols.push((rot_idx[i] + k, d));
+            }
+            let w = 1.0 / bearing.std_rad.powi(2);
+            for (p, jp) in &cols {
+                for (q, jq) in &cols {
+                    add(*p, *q, w * (jp.transpose() * proj * jq)[(0, 0)]);
+                }
+            }
+        }
+    }
+    for i in 0..n {
+        if rot_idx[i] != usize::MAX && net.attitude.contains_key(&i) {
+            let w = 1.0 / imu_std_rad.powi(2);
+            add(rot_idx[i], rot_idx[i], w); // roll
+            add(rot_idx[i] + 1, rot_idx[i] + 1, w); // pitch
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::Record;
+    use crate::sim::{simulate, SimConfig};
+
+    /// The sparse stochastic bound agrees with the dense exact one where both apply.
+    #[test]
+    fn sparse_bound_matches_dense() {
+        let cfg = SimConfig { anchors: 4, nodes: 40, ..SimConfig::preset("field50").unwrap() }.los_only();
+        let sc = simulate(&cfg).unwrap();
+        let net = Network::from_records(&sc.records, &crate::network::MeasurementDefaults::default());
+        let truth: HashMap<String, TruthPose> = sc
+            .truth()
+            .into_iter()
+            .filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None })
+            .map(|t| {
+                (
+                    t.id.clone(),
+                    TruthPose { position: Vec3::new(t.x, t.y, t.z), ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad) },
+                )
+            })
+            .collect();
+        let imu = 1f64.to_radians();
+        let dense = crlb(&net, &truth, imu, 10_000).unwrap();
+        let sparse = crlb_sparse(&net, &truth, imu, 2000, 7).unwrap();
+        let rel = (sparse.rmse_bound_m - dense.rmse_bound_m).abs() / dense.rmse_bound_m;
+        assert!(rel < 0.03, "dense {} vs sparse {}", dense.rmse_bound_m, sparse.rmse_bound_m);
+        let se = sparse.rmse_bound_stderr_m.unwrap();
+        assert!(se > 0.0 && se < 0.02 * dense.rmse_bound_m, "stderr {se}");
+        assert_eq!(dense.nodes, sparse.nodes);
+        // fewer than three anchors: the sparse bound refuses rather than invert a gauge
+        let mut free = net.clone();
+        free.anchors.clear();
+        assert!(matches!(crlb_sparse(&free, &truth, imu, 16, 1), Err(CrlbError::NeedsAnchors(0))));
+    }
 }

@@ -165,12 +165,15 @@ pub fn run_child(a: &crate::cli::BenchArgs) -> Result<()> {
 }
 
 /// Runs one configuration in a child process, stopped after `cap`.
-fn run_in_child(nodes: usize, anchors: usize, seed: u64, range_only: bool, cap: Duration) -> ScaleRun {
+fn run_in_child(
+    exe: &std::path::Path,
+    nodes: usize,
+    anchors: usize,
+    seed: u64,
+    range_only: bool,
+    cap: Duration,
+) -> ScaleRun {
     let method = if range_only { "range-only" } else { "locate3d" };
-    let exe = match std::env::current_exe() {
-        Ok(e) => e,
-        Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
-    };
     let mut cmd = Command::new(exe);
     cmd.args(["bench", "scale-run", "--nodes", &nodes.to_string(), "--anchors", &anchors.to_string()])
         .args(["--seed", &seed.to_string()])
@@ -221,12 +224,14 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         bail!("--sizes: every size must be at least 20 nodes");
     }
     let cap = Duration::from_secs_f64(a.cap_s);
+    // resolved once: a rebuild during the run must not leave later runs without a binary
+    let exe = std::env::current_exe().context("locating the swarmloc binary for the child runs")?;
     let mut runs: Vec<ScaleRun> = Vec::new();
     let mut range_only_last: Option<(usize, f64)> = None;
     for &nodes in &sizes {
         for anchors in [15usize, 1] {
             eprintln!("bench scale: {nodes} nodes, {anchors} anchor(s), locate3d …");
-            runs.push(run_in_child(nodes, anchors, a.seed, false, cap));
+            runs.push(run_in_child(&exe, nodes, anchors, a.seed, false, cap));
         }
         // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
         // last size's time, scaled linearly, already exceeds the cap
@@ -240,18 +245,34 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
             ),
             _ => {
                 eprintln!("bench scale: {nodes} nodes, 15 anchors, range-only (cap {:.0} s) …", a.cap_s);
-                run_in_child(nodes, 15, a.seed, true, cap)
+                run_in_child(&exe, nodes, 15, a.seed, true, cap)
             }
         };
         range_only_last = Some((nodes, if r.status == "ok" { r.wall_s } else { f64::INFINITY }));
         runs.push(r);
     }
     let growth = growth_ratio(&runs);
+    eprintln!("bench scale: efficiency on a {EFFICIENCY_NODES}-node LOS city (sparse Cramér–Rao bound) …");
+    let eff = efficiency(EFFICIENCY_NODES, a.seed)?;
     if a.json {
-        println!("{}", serde_json::to_string(&serde_json::json!({ "runs": runs, "time_growth": growth }))?);
+        println!(
+            "{}",
+            serde_json::to_string(&serde_json::json!({ "runs": runs, "time_growth": growth, "efficiency": eff }))?
+        );
         return Ok(());
     }
     print!("{}", render(&runs));
+    println!(
+        "efficiency, {}-node LOS city, 15 anchors: RMSE {:.3} m vs Cramér–Rao bound {:.3} ± {:.3} m → {:.2}× (median error {:.3} m vs median per-node bound {:.3} m → {:.2}×)",
+        eff.nodes,
+        eff.rmse_m,
+        eff.crlb_rmse_m,
+        eff.crlb_stderr_m,
+        eff.ratio,
+        eff.median_error_m,
+        eff.median_node_bound_m,
+        eff.median_error_m / eff.median_node_bound_m
+    );
     for (n0, n1, t) in growth {
         println!(
             "wall time {n0} → {n1} nodes (15 anchors, locate3d): ×{t:.2} for ×{:.0} nodes (linear would be ×{:.0})",
@@ -260,6 +281,53 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Size of the efficiency check (issue 6: RMSE against the bound on a 10,000-node LOS city).
+const EFFICIENCY_NODES: usize = 10_000;
+
+/// RMSE against the sparse Cramér–Rao bound on one LOS city.
+#[derive(Clone, Debug, Serialize)]
+pub struct Efficiency {
+    pub nodes: usize,
+    pub rmse_m: f64,
+    pub crlb_rmse_m: f64,
+    pub crlb_stderr_m: f64,
+    pub ratio: f64,
+    pub median_error_m: f64,
+    pub median_node_bound_m: f64,
+}
+
+/// Solves a LOS-only city (Gaussian noise, no NLOS) and bounds it with [`crate::crlb::crlb_sparse`].
+pub fn efficiency(nodes: usize, seed: u64) -> Result<Efficiency> {
+    let sim = city(nodes, 15, seed)?.los_only();
+    let sc = simulate(&sim)?;
+    let truth: Vec<TruthRecord> =
+        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let cfg = SolverConfig::default();
+    let net = Network::from_records(&sc.records, &cfg.measurement);
+    let sol = solve(&net, &cfg, &mut crate::solver::Quiet);
+    let (summary, _) = evaluate(&truth, &pose_records(&net, &sol, 0.0));
+    let map = truth
+        .iter()
+        .map(|t| {
+            let pose = crate::crlb::TruthPose {
+                position: crate::geometry::Vec3::new(t.x, t.y, t.z),
+                ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad),
+            };
+            (t.id.clone(), pose)
+        })
+        .collect();
+    let bound = crate::crlb::crlb_sparse(&net, &map, sim.imu_std_deg.to_radians(), 64, seed)?;
+    Ok(Efficiency {
+        nodes,
+        rmse_m: summary.rmse_3d_m,
+        crlb_rmse_m: bound.rmse_bound_m,
+        crlb_stderr_m: bound.rmse_bound_stderr_m.unwrap_or(f64::NAN),
+        ratio: summary.rmse_3d_m / bound.rmse_bound_m,
+        median_error_m: summary.median_3d_m,
+        median_node_bound_m: bound.median_node_bound_m,
+    })
 }
 
 /// Wall-time ratios between consecutive sizes (15 anchors, Locate3D).
