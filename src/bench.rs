@@ -93,7 +93,10 @@ pub fn run(a: &crate::cli::BenchArgs) -> Result<()> {
         "graph" => bench_graph(a),
         "scale" => crate::scale::bench(a),
         "scale-run" => crate::scale::run_child(a),
-        other => bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation, trees, graph, scale)"),
+        "kernels" => crate::scale::bench_kernels(a),
+        other => {
+            bail!("unknown benchmark '{other}' (known: core, field50, selfloc, ablation, trees, graph, scale, kernels)")
+        }
     }
 }
 

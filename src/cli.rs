@@ -278,7 +278,7 @@ pub struct DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// core | field50 | selfloc | ablation | trees | graph | scale
+    /// core | field50 | selfloc | ablation | trees | graph | scale | kernels
     pub which: String,
     /// Scenario of `bench ablation` / `bench trees`.
     #[arg(long, default_value = "building")]
@@ -303,7 +303,7 @@ pub struct BenchArgs {
     /// Seeds per scenario.
     #[arg(long, default_value_t = 5)]
     pub seeds: u64,
-    /// `bench scale`: city sizes (comma-separated).
+    /// `bench scale` / `bench kernels`: city sizes (comma-separated).
     #[arg(long, value_delimiter = ',')]
     pub sizes: Vec<usize>,
     /// `bench scale`: a run still going after this many seconds is stopped.
