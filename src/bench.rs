@@ -29,8 +29,7 @@ impl MethodRow {
 /// Solves a simulated scenario with both methods.
 pub fn compare_methods(cfg: &SimConfig) -> Result<Vec<MethodRow>> {
     let sc = simulate(cfg)?;
-    let truth: Vec<TruthRecord> =
-        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let truth: Vec<TruthRecord> = sc.truth_poses();
     let mut rows = Vec::new();
     for (name, range_only) in [("locate3d", false), ("range-only", true)] {
         let scfg = SolverConfig { range_only, ..SolverConfig::default() };
@@ -121,8 +120,7 @@ fn bench_graph(a: &crate::cli::BenchArgs) -> Result<()> {
     }
     let mut rows = Vec::new();
     for nodes in [1_000usize, 10_000, 100_000] {
-        let mut cfg = SimConfig::preset("city")?.with_city_density(nodes);
-        cfg.seed = a.seed;
+        let cfg = crate::scale::city(nodes, 15, a.seed)?;
         let t0 = Instant::now();
         let sc = simulate(&cfg)?;
         let sim_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -133,11 +131,7 @@ fn bench_graph(a: &crate::cli::BenchArgs) -> Result<()> {
         let t0 = Instant::now();
         let d = decompose(net.node_count(), &rigid_edges(&net), &anchors);
         let rigidity_ms = t0.elapsed().as_secs_f64() * 1e3;
-        let cands: Vec<Candidate> = net
-            .edges
-            .iter()
-            .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
-            .collect();
+        let cands = Candidate::all(&net);
         let t0 = Instant::now();
         let sel = select(net.node_count(), &cands, &anchors, &SelectionConfig::default());
         let mst_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -245,11 +239,7 @@ pub fn tree_rank(cfg: &SimConfig, samples: usize) -> Result<TreeRank> {
             other => other,
         })
         .collect();
-    let cands: Vec<Candidate> = net
-        .edges
-        .iter()
-        .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
-        .collect();
+    let cands = Candidate::all(&net);
     let truth = world.truth_at(0.0);
     let movers = truth.iter().filter(|t| !t.anchor).count();
     let score = |tree: &[usize]| -> f64 {

@@ -664,18 +664,7 @@ fn cmd_crlb(a: CrlbArgs) -> Result<()> {
     print_skipped(&log);
     let net = Network::from_records(&log.records, &cfg.measurement);
     let truth = read_truth(&a.truth, a.skip_bad)?;
-    let map = truth
-        .iter()
-        .map(|t| {
-            (
-                t.id.clone(),
-                crate::crlb::TruthPose {
-                    position: crate::geometry::Vec3::new(t.x, t.y, t.z),
-                    ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad),
-                },
-            )
-        })
-        .collect();
+    let map = crate::crlb::TruthPose::by_id(&truth);
     // dense (pseudo-inverse, any gauge) while it fits; sparse with three or more anchors above
     let r = match crate::crlb::crlb(&net, &map, a.imu_std_deg.to_radians(), 6000) {
         Err(crate::crlb::CrlbError::TooLarge(..)) => {

@@ -44,6 +44,19 @@ pub struct TruthPose {
     pub ypr: (f64, f64, f64),
 }
 
+impl TruthPose {
+    /// Truth records by node id, in the bound's terms.
+    pub fn by_id(truth: &[crate::format::TruthRecord]) -> HashMap<String, TruthPose> {
+        truth
+            .iter()
+            .map(|t| {
+                let pose = TruthPose { position: Vec3::new(t.x, t.y, t.z), ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad) };
+                (t.id.clone(), pose)
+            })
+            .collect()
+    }
+}
+
 pub fn crlb(
     net: &Network,
     truth: &HashMap<String, TruthPose>,
@@ -316,7 +329,6 @@ fn fisher(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::format::Record;
     use crate::sim::{simulate, SimConfig};
 
     /// The sparse stochastic bound agrees with the dense exact one where both apply.
@@ -325,17 +337,7 @@ mod tests {
         let cfg = SimConfig { anchors: 4, nodes: 40, ..SimConfig::preset("field50").unwrap() }.los_only();
         let sc = simulate(&cfg).unwrap();
         let net = Network::from_records(&sc.records, &crate::network::MeasurementDefaults::default());
-        let truth: HashMap<String, TruthPose> = sc
-            .truth()
-            .into_iter()
-            .filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None })
-            .map(|t| {
-                (
-                    t.id.clone(),
-                    TruthPose { position: Vec3::new(t.x, t.y, t.z), ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad) },
-                )
-            })
-            .collect();
+        let truth = TruthPose::by_id(&sc.truth_poses());
         let imu = 1f64.to_radians();
         let dense = crlb(&net, &truth, imu, 10_000).unwrap();
         let sparse = crlb_sparse(&net, &truth, imu, 2000, 7).unwrap();

@@ -33,7 +33,7 @@
 
 use crate::geometry::{kabsch, rot_z, Mat3, Vec3};
 use crate::network::Network;
-use crate::orientation::{wahba, yaw_clusters, BearingPair, YawClusters};
+use crate::orientation::{wahba, yaw_clusters, BearingPair, OrdF64, YawClusters};
 use crate::solver::{
     ComponentReport, NodePose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
 };
@@ -416,20 +416,6 @@ fn angle_misfit(net: &Network, bearings: &[Obs], leveling: &[Mat3], x: &[Option<
     sum / count.max(1) as f64
 }
 
-#[derive(Clone, Copy, PartialEq)]
-struct OrdF64(f64);
-impl Eq for OrdF64 {}
-impl PartialOrd for OrdF64 {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for OrdF64 {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
-    }
-}
-
 /// Step 2 (module docs): breadth-first growth of every component in its seed's frame.
 fn grow(
     net: &Network,
@@ -462,10 +448,7 @@ fn grow(
                     continue;
                 }
                 est.x[i] = Some(p);
-                est.yaw[i] = rot[i].map(|r| {
-                    let m = r * leveling[i].transpose();
-                    m[(1, 0)].atan2(m[(0, 0)])
-                });
+                est.yaw[i] = rot[i].map(|r| yaw_of(&r, &leveling[i]));
                 started[c] = true;
                 queue.extend(adj[i].iter().map(|&e| net.edges[e].other(i)));
             }
@@ -563,9 +546,13 @@ fn wahba_yaw(bearings: &[Obs], own: &[usize], leveling: &[Mat3], est: &Estimate,
             })
         })
         .collect();
-    let r = wahba(&pairs, Some(&leveling[i]))?;
-    let m = r * leveling[i].transpose();
-    Some(m[(1, 0)].atan2(m[(0, 0)]))
+    wahba(&pairs, Some(&leveling[i])).map(|r| yaw_of(&r, &leveling[i]))
+}
+
+/// The yaw of a rotation `Rz(yaw)·leveling`.
+fn yaw_of(r: &Mat3, leveling: &Mat3) -> f64 {
+    let m = r * leveling.transpose();
+    m[(1, 0)].atan2(m[(0, 0)])
 }
 
 /// Moves each grown component onto its anchors; returns which components are anchored
@@ -871,10 +858,7 @@ fn relocate(
                 (dn > 1e-6).then(|| BearingPair { u_body: b.u_body, d_world: d / dn, weight: 1.0 })
             })
             .collect();
-        let new_yaw = wahba(&pairs, Some(&leveling[i])).map(|r| {
-            let m = r * leveling[i].transpose();
-            m[(1, 0)].atan2(m[(0, 0)])
-        });
+        let new_yaw = wahba(&pairs, Some(&leveling[i])).map(|r| yaw_of(&r, &leveling[i]));
         if let Some(y) = new_yaw.or(yaw[i]) {
             for &k in &own[i] {
                 let b = angles[k];

@@ -267,6 +267,14 @@ pub fn random_spanning_tree(n: usize, cands: &[Candidate], rng: &mut impl rand::
 }
 
 impl Candidate {
+    /// Every edge of `net` as a candidate, edges to anchors marked (favoured).
+    pub fn all(net: &crate::network::Network) -> Vec<Self> {
+        net.edges
+            .iter()
+            .map(|e| Self::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
+            .collect()
+    }
+
     /// A measured edge as a candidate: its per-report range spread, LOS flag, the angles
     /// that survived the filters, its measured length.
     pub fn from_edge(e: &crate::network::Edge, to_anchor: bool) -> Self {

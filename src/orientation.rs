@@ -163,8 +163,9 @@ pub fn yaw_clusters(net: &Network) -> YawClusters {
     YawClusters { cluster_of, yaw_rad: yaw, size, outlier_edges }
 }
 
+/// An `f64` ordered by `total_cmp`, for heaps.
 #[derive(Clone, Copy, PartialEq)]
-struct OrdF64(f64);
+pub(crate) struct OrdF64(pub f64);
 impl PartialOrd for OrdF64 {
     fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
         Some(self.cmp(other))

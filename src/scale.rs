@@ -8,7 +8,7 @@
 //! the solve; the simulator's time is reported beside it, not in it.
 
 use crate::eval::evaluate;
-use crate::format::{Record, TruthRecord};
+use crate::format::TruthRecord;
 use crate::mst::{select, Candidate, SelectionConfig};
 use crate::network::Network;
 use crate::report::table;
@@ -99,8 +99,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
     let t0 = Instant::now();
     let sc = simulate(sim)?;
     let sim_s = t0.elapsed().as_secs_f64();
-    let truth: Vec<TruthRecord> =
-        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let truth: Vec<TruthRecord> = sc.truth_poses();
     let cfg = SolverConfig { range_only, ..SolverConfig::default() };
     let wall = Instant::now();
     let t = Instant::now();
@@ -109,11 +108,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
     let network_s = t.elapsed().as_secs_f64();
     let anchors: Vec<usize> = net.anchors.keys().copied().collect();
     let t = Instant::now();
-    let cands: Vec<Candidate> = net
-        .edges
-        .iter()
-        .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
-        .collect();
+    let cands = Candidate::all(&net);
     let selection = select(net.node_count(), &cands, &anchors, &SelectionConfig::default());
     let selection_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
@@ -302,22 +297,12 @@ pub struct Efficiency {
 pub fn efficiency(nodes: usize, seed: u64) -> Result<Efficiency> {
     let sim = city(nodes, 15, seed)?.los_only();
     let sc = simulate(&sim)?;
-    let truth: Vec<TruthRecord> =
-        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let truth: Vec<TruthRecord> = sc.truth_poses();
     let cfg = SolverConfig::default();
     let net = Network::from_records(&sc.records, &cfg.measurement);
     let sol = solve(&net, &cfg, &mut crate::solver::Quiet);
     let (summary, _) = evaluate(&truth, &pose_records(&net, &sol, 0.0));
-    let map = truth
-        .iter()
-        .map(|t| {
-            let pose = crate::crlb::TruthPose {
-                position: crate::geometry::Vec3::new(t.x, t.y, t.z),
-                ypr: (t.yaw_rad, t.pitch_rad, t.roll_rad),
-            };
-            (t.id.clone(), pose)
-        })
-        .collect();
+    let map = crate::crlb::TruthPose::by_id(&truth);
     let bound = crate::crlb::crlb_sparse(&net, &map, sim.imu_std_deg.to_radians(), 64, seed)?;
     Ok(Efficiency {
         nodes,
@@ -434,11 +419,7 @@ pub fn bench_kernels(a: &crate::cli::BenchArgs) -> Result<()> {
             std::hint::black_box(solve(&net, &cfg, &mut crate::solver::Quiet));
         });
         push("solve", net.edges.len(), reps, ms);
-        let cands: Vec<Candidate> = net
-            .edges
-            .iter()
-            .map(|e| Candidate::from_edge(e, net.anchors.contains_key(&e.a) || net.anchors.contains_key(&e.b)))
-            .collect();
+        let cands = Candidate::all(&net);
         let ms = time_ms(3, || {
             std::hint::black_box(select(net.node_count(), &cands, &anchors, &SelectionConfig::default()));
         });

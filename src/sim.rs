@@ -165,6 +165,10 @@ impl Scenario {
     pub fn truth(&self) -> Vec<Record> {
         truth_records(&self.ids, &self.positions, &self.ypr, &self.is_anchor)
     }
+    /// The truth as typed records, for [`crate::eval::evaluate`].
+    pub fn truth_poses(&self) -> Vec<TruthRecord> {
+        self.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect()
+    }
 }
 
 /// Node layout only (positions), deterministic in `seed`.

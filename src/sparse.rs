@@ -29,12 +29,6 @@ impl SymmetricBuilder {
     pub fn with_capacity(n: usize, cap: usize) -> Self {
         Self { n, entries: Vec::with_capacity(cap) }
     }
-    pub fn len(&self) -> usize {
-        self.entries.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.entries.is_empty()
-    }
     pub fn dim(&self) -> usize {
         self.n
     }

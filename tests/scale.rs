@@ -3,15 +3,13 @@
 //! benchmark figures (`swarmloc bench scale`), not asserted here.
 
 use swarmloc::eval::evaluate;
-use swarmloc::format::Record;
 use swarmloc::network::Network;
 use swarmloc::solver::{pose_records, solve, Quiet, SolverConfig};
 
 fn city_run(anchors: usize) -> (swarmloc::eval::EvalSummary, usize) {
     let sim = swarmloc::scale::city(2000, anchors, 1).unwrap();
     let sc = swarmloc::sim::simulate(&sim).unwrap();
-    let truth: Vec<_> =
-        sc.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect();
+    let truth: Vec<_> = sc.truth_poses();
     let mut cfg = SolverConfig::default();
     // 2,000 nodes is below the default threshold: take the large-network path explicitly
     cfg.large.min_nodes = 1000;
