@@ -19,13 +19,16 @@
 //! 4. **Refinement**: Levenberg–Marquardt over positions and yaws on the displacement form of
 //!    the Locate3D objective, `Σ (‖dᵢⱼ‖ − r̂)²/σᵣ² + Σ ‖dᵢⱼ − r̂ Rᵢ uᵢⱼ‖²/(r̂σ_θ)²` (the angle term
 //!    is `r̂²·½‖û − Ru‖²`-scaled, equal to Locate3D's `1 − cos θ` at `‖d‖ = r̂`), with the robust
-//!    kernel as IRLS weights. One sparse Cholesky per iteration (symbolic analysis reused), so an
-//!    iteration costs the edges plus one factorisation and long-wavelength errors — which
-//!    sweeps of local updates would take hundreds of iterations to remove — go in one step.
-//!    Roll and pitch come from the IMU (level when unknown); only yaw is estimated here.
-//!    Halfway, nodes whose residuals are far beyond their noise move to their best local
-//!    candidate (multilateration, a peer's bearing of them, their mirror image through their
-//!    peers' plane) if that halves their cost.
+//!    kernel as IRLS weights. One sparse Cholesky per iteration, so an iteration costs the
+//!    edges plus one factorisation and long-wavelength errors — which sweeps of local updates
+//!    would take hundreds of iterations to remove — go in one step. The normal equations are
+//!    accumulated in node blocks straight into a lower-triangle pattern fixed for the whole
+//!    refinement ([`NodeSystem`]), so ordering, symbolic analysis, factor storage and workspace
+//!    are set up once. Roll and pitch come from the IMU (level when unknown); only yaw is
+//!    estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
+//!    whose residuals are far beyond their noise move to their best local candidate
+//!    (multilateration, a peer's bearing of them, their mirror image through their peers'
+//!    plane) if that halves their cost.
 //!
 //! Gauge: the hard anchors where a component has two or more placed; otherwise its first placed
 //! node (position and yaw), translated onto the single anchor if there is one (SPEC: one anchor
@@ -37,7 +40,6 @@ use crate::orientation::{wahba, yaw_clusters, BearingPair, OrdF64, YawClusters};
 use crate::solver::{
     ComponentReport, NodePose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
 };
-use crate::sparse::{SymbolicCache, SymmetricBuilder};
 use petgraph::unionfind::UnionFind;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -57,7 +59,7 @@ pub struct LargeConfig {
 
 impl Default for LargeConfig {
     fn default() -> Self {
-        Self { min_nodes: 1000, iterations: 20, relative_tolerance: 1e-5 }
+        Self { min_nodes: 1000, iterations: 20, relative_tolerance: 2e-3 }
     }
 }
 
@@ -129,11 +131,13 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     obs.leave(Stage::Orientation);
 
     obs.enter(Stage::Init);
+    let t_init = std::time::Instant::now();
     obs.step("angle growth", 0, 2, None);
     let start = range_start(net, &comp, &bearings, &leveling).or_else(|| crate::solver::angle_growth(net));
     obs.step("propagation", 1, 2, None);
     let mut est = grow(net, &clusters, &bearings, &leveling, &comp, ncomp, start);
     let anchored = anchor_gauge(net, &comp, ncomp, &mut est);
+    tracing::debug!(ms = t_init.elapsed().as_millis() as u64, "start and propagation");
     obs.leave(Stage::Init);
 
     obs.enter(Stage::Refine);
@@ -635,15 +639,10 @@ fn refine(
 ) -> (usize, (f64, f64)) {
     let n = net.node_count();
     // variables: 3 per free placed node, 1 per free oriented placed node with own bearings
+    // (a node's variables are contiguous: x, y, z, yaw — the system is built in node blocks)
     let mut xv = vec![usize::MAX; n];
     let mut yv = vec![usize::MAX; n];
     let mut dim = 0;
-    for i in 0..n {
-        if est.x[i].is_some() && !est.hold_x[i] {
-            xv[i] = dim;
-            dim += 3;
-        }
-    }
     let mut has_own = vec![false; n];
     for b in bearings {
         if est.x[b.j].is_some() {
@@ -651,6 +650,10 @@ fn refine(
         }
     }
     for i in 0..n {
+        if est.x[i].is_some() && !est.hold_x[i] {
+            xv[i] = dim;
+            dim += 3;
+        }
         if est.x[i].is_some() && est.yaw[i].is_some() && has_own[i] && !est.hold_yaw[i] {
             yv[i] = dim;
             dim += 1;
@@ -716,15 +719,25 @@ fn refine(
     let mut bs = blocks(&est.x, &est.yaw);
     let mut current = cost(&bs);
     let initial = current;
+    let t_sys = std::time::Instant::now();
+    let Ok(mut system) = NodeSystem::new(n, dim, &xv, &yv, &bs) else {
+        return (0, (current, current));
+    };
+    tracing::debug!(
+        ms = t_sys.elapsed().as_millis() as u64,
+        entries = system.pattern.len(),
+        factor_entries = system.pattern.factor_len(),
+        "normal equations analysed"
+    );
     let mut lambda = 1e-4;
-    let mut cache: Option<SymbolicCache> = None;
+    let mut last_gain = 1.0;
     let mut it = 0;
     let mut relocated = false;
     while it < cfg.large.iterations {
         it += 1;
-        // halfway: nodes stuck in a wrong basin (a mirror position, a bad multilateration)
-        // are moved to their best local candidate, then the iterations go on
-        if !relocated && it > cfg.large.iterations / 2 {
+        // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
+        // position, a bad multilateration) move to their best local candidate, then on
+        if !relocated && (last_gain < 0.05 || it > cfg.large.iterations / 2) {
             relocated = true;
             if relocate(cfg, &ranges, &angles, leveling, est) > 0 {
                 bs = blocks(&est.x, &est.yaw);
@@ -732,43 +745,24 @@ fn refine(
                 lambda = 1e-4;
             }
         }
-        let mut h =
-            SymmetricBuilder::with_capacity(dim, bs.iter().map(|b| b.cols.len() * (b.cols.len() + 1) / 2).sum());
-        let mut g = vec![0.0; dim];
-        let mut diag = vec![0.0; dim];
-        for b in &bs {
-            let w = kernel.weight(norm(b), delta);
-            for (p, &(vp, cp)) in b.cols.iter().enumerate() {
-                let mut gp = 0.0;
-                for r in 0..b.rows {
-                    gp += cp[r] * b.e[r];
-                }
-                g[vp] += w * gp;
-                for &(vq, cq) in &b.cols[..=p] {
-                    let mut hv = 0.0;
-                    for r in 0..b.rows {
-                        hv += cp[r] * cq[r];
-                    }
-                    if vp == vq {
-                        diag[vp] += w * hv;
-                    }
-                    h.add(vp.max(vq), vp.min(vq), w * hv);
-                }
-            }
-        }
-        // Levenberg–Marquardt: retry with more damping until the cost goes down
+        let t_it = std::time::Instant::now();
+        let (values, g, diag) = system.assemble(&bs, |b| kernel.weight(norm(b), delta));
+        // Levenberg–Marquardt: retry with more damping until the cost goes down; in the tail
+        // (the last iteration gained under 1 %) one retry, then the refinement ends rather
+        // than buying factorisations (0.8 s each at 10⁵ nodes) for a vanishing gain
         let mut accepted = false;
-        for _ in 0..8 {
-            let mut hd = h.clone();
-            for k in 0..dim {
-                hd.add(k, k, lambda * diag[k].max(1e-9) + 1e-12);
+        let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
+        let retries = if last_gain < 1e-2 { 2 } else { 8 };
+        for _ in 0..retries {
+            let mut damped = values.clone();
+            for (k, &d) in diag.iter().enumerate() {
+                damped[system.diagonal[k]] += lambda * d.max(1e-9) + 1e-12;
             }
-            let Ok(chol) = hd.factor_cached(&mut cache) else {
+            if system.pattern.factor(&damped).is_err() {
                 lambda *= 10.0;
                 continue;
-            };
-            let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
-            let step = chol.solve(&neg_g);
+            }
+            let step = system.pattern.solve(&neg_g);
             let mut x = est.x.clone();
             let mut yaw = est.yaw.clone();
             for i in 0..n {
@@ -787,6 +781,7 @@ fn refine(
             let c = cost(&nb);
             if c < current {
                 let gain = (current - c) / current.max(1e-300);
+                last_gain = gain;
                 est.x = x;
                 est.yaw = yaw;
                 bs = nb;
@@ -794,6 +789,7 @@ fn refine(
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
                 obs.step("refinement iteration", it, cfg.large.iterations, Some(current));
+                tracing::debug!(it, cost = current, ms = t_it.elapsed().as_millis() as u64, "refinement iteration");
                 if gain < cfg.large.relative_tolerance {
                     return (it, (initial, current));
                 }
@@ -806,6 +802,144 @@ fn refine(
         }
     }
     (it, (initial, current))
+}
+
+/// The refinement's normal equations in node blocks: the Hessian accumulates into one dense
+/// 4×4 block per node and one per pair of nodes that share a residual (in a flat buffer), which
+/// is gathered into a sparse lower triangle whose pattern — and symbolic analysis — is fixed for
+/// the whole refinement (the residual blocks keep their structure from one iteration to the next).
+struct NodeSystem {
+    /// node and slot (0–2 position, 3 yaw) of each variable
+    var_of: Vec<(usize, usize)>,
+    /// per residual block, the flat index of its pair block (or `usize::MAX` when it touches one node)
+    pair_of: Vec<usize>,
+    n: usize,
+    pairs: usize,
+    /// per stored entry of the lower triangle, its source in the flat block buffer
+    gather: Vec<usize>,
+    /// per variable, its diagonal entry among the stored ones
+    diagonal: Vec<usize>,
+    pattern: crate::sparse::FixedPattern,
+}
+
+impl NodeSystem {
+    fn new(n: usize, dim: usize, xv: &[usize], yv: &[usize], bs: &[Block]) -> Result<Self, crate::sparse::SparseError> {
+        let mut var_of = vec![(0, 0); dim];
+        for i in 0..n {
+            if xv[i] != usize::MAX {
+                for k in 0..3 {
+                    var_of[xv[i] + k] = (i, k);
+                }
+            }
+            if yv[i] != usize::MAX {
+                var_of[yv[i]] = (i, 3);
+            }
+        }
+        let mut index: std::collections::HashMap<(usize, usize), usize> = std::collections::HashMap::new();
+        let mut neighbours: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+        let pair_of: Vec<usize> = bs
+            .iter()
+            .map(|b| {
+                let a = b.cols.first().map_or(usize::MAX, |c| var_of[c.0].0);
+                let Some(o) = b.cols.iter().map(|c| var_of[c.0].0).find(|&o| o != a) else { return usize::MAX };
+                let key = (a.min(o), a.max(o));
+                let next = index.len();
+                *index.entry(key).or_insert_with(|| {
+                    neighbours[key.0].push((key.1, next));
+                    next
+                })
+            })
+            .collect();
+        let pairs = index.len();
+        // which entries of each pair block some residual touches (a yaw meets only the peers
+        // it bears on, never another yaw): storing only those keeps the yaws cheap to eliminate
+        let mut used = vec![0u16; pairs];
+        for (b, &pair) in bs.iter().zip(&pair_of) {
+            if pair == usize::MAX {
+                continue;
+            }
+            for &(vp, _) in &b.cols {
+                for &(vq, _) in &b.cols {
+                    let ((np, kp), (nq, kq)) = (var_of[vp], var_of[vq]);
+                    if np < nq {
+                        used[pair] |= 1 << (4 * kp + kq);
+                    }
+                }
+            }
+        }
+        let slots = |i: usize| -> Vec<(usize, usize)> {
+            let mut v = Vec::with_capacity(4);
+            if xv[i] != usize::MAX {
+                v.extend((0..3).map(|k| (k, xv[i] + k)));
+            }
+            if yv[i] != usize::MAX {
+                v.push((3, yv[i]));
+            }
+            v
+        };
+        let mut col_ptr = Vec::with_capacity(dim + 1);
+        let mut row_idx = Vec::new();
+        let mut gather = Vec::new();
+        let mut diagonal = vec![0; dim];
+        col_ptr.push(0);
+        for a in 0..n {
+            let own = slots(a);
+            if own.is_empty() {
+                continue;
+            }
+            neighbours[a].sort_unstable();
+            for (c, &(ka, va)) in own.iter().enumerate() {
+                for &(kb, vb) in &own[c..] {
+                    if vb == va {
+                        diagonal[va] = row_idx.len();
+                    }
+                    row_idx.push(vb);
+                    gather.push(16 * a + 4 * ka + kb);
+                }
+                for &(b, pair) in &neighbours[a] {
+                    for (kb, vb) in slots(b) {
+                        if used[pair] & (1 << (4 * ka + kb)) == 0 {
+                            continue;
+                        }
+                        row_idx.push(vb);
+                        gather.push(16 * (n + pair) + 4 * ka + kb);
+                    }
+                }
+                col_ptr.push(row_idx.len());
+            }
+        }
+        let pattern = crate::sparse::FixedPattern::new(dim, col_ptr, row_idx)?;
+        Ok(Self { var_of, pair_of, n, pairs, gather, diagonal, pattern })
+    }
+
+    /// The Gauss–Newton Hessian (pattern order), gradient and diagonal at `bs` with IRLS weights.
+    fn assemble(&self, bs: &[Block], weight: impl Fn(&Block) -> f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let dim = self.var_of.len();
+        let mut flat = vec![0.0; 16 * (self.n + self.pairs)];
+        let mut g = vec![0.0; dim];
+        for (b, &pair) in bs.iter().zip(&self.pair_of) {
+            let w = weight(b);
+            for (p, &(vp, cp)) in b.cols.iter().enumerate() {
+                g[vp] += w * (0..b.rows).map(|r| cp[r] * b.e[r]).sum::<f64>();
+                let (np, kp) = self.var_of[vp];
+                for &(vq, cq) in &b.cols[..=p] {
+                    let hv = w * (0..b.rows).map(|r| cp[r] * cq[r]).sum::<f64>();
+                    let (nq, kq) = self.var_of[vq];
+                    let at = if np == nq {
+                        16 * np + 4 * kp.min(kq) + kp.max(kq)
+                    } else {
+                        // pair block: column slot in the lower node, row slot in the higher
+                        let (kc, kr) = if np < nq { (kp, kq) } else { (kq, kp) };
+                        16 * (self.n + pair) + 4 * kc + kr
+                    };
+                    flat[at] += hv;
+                }
+            }
+        }
+        let values: Vec<f64> = self.gather.iter().map(|&k| flat[k]).collect();
+        let diag: Vec<f64> = self.diagonal.iter().map(|&k| values[k]).collect();
+        (values, g, diag)
+    }
 }
 
 /// Moves every node whose residuals are far beyond their noise to the best of its local
@@ -928,4 +1062,77 @@ fn relocate(
         }
     }
     moves.len()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The node-block system gathers exactly `Jᵀ W J` and `Jᵀ W e`, and its factor solves it.
+    #[test]
+    fn node_system_matches_dense_normal_equations() {
+        // 4 nodes: 0 and 2 with position and yaw, 1 position only, 3 yaw only (held position)
+        let xv = [0, 4, 7, usize::MAX];
+        let yv = [3, usize::MAX, 10, 11];
+        let dim = 12;
+        let mut rng = 7u64;
+        let mut r = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let col = |r: &mut dyn FnMut() -> f64| [r(), r(), r()];
+        let mut bs = Vec::new();
+        // range-like blocks between position nodes, bearing-like blocks with a yaw column
+        for (a, b) in [(0, 1), (1, 2), (0, 2)] {
+            let mut cols = Vec::new();
+            for k in 0..3 {
+                cols.push((xv[b] + k, [r(), 0.0, 0.0]));
+                cols.push((xv[a] + k, [r(), 0.0, 0.0]));
+            }
+            bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], cols });
+        }
+        for (i, j) in [(0, 1), (2, 0), (3, 1), (3, 2)] {
+            let mut cols = Vec::new();
+            for k in 0..3 {
+                if xv[j] != usize::MAX {
+                    cols.push((xv[j] + k, col(&mut r)));
+                }
+                if xv[i] != usize::MAX {
+                    cols.push((xv[i] + k, col(&mut r)));
+                }
+            }
+            cols.push((yv[i], col(&mut r)));
+            bs.push(Block { rows: 3, e: [r(), r(), r()], cols });
+        }
+        let weight = |b: &Block| 1.0 / (1.0 + b.e[0].abs());
+        let mut sys = NodeSystem::new(4, dim, &xv, &yv, &bs).unwrap();
+        let (values, g, diag) = sys.assemble(&bs, weight);
+        let mut h = vec![vec![0.0; dim]; dim];
+        let mut gd = vec![0.0; dim];
+        for b in &bs {
+            let w = weight(b);
+            for &(vp, cp) in &b.cols {
+                gd[vp] += w * (0..b.rows).map(|r| cp[r] * b.e[r]).sum::<f64>();
+                for &(vq, cq) in &b.cols {
+                    h[vp][vq] += w * (0..b.rows).map(|r| cp[r] * cq[r]).sum::<f64>();
+                }
+            }
+        }
+        for k in 0..dim {
+            assert!((g[k] - gd[k]).abs() < 1e-12, "gradient {k}");
+            assert!((diag[k] - h[k][k]).abs() < 1e-12, "diagonal {k}");
+        }
+        // damped so it is positive definite; then solve and compare with the dense product
+        let mut damped = values.clone();
+        for k in 0..dim {
+            damped[sys.diagonal[k]] += 1.0;
+            h[k][k] += 1.0;
+        }
+        sys.pattern.factor(&damped).unwrap();
+        let x = sys.pattern.solve(&gd);
+        for (p, row) in h.iter().enumerate() {
+            let hx: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
+            assert!((hx - gd[p]).abs() < 1e-9, "row {p}: {hx} vs {}", gd[p]);
+        }
+    }
 }

@@ -82,6 +82,82 @@ impl SymmetricBuilder {
     }
 }
 
+/// A symmetric matrix whose lower-triangle pattern is fixed and known up front (columns in
+/// order, rows sorted within each column): the pattern, its symbolic analysis (AMD ordering),
+/// the factor's storage and the workspace are built once; each factorisation then only takes
+/// the values, in pattern order — no triplets, no sorting, no allocation.
+pub struct FixedPattern {
+    pattern: SymbolicSparseColMat<usize>,
+    symbolic: faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
+    factor: Vec<f64>,
+    work: faer::dyn_stack::MemBuffer,
+    n: usize,
+}
+
+impl FixedPattern {
+    pub fn new(n: usize, col_ptr: Vec<usize>, row_idx: Vec<usize>) -> Result<Self, SparseError> {
+        use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, SymmetricOrdering};
+        let assembly = |e: String| SparseError::Assembly(e);
+        if col_ptr.len() != n + 1 || col_ptr.last() != Some(&row_idx.len()) {
+            return Err(assembly(format!("pattern of {} columns has {} column pointers", n, col_ptr.len())));
+        }
+        let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        let symbolic =
+            factorize_symbolic_cholesky(pattern.as_ref(), Side::Lower, SymmetricOrdering::Amd, Default::default())
+                .map_err(|e| assembly(format!("{e:?}")))?;
+        let par = faer::Par::Seq;
+        let work = faer::dyn_stack::MemBuffer::new(
+            symbolic
+                .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+                .or(symbolic.solve_in_place_scratch::<f64>(1, par)),
+        );
+        let factor = vec![0.0; symbolic.len_val()];
+        Ok(Self { pattern, symbolic, factor, work, n })
+    }
+    /// Number of stored entries (the length the values must have).
+    pub fn len(&self) -> usize {
+        self.pattern.row_idx().len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Entries of the Cholesky factor.
+    pub fn factor_len(&self) -> usize {
+        self.factor.len()
+    }
+    /// Factorises the matrix with these values (pattern order), replacing the last factor.
+    pub fn factor(&mut self, values: &[f64]) -> Result<(), SparseError> {
+        use faer::linalg::cholesky::llt::factor::LltRegularization;
+        if values.len() != self.len() {
+            return Err(SparseError::Assembly(format!("{} values for {} entries", values.len(), self.len())));
+        }
+        let mat = faer::sparse::SparseColMatRef::new(self.pattern.as_ref(), values);
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.factor,
+                mat,
+                Side::Lower,
+                LltRegularization::default(),
+                faer::Par::Seq,
+                faer::dyn_stack::MemStack::new(&mut self.work),
+                Default::default(),
+            )
+            .map(|_| ())
+            .map_err(|_| SparseError::NotPositiveDefinite)
+    }
+    /// Solves with the last factor.
+    pub fn solve(&mut self, b: &[f64]) -> Vec<f64> {
+        let mut rhs = Mat::<f64>::from_fn(self.n, 1, |i, _| b[i]);
+        faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
+            faer::Conj::No,
+            rhs.as_mut(),
+            faer::Par::Seq,
+            faer::dyn_stack::MemStack::new(&mut self.work),
+        );
+        (0..self.n).map(|i| rhs[(i, 0)]).collect()
+    }
+}
+
 /// The symbolic analysis of a sparsity pattern, reusable while the pattern stays the same.
 pub struct SymbolicCache {
     pairs: Vec<(usize, usize)>,
