@@ -38,7 +38,7 @@ use crate::geometry::{kabsch, rot_z, Mat3, Vec3};
 use crate::network::Network;
 use crate::orientation::{wahba, yaw_clusters, BearingPair, OrdF64, YawClusters};
 use crate::solver::{
-    ComponentReport, NodePose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
+    ComponentReport, NodePose, PriorPose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
 };
 use petgraph::unionfind::UnionFind;
 use rayon::prelude::*;
@@ -59,7 +59,7 @@ pub struct LargeConfig {
 
 impl Default for LargeConfig {
     fn default() -> Self {
-        Self { min_nodes: 1000, iterations: 20, relative_tolerance: 2e-3 }
+        Self { min_nodes: 250, iterations: 20, relative_tolerance: 2e-3 }
     }
 }
 
@@ -113,6 +113,27 @@ fn components(net: &Network) -> (Vec<usize>, usize) {
 
 /// Solves `net` on the large-network path (module docs).
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    solve_from(net, cfg, None, obs)
+}
+
+/// Like [`solve`], started from `prior` (indexed like `net.ids`) when it places at least half
+/// of the nodes that have edges: no global start is computed, what the prior misses is
+/// propagated, and the prior's frame is kept (anchors, else its first node, hold the gauge).
+pub fn solve_warm(
+    net: &Network,
+    cfg: &SolverConfig,
+    prior: &[Option<PriorPose>],
+    obs: &mut dyn StageObserver,
+) -> Solution {
+    solve_from(net, cfg, Some(prior), obs)
+}
+
+fn solve_from(
+    net: &Network,
+    cfg: &SolverConfig,
+    prior: Option<&[Option<PriorPose>]>,
+    obs: &mut dyn StageObserver,
+) -> Solution {
     let n = net.node_count();
     let (comp, ncomp) = components(net);
     let bearings: Vec<Obs> = net
@@ -133,7 +154,17 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     obs.enter(Stage::Init);
     let t_init = std::time::Instant::now();
     obs.step("angle growth", 0, 2, None);
-    let start = range_start(net, &comp, &bearings, &leveling).or_else(|| crate::solver::angle_growth(net));
+    let placed = |p: &[Option<PriorPose>]| {
+        (0..n).filter(|&i| comp[i] != usize::MAX && p.get(i).is_some_and(Option::is_some)).count()
+    };
+    let with_edges = comp.iter().filter(|&&c| c != usize::MAX).count();
+    let start = match prior {
+        Some(p) if 2 * placed(p) >= with_edges && with_edges > 0 => Some((
+            (0..n).map(|i| p.get(i).copied().flatten().map(|q| q.position)).collect(),
+            (0..n).map(|i| p.get(i).copied().flatten().and_then(|q| q.rotation)).collect(),
+        )),
+        _ => range_start(net, &comp, &bearings, &leveling).or_else(|| crate::solver::angle_growth(net)),
+    };
     obs.step("propagation", 1, 2, None);
     let mut est = grow(net, &clusters, &bearings, &leveling, &comp, ncomp, start);
     let anchored = anchor_gauge(net, &comp, ncomp, &mut est);
@@ -1134,5 +1165,55 @@ mod tests {
             let hx: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
             assert!((hx - gd[p]).abs() < 1e-9, "row {p}: {hx} vs {}", gd[p]);
         }
+    }
+
+    /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: errors are
+    /// measured without alignment) and takes the prior's 1 m noise down to the measurements'.
+    #[test]
+    fn warm_start_keeps_the_prior_frame_and_refines() {
+        let mut sim = crate::sim::SimConfig::preset("city").unwrap().with_city_density(400);
+        sim.anchors = 0;
+        sim.seed = 3;
+        let sc = crate::sim::simulate(&sim).unwrap();
+        let cfg = SolverConfig::default();
+        let net = Network::from_records(&sc.records, &cfg.measurement);
+        let truth: std::collections::HashMap<&str, usize> =
+            sc.ids.iter().enumerate().map(|(k, id)| (id.as_str(), k)).collect();
+        let mut rng = 11u64;
+        let mut noise = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((rng >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        };
+        let prior: Vec<Option<PriorPose>> = net
+            .ids
+            .iter()
+            .map(|id| {
+                let k = truth[id.as_str()];
+                Some(PriorPose {
+                    position: sc.positions[k] + Vec3::new(noise(), noise(), 0.3 * noise()),
+                    rotation: Some(sc.rotations[k]),
+                })
+            })
+            .collect();
+        let sol = solve_warm(&net, &cfg, &prior, &mut crate::solver::Quiet);
+        assert!(sol.poses.len() + 10 >= net.node_count(), "placed {} of {}", sol.poses.len(), net.node_count());
+        // the gauge is one node of the prior (position and yaw): the map may be shifted by that
+        // node's prior error (≤ 1.5 m) but not rotated; after the shift, the measurements' accuracy
+        let d: Vec<Vec3> =
+            sol.poses.iter().map(|p| p.position - sc.positions[truth[net.ids[p.node].as_str()]]).collect();
+        let shift = d.iter().sum::<Vec3>() / d.len() as f64;
+        assert!(shift.norm() < 1.5, "shifted by {:.2} m", shift.norm());
+        let mut err: Vec<f64> = d.iter().map(|v| (v - shift).norm()).collect();
+        err.sort_by(f64::total_cmp);
+        let median = err[err.len() / 2];
+        // the cold solve of the same measurements, aligned onto the truth (rotation and shift)
+        let cold = solve(&net, &cfg, &mut crate::solver::Quiet);
+        let from: Vec<Vec3> = cold.poses.iter().map(|p| p.position).collect();
+        let to: Vec<Vec3> = cold.poses.iter().map(|p| sc.positions[truth[net.ids[p.node].as_str()]]).collect();
+        let m = kabsch(&from, &to, None, false);
+        let mut cold_err: Vec<f64> = from.iter().zip(&to).map(|(f, t)| (m.apply(f) - t).norm()).collect();
+        cold_err.sort_by(f64::total_cmp);
+        let cold_median = cold_err[cold_err.len() / 2];
+        assert!(median < 1.1 * cold_median + 0.05, "warm median {median:.2} m vs cold {cold_median:.2} m");
     }
 }

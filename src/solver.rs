@@ -205,7 +205,7 @@ pub struct PriorPose {
 /// `cfg.rigid_subgraphs` is off); networks of `cfg.large.min_nodes` or more take the
 /// large-network path ([`crate::large`]) unless the solve is range-only.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
-    if !cfg.range_only && net.node_count() >= cfg.large.min_nodes {
+    if takes_large_path(net, cfg) {
         return crate::large::solve(net, cfg, obs);
     }
     let part = rigid_partition(net, cfg);
@@ -231,6 +231,9 @@ pub fn solve_warm(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
+    if takes_large_path(net, cfg) {
+        return crate::large::solve_warm(net, cfg, prior, obs);
+    }
     let part = rigid_partition(net, cfg);
     solve_from(net, cfg, Some((prior, true)), part.as_deref(), obs)
 }
@@ -243,8 +246,21 @@ pub fn solve_with_candidate(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
+    if takes_large_path(net, cfg) {
+        // the cold start and the prior, each refined: the lower cost wins
+        let cost = |s: &Solution| s.report.components.iter().map(|c| c.final_cost).sum::<f64>();
+        let cold = crate::large::solve(net, cfg, obs);
+        let warm = crate::large::solve_warm(net, cfg, prior, obs);
+        let placed = |s: &Solution| s.poses.len();
+        return if (placed(&warm), -cost(&warm)) >= (placed(&cold), -cost(&cold)) { warm } else { cold };
+    }
     let part = rigid_partition(net, cfg);
     solve_from(net, cfg, Some((prior, false)), part.as_deref(), obs)
+}
+
+/// Networks of `cfg.large.min_nodes` or more, unless range-only, take [`crate::large`].
+fn takes_large_path(net: &Network, cfg: &SolverConfig) -> bool {
+    !cfg.range_only && net.node_count() >= cfg.large.min_nodes
 }
 
 /// `prior`: the estimate and whether it replaces the cold starts (warm) or joins them;
