@@ -76,6 +76,8 @@ pub struct LeaderCounters {
     pub plans: u64,
     pub takeovers: u64,
     pub solve_us_total: u64,
+    /// Tables published straight from the aggregator's own single-subgraph solve.
+    pub whole_map_tables: u64,
 }
 
 struct AgentSeen {
@@ -403,8 +405,9 @@ impl LeaderCore {
         let fused = self.fused();
         let latest = &fused;
         let prior = &self.prior;
-        // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep
-        let sub_cfg = self.warm_cfg(false);
+        // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep;
+        // but the aggregator's own single subgraph is the whole map (see `whole_map`)
+        let sub_cfg = self.warm_cfg(self.aggregating.is_some() && plan.core.len() == 1);
         let cfg = &sub_cfg;
         let id = &self.id;
         let solved: Vec<SubgraphSolution> = jobs
@@ -539,19 +542,35 @@ impl LeaderCore {
             m
         };
         let refine_cfg = self.warm_cfg(true);
-        // refine the stitched map, the previous map and a basin check's result when one came
-        // back; the lowest cost wins (warm subgraph solutions can drift where a subgraph is
-        // weakly connected inside; the previous map keeps a good basin)
+        // one subgraph over every node, solved here from the previous map with the final map's
+        // settings: that solve is the whole map's refinement, and refining it again from the
+        // same prior would double the work per table (at 1,000 nodes, a few hundred ms)
+        let planned: HashSet<&str> = plan.core.iter().chain(&plan.halo).flatten().map(String::as_str).collect();
+        let whole_map = plan.core.len() == 1
+            && sols.len() == 1
+            && sols[0].leader == self.id
+            && self.basin.is_none()
+            && members.iter().all(|m| planned.contains(m.as_str()));
+        // otherwise refine the stitched map, the previous map and a basin check's result when
+        // one came back; the lowest cost wins (warm subgraph solutions can drift where a
+        // subgraph is weakly connected inside; the previous map keeps a good basin)
         let mut starts = vec![stitched];
         if !self.prior.is_empty() {
             starts.push(std::mem::take(&mut self.prior));
         }
         starts.extend(self.basin.take());
-        let fused = self.fused();
-        let latest = &fused;
-        let refined: Vec<(Vec<WirePose>, u64, f64)> =
-            starts.par_iter().map(|s| solve_members(&members, latest, s, &refine_cfg, None, Start::Warm)).collect();
-        let Some((mut poses, _, _)) = refined.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)) else { return };
+        let whole = whole_map.then(|| sols[0].poses.clone());
+        let mut poses = if let Some(p) = whole {
+            self.counters.whole_map_tables += 1;
+            p
+        } else {
+            let fused = self.fused();
+            let latest = &fused;
+            let refined: Vec<(Vec<WirePose>, u64, f64)> =
+                starts.par_iter().map(|s| solve_members(&members, latest, s, &refine_cfg, None, Start::Warm)).collect();
+            let Some((poses, _, _)) = refined.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)) else { return };
+            poses
+        };
         poses.sort_by(|a, b| a.id.cmp(&b.id));
         let lost: Vec<String> =
             self.agents.iter().filter(|(_, a)| !a.alive || self.silent(a)).map(|(id, _)| id.clone()).collect();

@@ -178,9 +178,13 @@ mod tests {
 
     /// Building preset, 32 nodes, 3 leaders over the in-memory bus with a 5 ms scripted clock.
     fn building_bus() -> (MemoryBus, Arc<World>) {
+        bus_with_leaders(3)
+    }
+
+    fn bus_with_leaders(count: usize) -> (MemoryBus, Arc<World>) {
         let world = Arc::new(World::new(&SimConfig::preset("building").unwrap()).unwrap());
         let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
-        let leaders = (0..3).map(|k| LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap()).collect();
+        let leaders = (0..count).map(|k| LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap()).collect();
         let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
         let agents = (0..world.node_count())
             .map(|i| {
@@ -254,6 +258,22 @@ mod tests {
         assert_eq!(last.poses.len(), world.node_count());
         let (e_after, _) = evaluate(&truth(&world), &last.poses.iter().map(|p| p.record(last.t)).collect::<Vec<_>>());
         assert!(e_after.median_3d_m < 1.6, "after failover {} m", e_after.median_3d_m);
+    }
+
+    /// One leader: its single subgraph over every node is the whole map, published without a
+    /// second refinement (but a basin check's result still gets one).
+    #[test]
+    fn one_leader_publishes_its_whole_map_solve() {
+        let (mut bus, world) = bus_with_leaders(1);
+        for _ in 0..300 {
+            bus.step(5_000);
+        }
+        let (_, table) = bus.tables.last().expect("pose tables flow").clone();
+        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+        let (e, _) = evaluate(&truth(&world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
+        assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+        let c = &bus.leaders[0].as_ref().unwrap().counters;
+        assert!(c.whole_map_tables > 0 && c.whole_map_tables < c.tables, "{c:?}");
     }
 
     #[test]
