@@ -751,8 +751,12 @@ fn refine(
     let mut current = cost(&bs);
     let initial = current;
     let t_sys = std::time::Instant::now();
-    let Ok(mut system) = NodeSystem::new(n, dim, &xv, &yv, &bs) else {
-        return (0, (current, current));
+    let mut system = match NodeSystem::new(n, dim, &xv, &yv, &bs) {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!(error = %e, "normal equations could not be analysed: the start is not refined");
+            return (0, (current, current));
+        }
     };
     tracing::debug!(
         ms = t_sys.elapsed().as_millis() as u64,
@@ -842,7 +846,7 @@ fn refine(
 struct NodeSystem {
     /// node and slot (0–2 position, 3 yaw) of each variable
     var_of: Vec<(usize, usize)>,
-    /// per residual block, the flat index of its pair block (or `usize::MAX` when it touches one node)
+    /// per residual block, the index of its pair of nodes (`usize::MAX` when it touches one)
     pair_of: Vec<usize>,
     n: usize,
     pairs: usize,
