@@ -631,7 +631,9 @@ impl LeaderCore {
         for (i, n) in names.iter().enumerate() {
             index.insert(n.as_str(), i);
         }
-        for b in self.latest().filter(|b| b.round == round) {
+        // that round's batch of each node (newer rounds may have come in since: the window
+        // keeps the last few, so the round is looked up, not assumed to be the latest)
+        for b in self.history.values().filter_map(|h| h.iter().rev().find(|b| b.round == round)) {
             let a = index[b.node.as_str()];
             for r in &b.ranges {
                 if let Some(&c) = index.get(r.to.as_str()) {
@@ -870,4 +872,46 @@ fn align(s: &SubgraphSolution, placed: &HashMap<String, PriorPose>) -> Option<cr
     let (a, b) = shared.iter().find(|(a, b)| a.rotation.is_some() && b.rotation.is_some())?;
     let rotation = b.rotation? * a.rotation?.transpose();
     Some(crate::geometry::RigidMotion { rotation, translation: b.position - rotation * a.position })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::wire::{encode, MeasBatch, Message, WireRange};
+
+    fn batch(node: &str, peer: &str, round: u64) -> MeasBatch {
+        MeasBatch {
+            node: node.into(),
+            round,
+            t: round as f64 * 0.05,
+            sent_unix_us: 0,
+            attitude: None,
+            anchor: None,
+            ranges: vec![WireRange {
+                to: peer.into(),
+                range_m: 5.0,
+                range_std_m: Some(0.1),
+                azimuth_rad: None,
+                elevation_rad: None,
+                angle_std_rad: None,
+                los: Some(true),
+            }],
+        }
+    }
+
+    /// A table's edges are its own round's, even when newer rounds came in before the stitch.
+    #[test]
+    fn round_edges_are_those_of_the_round_asked_for() {
+        let mut l = LeaderCore::new("leader-0", LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() }).unwrap();
+        let keys = l.keys().clone();
+        for round in 1..=3 {
+            for (a, b) in [("a", "b"), ("b", "c"), ("c", "b")] {
+                l.on_message(&keys.meas(a), &encode(&Message::Measurements(batch(a, b, round))), 0);
+            }
+        }
+        // round 4 measures only a–b
+        l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 4))), 0);
+        assert_eq!(l.round_edges(2).0, 2, "round 2 had a–b and b–c");
+        assert_eq!(l.round_edges(4).0, 1);
+    }
 }

@@ -226,6 +226,11 @@ mod tests {
         }
         let (_, table) = bus.tables.last().expect("pose tables flow").clone();
         assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+        // the round's schedule under the latency model, from that round's batches
+        assert!(
+            bus.tables.iter().all(|(_, t)| t.edges > 0 && t.round_latency_ms > 0.0),
+            "a table without its round's edges"
+        );
         // the same measurements solved offline: the live map is as good an optimum of the
         // objective (cost) and as accurate
         let cfg = LeaderConfig::default();
