@@ -902,23 +902,26 @@ impl NodeSystem {
                 }
             }
         }
-        let slots = |i: usize| -> Vec<(usize, usize)> {
-            let mut v = Vec::with_capacity(4);
-            if xv[i] != usize::MAX {
-                v.extend((0..3).map(|k| (k, xv[i] + k)));
-            }
-            if yv[i] != usize::MAX {
-                v.push((3, yv[i]));
-            }
-            v
-        };
+        // each node's (slot, variable) pairs, in variable order
+        let slots: Vec<Vec<(usize, usize)>> = (0..n)
+            .map(|i| {
+                let mut v = Vec::with_capacity(4);
+                if xv[i] != usize::MAX {
+                    v.extend((0..3).map(|k| (k, xv[i] + k)));
+                }
+                if yv[i] != usize::MAX {
+                    v.push((3, yv[i]));
+                }
+                v
+            })
+            .collect();
         let mut col_ptr = Vec::with_capacity(dim + 1);
         let mut row_idx = Vec::new();
         let mut gather = Vec::new();
         let mut diagonal = vec![0; dim];
         col_ptr.push(0);
         for a in 0..n {
-            let own = slots(a);
+            let own = &slots[a];
             if own.is_empty() {
                 continue;
             }
@@ -932,7 +935,7 @@ impl NodeSystem {
                     gather.push(16 * a + 4 * ka + kb);
                 }
                 for &(b, pair) in &neighbours[a] {
-                    for (kb, vb) in slots(b) {
+                    for &(kb, vb) in &slots[b] {
                         if used[pair] & (1 << (4 * ka + kb)) == 0 {
                             continue;
                         }

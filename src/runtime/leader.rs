@@ -551,19 +551,19 @@ impl LeaderCore {
             && sols[0].leader == self.id
             && self.basin.is_none()
             && members.iter().all(|m| planned.contains(m.as_str()));
-        // otherwise refine the stitched map, the previous map and a basin check's result when
-        // one came back; the lowest cost wins (warm subgraph solutions can drift where a
-        // subgraph is weakly connected inside; the previous map keeps a good basin)
-        let mut starts = vec![stitched];
-        if !self.prior.is_empty() {
-            starts.push(std::mem::take(&mut self.prior));
-        }
-        starts.extend(self.basin.take());
-        let whole = whole_map.then(|| sols[0].poses.clone());
-        let mut poses = if let Some(p) = whole {
+        let mut poses = if whole_map {
+            let p = sols[0].poses.clone();
             self.counters.whole_map_tables += 1;
             p
         } else {
+            // refine the stitched map, the previous map and a basin check's result when one
+            // came back; the lowest cost wins (warm subgraph solutions can drift where a
+            // subgraph is weakly connected inside; the previous map keeps a good basin)
+            let mut starts = vec![stitched];
+            if !self.prior.is_empty() {
+                starts.push(std::mem::take(&mut self.prior));
+            }
+            starts.extend(self.basin.take());
             let fused = self.fused();
             let latest = &fused;
             let refined: Vec<(Vec<WirePose>, u64, f64)> =
