@@ -86,10 +86,21 @@ impl SymmetricBuilder {
 /// order, rows sorted within each column): the pattern, its symbolic analysis (AMD ordering),
 /// the factor's storage and the workspace are built once; each factorisation then only takes
 /// the values, in pattern order — no triplets, no sorting, no allocation.
+///
+/// The factor is kept in single precision: the factorisation is the refinement's dominant cost
+/// at 10⁵ nodes and runs about 1.4× faster in `f32`, in half the memory. [`solve`](Self::solve)
+/// recovers double-precision accuracy by iterative refinement (the residual `b − H x` in `f64`
+/// against the values last factorised, solved again with the single-precision factor), which
+/// converges while the condition number is well below 1/ε₃₂ ≈ 10⁷ — the damped normal
+/// equations of the refinement are.
 pub struct FixedPattern {
     pattern: SymbolicSparseColMat<usize>,
     symbolic: faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
-    factor: Vec<f64>,
+    factor: Vec<f32>,
+    /// the values last factorised (`f64`), for the refinement step's residual
+    values: Vec<f64>,
+    /// the same values in `f32`, reused between factorisations
+    single: Vec<f32>,
     work: faer::dyn_stack::MemBuffer,
     n: usize,
 }
@@ -108,11 +119,11 @@ impl FixedPattern {
         let par = faer::Par::Seq;
         let work = faer::dyn_stack::MemBuffer::new(
             symbolic
-                .factorize_numeric_llt_scratch::<f64>(par, Default::default())
-                .or(symbolic.solve_in_place_scratch::<f64>(1, par)),
+                .factorize_numeric_llt_scratch::<f32>(par, Default::default())
+                .or(symbolic.solve_in_place_scratch::<f32>(1, par)),
         );
         let factor = vec![0.0; symbolic.len_val()];
-        Ok(Self { pattern, symbolic, factor, work, n })
+        Ok(Self { pattern, symbolic, factor, values: Vec::new(), single: Vec::new(), work, n })
     }
     /// Number of stored entries (the length the values must have).
     pub fn len(&self) -> usize {
@@ -131,7 +142,9 @@ impl FixedPattern {
         if values.len() != self.len() {
             return Err(SparseError::Assembly(format!("{} values for {} entries", values.len(), self.len())));
         }
-        let mat = faer::sparse::SparseColMatRef::new(self.pattern.as_ref(), values);
+        self.single.clear();
+        self.single.extend(values.iter().map(|&v| v as f32));
+        let mat = faer::sparse::SparseColMatRef::new(self.pattern.as_ref(), &self.single[..]);
         self.symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -142,19 +155,57 @@ impl FixedPattern {
                 faer::dyn_stack::MemStack::new(&mut self.work),
                 Default::default(),
             )
-            .map(|_| ())
-            .map_err(|_| SparseError::NotPositiveDefinite)
+            .map_err(|_| SparseError::NotPositiveDefinite)?;
+        self.values.clear();
+        self.values.extend_from_slice(values);
+        Ok(())
     }
-    /// Solves with the last factor.
+    /// Solves with the last factor, refined in double precision (type docs): each step solves
+    /// for the correction of the `f64` residual. Each step shrinks the error by about the
+    /// relative size of its correction, so it stops once a correction is below 10⁻³ of the
+    /// solution (leaving ~10⁻⁶; one step in practice) or after four steps.
     pub fn solve(&mut self, b: &[f64]) -> Vec<f64> {
-        let mut rhs = Mat::<f64>::from_fn(self.n, 1, |i, _| b[i]);
+        let mut x = self.solve_single(b);
+        for _ in 0..4 {
+            let hx = self.multiply(&x);
+            let r: Vec<f64> = b.iter().zip(&hx).map(|(b, h)| b - h).collect();
+            let d = self.solve_single(&r);
+            let (mut dd, mut xx) = (0.0, 0.0);
+            for (x, d) in x.iter_mut().zip(&d) {
+                *x += d;
+                dd += d * d;
+                xx += *x * *x;
+            }
+            if dd <= 1e-6 * xx {
+                break;
+            }
+        }
+        x
+    }
+    fn solve_single(&mut self, b: &[f64]) -> Vec<f64> {
+        let mut rhs = Mat::<f32>::from_fn(self.n, 1, |i, _| b[i] as f32);
         faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
             faer::Conj::No,
             rhs.as_mut(),
             faer::Par::Seq,
             faer::dyn_stack::MemStack::new(&mut self.work),
         );
-        (0..self.n).map(|i| rhs[(i, 0)]).collect()
+        (0..self.n).map(|i| rhs[(i, 0)] as f64).collect()
+    }
+    /// `H x` from the stored lower triangle of the values last factorised.
+    fn multiply(&self, x: &[f64]) -> Vec<f64> {
+        let mut y = vec![0.0; self.n];
+        let (col_ptr, row_idx) = (self.pattern.col_ptr(), self.pattern.row_idx());
+        for c in 0..self.n {
+            for k in col_ptr[c]..col_ptr[c + 1] {
+                let (r, v) = (row_idx[k], self.values[k]);
+                y[r] += v * x[c];
+                if r != c {
+                    y[c] += v * x[r];
+                }
+            }
+        }
+        y
     }
 }
 
@@ -217,6 +268,63 @@ mod tests {
         for i in 0..3 {
             assert!((x[i] - x_true[i]).abs() < 1e-12, "{x:?}");
         }
+    }
+
+    /// Lower triangle of a 2D grid Laplacian with a weak diagonal (condition number ~10⁴,
+    /// like the damped normal equations), in pattern order.
+    fn grid_system(side: usize) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>) {
+        let n = side * side;
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for c in 0..n {
+            let (i, j) = (c / side, c % side);
+            let degree = [i > 0, i + 1 < side, j > 0, j + 1 < side].iter().filter(|&&b| b).count();
+            row_idx.push(c);
+            values.push(degree as f64 + 1e-3);
+            if j + 1 < side {
+                row_idx.push(c + 1);
+                values.push(-1.0);
+            }
+            if i + 1 < side {
+                row_idx.push(c + side);
+                values.push(-1.0);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        (n, col_ptr, row_idx, values)
+    }
+
+    #[test]
+    fn fixed_pattern_solves_to_double_precision() {
+        let (n, col_ptr, row_idx, values) = grid_system(30);
+        let x_true: Vec<f64> = (0..n).map(|k| ((k * 7919) % 101) as f64 / 10.0 - 5.0).collect();
+        // b = H x from the lower triangle
+        let mut b = vec![0.0; n];
+        for c in 0..n {
+            for k in col_ptr[c]..col_ptr[c + 1] {
+                let r = row_idx[k];
+                b[r] += values[k] * x_true[c];
+                if r != c {
+                    b[c] += values[k] * x_true[r];
+                }
+            }
+        }
+        let mut fixed = FixedPattern::new(n, col_ptr, row_idx).unwrap();
+        fixed.factor(&values).unwrap();
+        let x = fixed.solve(&b);
+        let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let err: Vec<f64> = x.iter().zip(&x_true).map(|(a, b)| a - b).collect();
+        // single precision alone leaves ~10⁻³ here; the refinement must bring it near 10⁻⁶
+        assert!(norm(&err) / norm(&x_true) < 1e-5, "relative error {}", norm(&err) / norm(&x_true));
+        let single = fixed.solve_single(&b);
+        let err: Vec<f64> = single.iter().zip(&x_true).map(|(a, b)| a - b).collect();
+        assert!(norm(&err) / norm(&x_true) > 1e-6, "the test must be hard for single precision");
+    }
+
+    #[test]
+    fn fixed_pattern_reports_an_indefinite_matrix() {
+        let mut fixed = FixedPattern::new(2, vec![0, 2, 3], vec![0, 1, 1]).unwrap();
+        assert!(matches!(fixed.factor(&[1.0, 2.0, 1.0]), Err(SparseError::NotPositiveDefinite)));
+        assert!(fixed.factor(&[1.0, 2.0]).is_err(), "a wrong number of values is an error");
     }
 
     #[test]
