@@ -38,6 +38,10 @@ pub struct LeaderConfig {
     pub per_node_poses: bool,
     /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
     pub basin_check_rounds: u64,
+    /// A basin check's map is adopted only when it places some node farther than this from the
+    /// current map (m): a different basin moves a group by metres, the same one by its noise
+    /// and the nodes' motion since the check's round.
+    pub basin_adopt_m: f64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction.
     pub warm_relative_tolerance: f64,
     /// Rounds of measurements each solve fuses (repeated reports of an edge are averaged):
@@ -60,6 +64,7 @@ impl Default for LeaderConfig {
             refine_iterations: 20,
             per_node_poses: true,
             basin_check_rounds: 10,
+            basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,
             solver: SolverConfig::default(),
@@ -78,6 +83,10 @@ pub struct LeaderCounters {
     pub solve_us_total: u64,
     /// Tables published straight from the aggregator's own single-subgraph solve.
     pub whole_map_tables: u64,
+    /// Basin checks that found another basin (their map starts the next refinement) and that
+    /// found the current one (dropped: refining the same map again would only cost a table).
+    pub basin_adopted: u64,
+    pub basin_agreed: u64,
 }
 
 struct AgentSeen {
@@ -614,9 +623,17 @@ impl LeaderCore {
     }
 
     /// A basin check came back: the next map starts from it.
+    /// A check that lands in the current map's basin is dropped (see [`same_basin`]).
     pub fn on_basin_result(&mut self, r: BasinResult) {
         self.basin_pending = false;
-        if self.aggregating.is_some() {
+        if self.aggregating.is_none() {
+            return;
+        }
+        if same_basin(&r.poses, &self.prior, self.cfg.basin_adopt_m) {
+            self.counters.basin_agreed += 1;
+            tracing::debug!(round = r.round, "basin check agreed with the map");
+        } else {
+            self.counters.basin_adopted += 1;
             tracing::debug!(round = r.round, nodes = r.poses.len(), "basin check adopted");
             self.basin = Some(r.poses);
         }
@@ -644,6 +661,15 @@ impl LeaderCore {
         let edges: Vec<(usize, usize)> = pairs.into_iter().collect();
         (edges.len() as u32, crate::schedule::round_latency_ms(&edges, names.len(), self.cfg.slot_ms))
     }
+}
+
+/// Whether a basin check's map is the current map's basin: every node it places is in the map,
+/// within `tolerance_m` of the map's position (nodes that joined since the check's round do not
+/// count; a node the check places and the map lacks does). The check keeps the map's frame when
+/// the map wins inside it; a cold start that wins moves a group by more than noise.
+pub fn same_basin(check: &HashMap<String, PriorPose>, map: &HashMap<String, PriorPose>, tolerance_m: f64) -> bool {
+    !map.is_empty()
+        && check.iter().all(|(id, p)| map.get(id).is_some_and(|q| (p.position - q.position).norm() <= tolerance_m))
 }
 
 /// A basin check: the whole map of one round solved cold, the current map competing as one
@@ -878,6 +904,23 @@ fn align(s: &SubgraphSolution, placed: &HashMap<String, PriorPose>) -> Option<cr
 mod tests {
     use super::*;
     use crate::runtime::wire::{encode, MeasBatch, Message, WireRange};
+
+    #[test]
+    fn a_basin_check_is_adopted_only_when_it_moves_a_node_beyond_the_tolerance() {
+        let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
+        let map: HashMap<String, PriorPose> = (0..5).map(|i| (format!("n{i}"), pose(i as f64))).collect();
+        let mut check = map.clone();
+        check.insert("n2".into(), pose(2.5));
+        assert!(same_basin(&check, &map, 2.0), "half a metre is noise and motion");
+        check.remove("n4");
+        assert!(same_basin(&check, &map, 2.0), "a node that joined after the check does not count");
+        check.insert("n1".into(), pose(6.0));
+        assert!(!same_basin(&check, &map, 2.0), "a node 5 m away is another basin");
+        let mut new_node = map.clone();
+        new_node.insert("n9".into(), pose(0.0));
+        assert!(!same_basin(&new_node, &map, 2.0), "a node the map lacks is news");
+        assert!(!same_basin(&map, &HashMap::new(), 2.0), "no map yet: adopt");
+    }
 
     fn batch(node: &str, peer: &str, round: u64) -> MeasBatch {
         MeasBatch {

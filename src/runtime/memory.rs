@@ -266,7 +266,7 @@ mod tests {
     }
 
     /// One leader: its single subgraph over every node is the whole map, published without a
-    /// second refinement (but a basin check's result still gets one).
+    /// second refinement (only a basin check that found another basin gets one).
     #[test]
     fn one_leader_publishes_its_whole_map_solve() {
         let (mut bus, world) = bus_with_leaders(1);
@@ -278,7 +278,11 @@ mod tests {
         let (e, _) = evaluate(&truth(&world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
         assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
         let c = &bus.leaders[0].as_ref().unwrap().counters;
-        assert!(c.whole_map_tables > 0 && c.whole_map_tables < c.tables, "{c:?}");
+        assert!(c.whole_map_tables > 0 && c.whole_map_tables <= c.tables, "{c:?}");
+        assert!(c.basin_agreed + c.basin_adopted > 0, "basin checks ran: {c:?}");
+        // every table is the whole-map solve except those refining an adopted check (and the
+        // first ones, before the plan covers every node)
+        assert!(c.tables - c.whole_map_tables <= c.basin_adopted + 3, "{c:?}");
     }
 
     #[test]
