@@ -447,7 +447,9 @@ fn angle_misfit(net: &Network, bearings: &[Obs], leveling: &[Mat3], x: &[Option<
             let Some(r) = wahba(&pairs, Some(&leveling[i])) else { return (0.0, 0) };
             (pairs.iter().map(|p| 1.0 - (r * p.u_body).dot(&p.d_world)).sum::<f64>(), pairs.len())
         })
-        .reduce(|| (0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+        .collect::<Vec<(f64, usize)>>()
+        .into_iter()
+        .fold((0.0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     sum / count.max(1) as f64
 }
 
@@ -595,7 +597,10 @@ fn yaw_of(r: &Mat3, leveling: &Mat3) -> f64 {
 fn anchor_gauge(net: &Network, comp: &[usize], ncomp: usize, est: &mut Estimate) -> Vec<bool> {
     let mut pairs: Vec<(Vec<Vec3>, Vec<Vec3>)> = vec![(Vec::new(), Vec::new()); ncomp];
     let mut hard: Vec<Vec<usize>> = vec![Vec::new(); ncomp];
-    for (&i, a) in &net.anchors {
+    // in node order (the map's order varies between processes, and so would Kabsch's sums)
+    let mut anchors: Vec<(&usize, &crate::network::Anchor)> = net.anchors.iter().collect();
+    anchors.sort_by_key(|(&i, _)| i);
+    for (&i, a) in anchors {
         if comp[i] == usize::MAX || a.std_m > 0.0 {
             continue;
         }
@@ -746,7 +751,9 @@ fn refine(
         out
     };
     let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
-    let cost = |bs: &[Block]| bs.par_iter().map(|b| kernel.cost(norm(b), delta)).sum::<f64>();
+    // summed in block order (not in Rayon's split order), so a run is reproducible bit for bit
+    let cost =
+        |bs: &[Block]| bs.par_iter().map(|b| kernel.cost(norm(b), delta)).collect::<Vec<f64>>().iter().sum::<f64>();
     let mut bs = blocks(&est.x, &est.yaw);
     let mut current = cost(&bs);
     let initial = current;
@@ -1176,6 +1183,35 @@ mod tests {
 
     /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: errors are
     /// measured without alignment) and takes the prior's 1 m noise down to the measurements'.
+    /// The same measurements, built into two networks (whose hash maps iterate in different
+    /// orders), solve to the same bits: nothing sums in map or thread-scheduling order.
+    #[test]
+    fn a_solve_is_reproducible_bit_for_bit() {
+        let mut sim = crate::sim::SimConfig::preset("city").unwrap().with_city_density(400);
+        sim.anchors = 6;
+        sim.seed = 5;
+        let sc = crate::sim::simulate(&sim).unwrap();
+        let cfg = SolverConfig::default();
+        let run = || {
+            let net = Network::from_records(&sc.records, &cfg.measurement);
+            let sol = solve(&net, &cfg, &mut crate::solver::Quiet);
+            let mut poses: Vec<(String, [u64; 3])> = sol
+                .poses
+                .iter()
+                .map(|p| {
+                    (net.ids[p.node].clone(), [p.position.x.to_bits(), p.position.y.to_bits(), p.position.z.to_bits()])
+                })
+                .collect();
+            poses.sort();
+            poses
+        };
+        let first = run();
+        assert!(first.len() > 300, "placed {}", first.len());
+        for _ in 0..3 {
+            assert!(run() == first, "a second solve of the same measurements differs");
+        }
+    }
+
     #[test]
     fn warm_start_keeps_the_prior_frame_and_refines() {
         let mut sim = crate::sim::SimConfig::preset("city").unwrap().with_city_density(400);

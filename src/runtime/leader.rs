@@ -32,7 +32,8 @@ pub struct LeaderConfig {
     pub replan_every_rounds: u64,
     /// The first partition waits until no new node has appeared for this many rounds.
     pub settle_rounds: u64,
-    /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement).
+    /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement) on the
+    /// multi-start solver; solves that take the large path use `solver.large` instead.
     pub refine_iterations: usize,
     /// Publish each node's pose on its own key as well as the table.
     pub per_node_poses: bool,
@@ -42,7 +43,8 @@ pub struct LeaderConfig {
     /// current map (m): a different basin moves a group by metres, the same one by its noise
     /// and the nodes' motion since the check's round.
     pub basin_adopt_m: f64,
-    /// LM stops a warm solve when a step lowers the cost by less than this fraction.
+    /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
+    /// multi-start solver, as `refine_iterations`).
     pub warm_relative_tolerance: f64,
     /// Rounds of measurements each solve fuses (repeated reports of an edge are averaged):
     /// static nodes gain accuracy and a stable map; 1 = each round on its own.
