@@ -800,7 +800,7 @@ fn refine(
             for (k, &d) in diag.iter().enumerate() {
                 damped[system.diagonal[k]] += lambda * d.max(1e-9) + 1e-12;
             }
-            if system.pattern.factor(&damped).is_err() {
+            if system.pattern.factor(damped).is_err() {
                 lambda *= 10.0;
                 continue;
             }
@@ -1173,7 +1173,7 @@ mod tests {
             damped[sys.diagonal[k]] += 1.0;
             h[k][k] += 1.0;
         }
-        sys.pattern.factor(&damped).unwrap();
+        sys.pattern.factor(damped).unwrap();
         let x = sys.pattern.solve(&gd);
         for (p, row) in h.iter().enumerate() {
             let hx: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
@@ -1181,16 +1181,11 @@ mod tests {
         }
     }
 
-    /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: errors are
-    /// measured without alignment) and takes the prior's 1 m noise down to the measurements'.
     /// The same measurements, built into two networks (whose hash maps iterate in different
     /// orders), solve to the same bits: nothing sums in map or thread-scheduling order.
     #[test]
     fn a_solve_is_reproducible_bit_for_bit() {
-        let mut sim = crate::sim::SimConfig::preset("city").unwrap().with_city_density(400);
-        sim.anchors = 6;
-        sim.seed = 5;
-        let sc = crate::sim::simulate(&sim).unwrap();
+        let sc = crate::sim::simulate(&crate::scale::city(400, 6, 5).unwrap()).unwrap();
         let cfg = SolverConfig::default();
         let run = || {
             let net = Network::from_records(&sc.records, &cfg.measurement);
@@ -1212,12 +1207,11 @@ mod tests {
         }
     }
 
+    /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: errors are
+    /// measured without alignment) and takes the prior's 1 m noise down to the measurements'.
     #[test]
     fn warm_start_keeps_the_prior_frame_and_refines() {
-        let mut sim = crate::sim::SimConfig::preset("city").unwrap().with_city_density(400);
-        sim.anchors = 0;
-        sim.seed = 3;
-        let sc = crate::sim::simulate(&sim).unwrap();
+        let sc = crate::sim::simulate(&crate::scale::city(400, 0, 3).unwrap()).unwrap();
         let cfg = SolverConfig::default();
         let net = Network::from_records(&sc.records, &cfg.measurement);
         let truth: std::collections::HashMap<&str, usize> =

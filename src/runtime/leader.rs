@@ -624,8 +624,8 @@ impl LeaderCore {
         }
     }
 
-    /// A basin check came back: the next map starts from it.
-    /// A check that lands in the current map's basin is dropped (see [`same_basin`]).
+    /// A basin check came back: the next map starts from it, unless it landed in the current
+    /// map's basin (see [`same_basin`]), where refining it again would only cost a table.
     pub fn on_basin_result(&mut self, r: BasinResult) {
         self.basin_pending = false;
         if self.aggregating.is_none() {
