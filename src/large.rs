@@ -53,13 +53,20 @@ pub struct LargeConfig {
     pub min_nodes: usize,
     /// Levenberg–Marquardt iterations of the refinement.
     pub iterations: usize,
+    /// ...of a refinement that starts from a prior covering the network (a warm solve that
+    /// follows a known map; where the prior covers less than half, the start is cold and
+    /// `iterations` apply).
+    pub warm_iterations: usize,
+    /// Whether such a warm refinement also moves nodes stuck in a wrong basin to their best
+    /// local candidate, as a cold one does (a runtime whose basin checks do that turns it off).
+    pub warm_relocation: bool,
     /// The refinement stops when an iteration lowers the cost by less than this fraction.
     pub relative_tolerance: f64,
 }
 
 impl Default for LargeConfig {
     fn default() -> Self {
-        Self { min_nodes: 250, iterations: 20, relative_tolerance: 2e-3 }
+        Self { min_nodes: 250, iterations: 20, warm_iterations: 20, warm_relocation: true, relative_tolerance: 2e-3 }
     }
 }
 
@@ -158,8 +165,9 @@ fn solve_from(
         (0..n).filter(|&i| comp[i] != usize::MAX && p.get(i).is_some_and(Option::is_some)).count()
     };
     let with_edges = comp.iter().filter(|&&c| c != usize::MAX).count();
+    let follows_prior = prior.is_some_and(|p| 2 * placed(p) >= with_edges && with_edges > 0);
     let start = match prior {
-        Some(p) if 2 * placed(p) >= with_edges && with_edges > 0 => Some((
+        Some(p) if follows_prior => Some((
             (0..n).map(|i| p.get(i).copied().flatten().map(|q| q.position)).collect(),
             (0..n).map(|i| p.get(i).copied().flatten().and_then(|q| q.rotation)).collect(),
         )),
@@ -172,7 +180,12 @@ fn solve_from(
     obs.leave(Stage::Init);
 
     obs.enter(Stage::Refine);
-    let (iterations, costs) = refine(net, cfg, &bearings, &leveling, &mut est, obs);
+    let (max_iterations, relocation) = if follows_prior {
+        (cfg.large.warm_iterations, cfg.large.warm_relocation)
+    } else {
+        (cfg.large.iterations, true)
+    };
+    let (iterations, costs) = refine(net, cfg, (max_iterations, relocation), &bearings, &leveling, &mut est, obs);
     obs.leave(Stage::Refine);
 
     // one anchor: translation onto it
@@ -668,6 +681,7 @@ struct Block {
 fn refine(
     net: &Network,
     cfg: &SolverConfig,
+    (max_iterations, relocation): (usize, bool),
     bearings: &[Obs],
     leveling: &[Mat3],
     est: &mut Estimate,
@@ -775,13 +789,13 @@ fn refine(
     let mut last_gain = 1.0;
     let mut it = 0;
     let mut relocated = false;
-    while it < cfg.large.iterations {
+    while it < max_iterations {
         it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
         // position, a bad multilateration) move to their best local candidate, then on
-        if !relocated && (last_gain < 0.05 || it > cfg.large.iterations / 2) {
+        if !relocated && (last_gain < 0.05 || it > max_iterations / 2) {
             relocated = true;
-            if relocate(cfg, &ranges, &angles, leveling, est) > 0 {
+            if relocation && relocate(cfg, &ranges, &angles, leveling, est) > 0 {
                 bs = blocks(&est.x, &est.yaw);
                 current = cost(&bs);
                 lambda = 1e-4;
@@ -830,7 +844,7 @@ fn refine(
                 current = c;
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
-                obs.step("refinement iteration", it, cfg.large.iterations, Some(current));
+                obs.step("refinement iteration", it, max_iterations, Some(current));
                 tracing::debug!(it, cost = current, ms = t_it.elapsed().as_millis() as u64, "refinement iteration");
                 if gain < cfg.large.relative_tolerance {
                     return (it, (initial, current));

@@ -159,7 +159,12 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         .callback(move |s| {
             let bytes = s.payload().to_bytes();
             let mut g = o.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(Message::Measurements(b)) = g.stats.accept(s.key_expr().as_str(), &bytes) {
+            let batches = match g.stats.accept(s.key_expr().as_str(), &bytes) {
+                Some(Message::Measurements(b)) => vec![b],
+                Some(Message::MeasBundle(m)) => m.batches,
+                _ => Vec::new(),
+            };
+            for b in batches {
                 let h = g.history.entry(b.node.clone()).or_default();
                 h.push_back(b);
                 while h.len() > window.max(1) {

@@ -200,88 +200,158 @@ impl Network {
     }
 
     pub fn from_records<'a>(recs: impl IntoIterator<Item = &'a Record>, d: &MeasurementDefaults) -> Self {
-        let mut net = Network::default();
-        let mut acc: HashMap<(usize, usize), EdgeAcc> = HashMap::new();
-        let mut order: Vec<(usize, usize)> = Vec::new();
-        let mut att: HashMap<usize, (f64, f64, usize)> = HashMap::new();
-        let mut yaw: HashMap<usize, (f64, f64)> = HashMap::new();
-        let fov_limit = (d.fov_deg - d.fov_tolerance_deg).to_radians();
+        let mut b = NetworkBuilder::new(d);
         for rec in recs {
             match rec {
                 Record::Range(r) => {
-                    net.stats.range_records += 1;
-                    let i = net.intern(&r.from);
-                    let j = net.intern(&r.to);
-                    let key = (i.min(j), i.max(j));
-                    let e = acc.entry(key).or_insert_with(|| {
-                        order.push(key);
-                        EdgeAcc::default()
-                    });
-                    let nlos = r.los == Some(false);
-                    let mut std = r.range_std_m.unwrap_or(if nlos { d.nlos_range_std_m } else { d.range_std_m });
-                    let mut range = r.range_m;
-                    if nlos {
-                        std *= d.nlos_std_scale;
-                        range = (range - d.nlos_bias_m).max(0.5 * range);
-                    }
-                    let w = 1.0 / (std * std);
-                    e.w_sum += w;
-                    e.wr_sum += w * range;
-                    e.reports += 1;
-                    match r.los {
-                        Some(false) => e.nlos = true,
-                        Some(true) => e.los_seen = true,
-                        None => {}
-                    }
-                    match (r.azimuth_rad, r.elevation_rad) {
-                        (Some(az), Some(el)) => {
-                            net.stats.angles_total += 1;
-                            let wrong = az.abs() > fov_limit || el.abs() > fov_limit;
-                            if wrong {
-                                net.stats.angles_outside_fov += 1;
-                            }
-                            if !wrong || !d.filter_angles {
-                                let slot = usize::from(i != key.0);
-                                let std = r.angle_std_rad.unwrap_or(d.angle_std_rad);
-                                let u = direction_from_angles(az, el);
-                                let cur = e.dir[slot].get_or_insert((Vec3::zeros(), 0.0, 0));
-                                cur.0 += u;
-                                cur.1 += 1.0 / (std * std);
-                                cur.2 += 1;
-                            }
-                        }
-                        (None, None) => {}
-                        _ => net.stats.angles_incomplete += 1,
-                    }
+                    let (i, j) = (b.node(&r.from), b.node(&r.to));
+                    b.range(
+                        i,
+                        j,
+                        &RangeReport {
+                            range_m: r.range_m,
+                            range_std_m: r.range_std_m,
+                            azimuth_rad: r.azimuth_rad,
+                            elevation_rad: r.elevation_rad,
+                            angle_std_rad: r.angle_std_rad,
+                            los: r.los,
+                        },
+                    );
                 }
                 Record::Anchor(AnchorRecord { id, x, y, z, std_m }) => {
-                    let i = net.intern(id);
-                    net.anchors.insert(i, Anchor { position: Vec3::new(*x, *y, *z), std_m: std_m.unwrap_or(0.0) });
+                    let i = b.node(id);
+                    b.anchor(i, Anchor { position: Vec3::new(*x, *y, *z), std_m: std_m.unwrap_or(0.0) });
                 }
                 Record::Attitude(a) => {
-                    let i = net.intern(&a.node);
-                    let s = att.entry(i).or_insert((0.0, 0.0, 0));
-                    s.0 += a.roll_rad;
-                    s.1 += a.pitch_rad;
-                    s.2 += 1;
-                    if let Some(y) = a.yaw_rad {
-                        let h = yaw.entry(i).or_insert((0.0, 0.0));
-                        h.0 += y.sin();
-                        h.1 += y.cos();
-                    }
+                    let i = b.node(&a.node);
+                    b.attitude(i, a.roll_rad, a.pitch_rad, a.yaw_rad);
                 }
-                Record::CameraTrack(_) => net.stats.camera_tracks_ignored += 1,
+                Record::CameraTrack(_) => b.net.stats.camera_tracks_ignored += 1,
                 Record::Pose(_) | Record::Truth(_) => {}
             }
         }
-        for (i, (r, p, n)) in att {
+        b.finish()
+    }
+}
+
+/// One range report of an observer toward a peer (a SPEC `range` record without its ids).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RangeReport {
+    pub range_m: f64,
+    pub range_std_m: Option<f64>,
+    pub azimuth_rad: Option<f64>,
+    pub elevation_rad: Option<f64>,
+    pub angle_std_rad: Option<f64>,
+    pub los: Option<bool>,
+}
+
+/// Builds a [`Network`] one report at a time, as [`Network::from_records`] does from records:
+/// for callers that hold measurements in another shape (the runtime's batches) and should not
+/// turn each into a record first. Nodes are indexed in the order [`Self::node`] first sees them.
+pub struct NetworkBuilder<'d> {
+    net: Network,
+    /// Keyed by node pair: hashed once per report, so with the fast (not DoS-resistant) hash.
+    acc: rustc_hash::FxHashMap<(usize, usize), EdgeAcc>,
+    order: Vec<(usize, usize)>,
+    att: HashMap<usize, (f64, f64, usize)>,
+    yaw: HashMap<usize, (f64, f64)>,
+    d: &'d MeasurementDefaults,
+    fov_limit: f64,
+}
+
+impl<'d> NetworkBuilder<'d> {
+    pub fn new(d: &'d MeasurementDefaults) -> Self {
+        Self {
+            net: Network::default(),
+            acc: rustc_hash::FxHashMap::default(),
+            order: Vec::new(),
+            att: HashMap::new(),
+            yaw: HashMap::new(),
+            d,
+            fov_limit: (d.fov_deg - d.fov_tolerance_deg).to_radians(),
+        }
+    }
+
+    /// The index of node `id` (a new one on first sight).
+    pub fn node(&mut self, id: &str) -> usize {
+        self.net.intern(id)
+    }
+
+    /// A range (and angles) reported by `i` of `j`.
+    pub fn range(&mut self, i: usize, j: usize, r: &RangeReport) {
+        let d = self.d;
+        self.net.stats.range_records += 1;
+        let key = (i.min(j), i.max(j));
+        let order = &mut self.order;
+        let e = self.acc.entry(key).or_insert_with(|| {
+            order.push(key);
+            EdgeAcc::default()
+        });
+        let nlos = r.los == Some(false);
+        let mut std = r.range_std_m.unwrap_or(if nlos { d.nlos_range_std_m } else { d.range_std_m });
+        let mut range = r.range_m;
+        if nlos {
+            std *= d.nlos_std_scale;
+            range = (range - d.nlos_bias_m).max(0.5 * range);
+        }
+        let w = 1.0 / (std * std);
+        e.w_sum += w;
+        e.wr_sum += w * range;
+        e.reports += 1;
+        match r.los {
+            Some(false) => e.nlos = true,
+            Some(true) => e.los_seen = true,
+            None => {}
+        }
+        match (r.azimuth_rad, r.elevation_rad) {
+            (Some(az), Some(el)) => {
+                self.net.stats.angles_total += 1;
+                let wrong = az.abs() > self.fov_limit || el.abs() > self.fov_limit;
+                if wrong {
+                    self.net.stats.angles_outside_fov += 1;
+                }
+                if !wrong || !d.filter_angles {
+                    let slot = usize::from(i != key.0);
+                    let std = r.angle_std_rad.unwrap_or(d.angle_std_rad);
+                    let u = direction_from_angles(az, el);
+                    let cur = e.dir[slot].get_or_insert((Vec3::zeros(), 0.0, 0));
+                    cur.0 += u;
+                    cur.1 += 1.0 / (std * std);
+                    cur.2 += 1;
+                }
+            }
+            (None, None) => {}
+            _ => self.net.stats.angles_incomplete += 1,
+        }
+    }
+
+    pub fn anchor(&mut self, i: usize, a: Anchor) {
+        self.net.anchors.insert(i, a);
+    }
+
+    /// An IMU report of `i` (and its heading, when known).
+    pub fn attitude(&mut self, i: usize, roll_rad: f64, pitch_rad: f64, yaw_rad: Option<f64>) {
+        let s = self.att.entry(i).or_insert((0.0, 0.0, 0));
+        s.0 += roll_rad;
+        s.1 += pitch_rad;
+        s.2 += 1;
+        if let Some(y) = yaw_rad {
+            let h = self.yaw.entry(i).or_insert((0.0, 0.0));
+            h.0 += y.sin();
+            h.1 += y.cos();
+        }
+    }
+
+    pub fn finish(self) -> Network {
+        let mut net = self.net;
+        for (i, (r, p, n)) in self.att {
             net.attitude.insert(i, (r / n as f64, p / n as f64));
         }
-        for (i, (s, c)) in yaw {
+        for (i, (s, c)) in self.yaw {
             net.heading.insert(i, s.atan2(c));
         }
-        for key in order {
-            let e = &acc[&key];
+        for key in self.order {
+            let e = &self.acc[&key];
             let bearing = |slot: usize| {
                 e.dir[slot].and_then(|(sum, w, n)| {
                     let norm = sum.norm();

@@ -1,7 +1,7 @@
 //! The agent of one process: the nodes it hosts, their measurement source, their schedules.
 
 use super::keys::{check_chunk, KeyError, Keys};
-use super::wire::{self, MeasBatch, Message, WireRange, WireStats};
+use super::wire::{self, Decoded, MeasBatch, MeasBundle, Message, WireRange, WireStats};
 use super::Output;
 use crate::format::{RangeRecord, Record};
 use crate::sim::World;
@@ -54,6 +54,9 @@ impl AgentCore {
         for n in &nodes {
             check_chunk("node id", n)?;
         }
+        if let (true, Some(first)) = (nodes.len() > 1, nodes.first()) {
+            check_chunk("host id (host-<first node>)", &format!("host-{first}"))?;
+        }
         Ok(Self {
             keys: Keys::new(&cfg.swarm)?,
             cfg,
@@ -89,7 +92,12 @@ impl AgentCore {
     }
 
     pub fn on_message(&mut self, key: &str, bytes: &[u8]) -> Vec<Output> {
-        let Some(msg) = self.stats.accept(key, bytes) else { return Vec::new() };
+        self.on_decoded(key, Decoded::of(bytes))
+    }
+
+    /// A message arrived on `key`, decoded by the transport.
+    pub fn on_decoded(&mut self, key: &str, d: Decoded) -> Vec<Output> {
+        let Some(msg) = self.stats.count(key, d) else { return Vec::new() };
         match msg {
             Message::Schedule(s) if self.nodes.contains(&s.node) => {
                 match s.peers {
@@ -133,12 +141,24 @@ impl AgentCore {
         self.last_round = Some(round);
         let first = *self.first_round.get_or_insert(round);
         let t = round as f64 * self.cfg.round_period_ms as f64 / 1000.0;
-        let batches = self.measure(round, round - first, t, now_us);
+        let mut batches = self.measure(round, round - first, t, now_us);
         self.published += batches.len() as u64;
+        // one message per round: a bundle when this process hosts several nodes
+        if self.nodes.len() > 1 && !batches.is_empty() {
+            let host = self.host_id();
+            let bundle = Message::MeasBundle(MeasBundle { host: host.clone(), batches });
+            return vec![Output::Publish { key: self.keys.meas(&host), bytes: wire::encode(&bundle) }];
+        }
         batches
-            .into_iter()
+            .pop()
             .map(|b| Output::Publish { key: self.keys.meas(&b.node), bytes: wire::encode(&Message::Measurements(b)) })
+            .into_iter()
             .collect()
+    }
+
+    /// The name this process publishes its bundles under: `host-<its first node>`.
+    pub fn host_id(&self) -> String {
+        format!("host-{}", self.nodes.first().map_or("", String::as_str))
     }
 
     fn measure(&mut self, round: u64, played: u64, t: f64, now_us: u64) -> Vec<MeasBatch> {

@@ -2,6 +2,8 @@
 //!
 //! ```text
 //! swarmloc/<swarm>/meas/<node>        measurement batches an agent publishes each round
+//! swarmloc/<swarm>/meas/host-<node>   ...or, from an agent hosting several nodes, one bundle of
+//!                                     all their batches per round (<node>: its first node)
 //! swarmloc/<swarm>/schedule/<node>    the edges a node is to measure (from its leader)
 //! swarmloc/<swarm>/plan               the partition into subgraphs (from the aggregator)
 //! swarmloc/<swarm>/subgraph/<NNNN>    a leader's solution of one subgraph

@@ -1,9 +1,11 @@
 //! Leader candidates and the aggregator (see the module docs of [`crate::runtime`]).
 
 use super::keys::{Keys, Role};
-use super::wire::{self, MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireStats};
+use super::window::{Intake, MeasWindow};
+use super::wire::{
+    self, Decoded, MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireStats,
+};
 use super::{Liveliness, Output};
-use crate::format::Record;
 use crate::geometry::{kabsch, Vec3};
 use crate::network::Network;
 use crate::solver::{self, PriorPose, Quiet, SolverConfig};
@@ -35,6 +37,9 @@ pub struct LeaderConfig {
     /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement) on the
     /// multi-start solver; solves that take the large path use `solver.large` instead.
     pub refine_iterations: usize,
+    /// LM iterations of a warm solve on the large-network path (`solver.large.min_nodes` nodes or
+    /// more): the map is refined again with every round, so each solve only has to follow it.
+    pub warm_large_iterations: usize,
     /// Publish each node's pose on its own key as well as the table.
     pub per_node_poses: bool,
     /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
@@ -64,6 +69,7 @@ impl Default for LeaderConfig {
             replan_every_rounds: 20,
             settle_rounds: 5,
             refine_iterations: 20,
+            warm_large_iterations: 1,
             per_node_poses: true,
             basin_check_rounds: 10,
             basin_adopt_m: 2.0,
@@ -103,10 +109,8 @@ pub struct LeaderCore {
     keys: Keys,
     leaders: BTreeSet<String>,
     agents: BTreeMap<String, AgentSeen>,
-    /// The last `window_rounds` batches of each node, oldest first.
-    history: HashMap<String, VecDeque<MeasBatch>>,
-    /// [`Self::fused`] as of a batch count: built once for the solves and checks of a tick.
-    fused_cache: Option<(u64, Arc<HashMap<String, MeasBatch>>)>,
+    /// The last `window_rounds` batches of each node.
+    window: MeasWindow,
     /// Local arrival time of each recent round's first batch.
     first_seen: BTreeMap<u64, u64>,
     newest_round: u64,
@@ -142,6 +146,7 @@ impl LeaderCore {
     pub fn new(id: &str, cfg: LeaderConfig) -> Result<Self, super::keys::KeyError> {
         super::keys::check_chunk("leader id", id)?;
         let keys = Keys::new(&cfg.swarm)?;
+        let window_rounds = cfg.window_rounds;
         let mut leaders = BTreeSet::new();
         leaders.insert(id.to_string());
         Ok(Self {
@@ -150,8 +155,7 @@ impl LeaderCore {
             keys,
             leaders,
             agents: BTreeMap::new(),
-            history: HashMap::new(),
-            fused_cache: None,
+            window: MeasWindow::new(window_rounds),
             first_seen: BTreeMap::new(),
             newest_round: 0,
             last_new_node_round: 0,
@@ -223,7 +227,12 @@ impl LeaderCore {
 
     /// A message arrived on `key`.
     pub fn on_message(&mut self, key: &str, bytes: &[u8], now_us: u64) -> Vec<Output> {
-        let Some(msg) = self.stats.accept(key, bytes) else { return Vec::new() };
+        self.on_decoded(key, Decoded::of(bytes), now_us)
+    }
+
+    /// A message arrived on `key`, decoded by the transport.
+    pub fn on_decoded(&mut self, key: &str, d: Decoded, now_us: u64) -> Vec<Output> {
+        let Some(msg) = self.stats.count(key, d) else { return Vec::new() };
         match msg {
             Message::Measurements(b) => {
                 if Keys::last_chunk(key) != b.node {
@@ -231,25 +240,15 @@ impl LeaderCore {
                     tracing::warn!(key, node = %b.node, "batch published under another node's key: dropped");
                     return Vec::new();
                 }
-                self.counters.batches += 1;
-                self.first_seen.entry(b.round).or_insert(now_us);
-                self.newest_round = self.newest_round.max(b.round);
-                if !self.history.contains_key(&b.node) {
-                    self.last_new_node_round = b.round;
-                }
-                let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
-                a.last_round = a.last_round.max(b.round);
-                let out = if self.emit_handled { vec![Output::Handled(b.clone())] } else { Vec::new() };
-                let h = self.history.entry(b.node.clone()).or_default();
-                if h.back().is_some_and(|old| old.round >= b.round) {
+                self.accept_batch(b, now_us).into_iter().collect()
+            }
+            Message::MeasBundle(bundle) => {
+                if Keys::last_chunk(key) != bundle.host {
                     self.stats.stale += 1;
-                } else {
-                    h.push_back(b);
-                    while h.len() > self.cfg.window_rounds.max(1) {
-                        h.pop_front();
-                    }
+                    tracing::warn!(key, host = %bundle.host, "bundle published under another host's key: dropped");
+                    return Vec::new();
                 }
-                out
+                bundle.batches.into_iter().filter_map(|b| self.accept_batch(b, now_us)).collect()
             }
             Message::Plan(p) => {
                 self.max_epoch = self.max_epoch.max(p.term.epoch);
@@ -280,6 +279,21 @@ impl LeaderCore {
             }
             Message::Schedule(_) => Vec::new(),
         }
+    }
+
+    /// A node's batch into the window; returned for recording when that is asked for.
+    fn accept_batch(&mut self, b: MeasBatch, now_us: u64) -> Option<Output> {
+        self.counters.batches += 1;
+        self.first_seen.entry(b.round).or_insert(now_us);
+        self.newest_round = self.newest_round.max(b.round);
+        let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
+        a.last_round = a.last_round.max(b.round);
+        match self.window.push(&b) {
+            Intake::NewNode => self.last_new_node_round = b.round,
+            Intake::Accepted => {}
+            Intake::Stale => self.stats.stale += 1,
+        }
+        self.emit_handled.then_some(Output::Handled(b))
     }
 
     fn accept_solution(&mut self, s: SubgraphSolution, now_us: u64) {
@@ -358,16 +372,17 @@ impl LeaderCore {
                 Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
             };
         let unplanned = if replan_due {
-            let planned: HashSet<&String> = self.plan.iter().flat_map(|p| p.core.iter().flatten()).collect();
-            self.history.keys().filter(|n| !planned.contains(n)).count()
+            let planned: HashSet<&str> =
+                self.plan.iter().flat_map(|p| p.core.iter().flatten()).map(String::as_str).collect();
+            self.window.heard().filter(|n| !planned.contains(n)).count()
         } else {
             0
         };
         if unplanned > 0 {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
-            let newest: Vec<&MeasBatch> = self.latest().collect();
-            let (core, halo) = partition(&newest, k.max(1));
-            tracing::info!(subgraphs = core.len(), nodes = newest.len(), unplanned, "new plan");
+            let (names, links) = self.window.links(VecDeque::back);
+            let (core, halo) = partition(&names, &links, k.max(1));
+            tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, "new plan");
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
             self.basin_round = None;
@@ -413,8 +428,8 @@ impl LeaderCore {
                 (k, r, members)
             })
             .collect();
-        let fused = self.fused();
-        let latest = &fused;
+        let window = &self.window;
+        let from = self.window_start();
         let prior = &self.prior;
         // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep;
         // but the aggregator's own single subgraph is the whole map (see `whole_map`)
@@ -425,7 +440,18 @@ impl LeaderCore {
             .par_iter()
             .map(|(k, r, members)| {
                 let started = std::time::Instant::now();
-                let (poses, oldest, _) = solve_members(members, latest, prior, cfg, Some(*k), Start::Warm);
+                let (net, oldest) = window.network(members, from, &cfg.measurement);
+                let built_ms = started.elapsed().as_secs_f64() * 1e3;
+                let (poses, _) = solve_network(&net, prior, cfg, Some(*k), Start::Warm);
+                tracing::debug!(
+                    subgraph = k,
+                    round = r,
+                    nodes = net.node_count(),
+                    edges = net.edges.len(),
+                    built_ms,
+                    solved_ms = started.elapsed().as_secs_f64() * 1e3 - built_ms,
+                    "subgraph solved"
+                );
                 SubgraphSolution {
                     plan: plan.term.clone(),
                     leader: id.clone(),
@@ -455,14 +481,14 @@ impl LeaderCore {
         let mut newest = 0;
         let mut complete = u64::MAX;
         for m in members {
-            let r = self.history.get(m).and_then(VecDeque::back).map_or(0, |b| b.round);
+            let r = self.window.newest(m).map_or(0, |b| b.round);
             newest = newest.max(r);
             let alive = self.agents.get(m).is_none_or(|a| a.alive && !self.silent(a));
             if alive {
                 complete = complete.min(r);
             }
         }
-        if self.history.is_empty() {
+        if self.window.is_empty() {
             return None;
         }
         if complete != u64::MAX && complete >= newest {
@@ -488,36 +514,19 @@ impl LeaderCore {
             // angle start is enough: the basin checks try them all
             init_seeds: 1,
             range_start_max_nodes: 0,
+            // the basin checks move misplaced nodes (as `relocation_sweeps: 0` above)
+            large: crate::large::LargeConfig {
+                warm_iterations: self.cfg.warm_large_iterations,
+                warm_relocation: false,
+                ..s.large.clone()
+            },
             ..s.clone()
         }
     }
 
-    /// Each node's batches of the last `window_rounds` rounds as one batch (the newest's
-    /// header, every range).
-    fn fused(&mut self) -> Arc<HashMap<String, MeasBatch>> {
-        if let Some((at, f)) = &self.fused_cache {
-            if *at == self.counters.batches {
-                return f.clone();
-            }
-        }
-        let from = (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64);
-        let f: Arc<HashMap<String, MeasBatch>> = Arc::new(
-            self.history
-                .iter()
-                .filter_map(|(id, h)| {
-                    let mut b = h.back()?.clone();
-                    b.ranges = h.iter().filter(|x| x.round >= from).flat_map(|x| x.ranges.iter().cloned()).collect();
-                    Some((id.clone(), b))
-                })
-                .collect(),
-        );
-        self.fused_cache = Some((self.counters.batches, f.clone()));
-        f
-    }
-
-    /// Each node's newest batch.
-    fn latest(&self) -> impl Iterator<Item = &MeasBatch> {
-        self.history.values().filter_map(VecDeque::back)
+    /// The oldest round a solve fuses (repeated reports of an edge are averaged).
+    fn window_start(&self) -> u64 {
+        (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64)
     }
 
     fn silent(&self, a: &AgentSeen) -> bool {
@@ -547,11 +556,7 @@ impl LeaderCore {
         let stitched = stitch(&sols, &owner);
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
         // refine the whole map on every node's latest batch
-        let members: Vec<String> = {
-            let mut m: Vec<String> = self.history.keys().cloned().collect();
-            m.sort();
-            m
-        };
+        let members = self.window.heard_sorted();
         let refine_cfg = self.warm_cfg(true);
         // one subgraph over every node, solved here from the previous map with the final map's
         // settings: that solve is the whole map's refinement, and refining it again from the
@@ -575,11 +580,10 @@ impl LeaderCore {
                 starts.push(std::mem::take(&mut self.prior));
             }
             starts.extend(self.basin.take());
-            let fused = self.fused();
-            let latest = &fused;
-            let refined: Vec<(Vec<WirePose>, u64, f64)> =
-                starts.par_iter().map(|s| solve_members(&members, latest, s, &refine_cfg, None, Start::Warm)).collect();
-            let Some((poses, _, _)) = refined.into_iter().min_by(|a, b| a.2.total_cmp(&b.2)) else { return };
+            let (net, _) = self.window.network(&members, self.window_start(), &refine_cfg.measurement);
+            let refined: Vec<(Vec<WirePose>, f64)> =
+                starts.par_iter().map(|s| solve_network(&net, s, &refine_cfg, None, Start::Warm)).collect();
+            let Some((poses, _)) = refined.into_iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { return };
             poses
         };
         poses.sort_by(|a, b| a.id.cmp(&b.id));
@@ -589,7 +593,7 @@ impl LeaderCore {
         let table = PoseTable {
             term,
             round: newest,
-            t: self.latest().map(|b| b.t).fold(0.0, f64::max),
+            t: self.window.newest_batches().map(|b| b.t).fold(0.0, f64::max),
             oldest_sent_unix_us: oldest,
             published_unix_us: now_us,
             poses,
@@ -602,25 +606,29 @@ impl LeaderCore {
         self.counters.tables += 1;
         self.prior = table.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
         self.prior_term = table.term.clone();
+        // the local shared-memory table first: its readers get the latency the runtime
+        // promises; the zenoh streams follow
+        out.push(Output::Table(table.clone()));
+        self.publish(self.keys.poses(), &Message::Poses(table.clone()), out);
         if self.cfg.per_node_poses {
+            // one pose each under the table's header (not a copy of the whole table per node)
+            let header = PoseTable { poses: Vec::new(), lost: Vec::new(), ..table.clone() };
             for p in &table.poses {
-                let single = PoseTable { poses: vec![p.clone()], lost: Vec::new(), ..table.clone() };
+                let single = PoseTable { poses: vec![p.clone()], ..header.clone() };
                 self.publish(self.keys.pose(&p.id), &Message::Poses(single), out);
             }
         }
-        self.publish(self.keys.poses(), &Message::Poses(table.clone()), out);
-        out.push(Output::Table(table));
         let check_due = self.basin_round.is_none_or(|r| newest >= r + self.cfg.basin_check_rounds);
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            out.push(Output::Job(BasinJob {
+            let (net, _) = self.window.network(&members, self.window_start(), &self.cfg.solver.measurement);
+            out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
-                members,
-                batches: self.fused(),
+                net,
                 prior: self.prior.clone(),
                 cfg: self.cfg.solver.clone(),
-            }));
+            })));
         }
     }
 
@@ -643,23 +651,9 @@ impl LeaderCore {
 
     /// Edges measured in `round` and their schedule length under the latency model.
     fn round_edges(&self, round: u64) -> (u32, f64) {
-        let mut index: HashMap<&str, usize> = HashMap::new();
-        let mut pairs: BTreeSet<(usize, usize)> = BTreeSet::new();
-        let mut names: Vec<&String> = self.history.keys().collect();
-        names.sort();
-        for (i, n) in names.iter().enumerate() {
-            index.insert(n.as_str(), i);
-        }
         // that round's batch of each node (newer rounds may have come in since: the window
         // keeps the last few, so the round is looked up, not assumed to be the latest)
-        for b in self.history.values().filter_map(|h| h.iter().rev().find(|b| b.round == round)) {
-            let a = index[b.node.as_str()];
-            for r in &b.ranges {
-                if let Some(&c) = index.get(r.to.as_str()) {
-                    pairs.insert((a.min(c), a.max(c)));
-                }
-            }
-        }
+        let (names, pairs) = self.window.links(|h| h.iter().rev().find(|b| b.round == round));
         let edges: Vec<(usize, usize)> = pairs.into_iter().collect();
         (edges.len() as u32, crate::schedule::round_latency_ms(&edges, names.len(), self.cfg.slot_ms))
     }
@@ -682,8 +676,7 @@ pub fn same_basin(check: &HashMap<String, PriorPose>, map: &HashMap<String, Prio
 #[derive(Clone, Debug)]
 pub struct BasinJob {
     pub round: u64,
-    members: Vec<String>,
-    batches: Arc<HashMap<String, MeasBatch>>,
+    net: Network,
     prior: HashMap<String, PriorPose>,
     cfg: SolverConfig,
 }
@@ -696,7 +689,7 @@ pub struct BasinResult {
 
 impl BasinJob {
     pub fn run(self) -> BasinResult {
-        let (poses, ..) = solve_members(&self.members, &self.batches, &self.prior, &self.cfg, None, Start::Candidate);
+        let (poses, _) = solve_network(&self.net, &self.prior, &self.cfg, None, Start::Candidate);
         BasinResult { round: self.round, poses: poses.iter().map(|p| (p.id.clone(), p.prior())).collect() }
     }
 }
@@ -709,37 +702,18 @@ enum Start {
     Candidate,
 }
 
-/// Solves the network of `members`' latest batches (ranges between members only), warm from
-/// `prior` where it covers them. Returns the poses, the earliest publication time of the
-/// newest round's batches, and the final cost.
-fn solve_members(
-    members: &[String],
-    latest: &HashMap<String, MeasBatch>,
+/// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
+fn solve_network(
+    net: &Network,
     prior: &HashMap<String, PriorPose>,
     cfg: &SolverConfig,
     label: Option<u32>,
     mode: Start,
-) -> (Vec<WirePose>, u64, f64) {
-    let set: HashSet<&str> = members.iter().map(String::as_str).collect();
-    let mut records: Vec<Record> = Vec::new();
-    // latency counts the newest round's batches (a silent node's old batch is not news)
-    let newest = members.iter().filter_map(|m| latest.get(m)).map(|b| b.round).max().unwrap_or(0);
-    let mut oldest = u64::MAX;
-    for m in members {
-        let Some(b) = latest.get(m) else { continue };
-        if b.round == newest {
-            oldest = oldest.min(b.sent_unix_us);
-        }
-        records.extend(b.records().into_iter().filter(|r| match r {
-            Record::Range(x) => set.contains(x.to.as_str()),
-            _ => true,
-        }));
-    }
-    let net = Network::from_records(&records, &cfg.measurement);
+) -> (Vec<WirePose>, f64) {
     let warm: Vec<Option<PriorPose>> = net.ids.iter().map(|id| prior.get(id).copied()).collect();
     let sol = match mode {
-        Start::Warm => solver::solve_warm(&net, cfg, &warm, &mut Quiet),
-        Start::Candidate => solver::solve_with_candidate(&net, cfg, &warm, &mut Quiet),
+        Start::Warm => solver::solve_warm(net, cfg, &warm, &mut Quiet),
+        Start::Candidate => solver::solve_with_candidate(net, cfg, &warm, &mut Quiet),
     };
     // a leader labels poses with its subgraph; the stitched map with its connected components
     let poses = sol
@@ -748,27 +722,19 @@ fn solve_members(
         .map(|p| WirePose::from_node_pose(&net.ids[p.node], p, label.unwrap_or(p.subgraph as u32)))
         .collect();
     let cost = sol.report.components.iter().map(|c| c.final_cost).sum();
-    (poses, if oldest == u64::MAX { 0 } else { oldest }, cost)
+    (poses, cost)
 }
 
-/// Partition of the measurement graph into `k` connected regions (multi-source BFS from
-/// seeds spread by hop distance), each with a halo: the outside nodes with two or more links
-/// into it. Deterministic in the node ids.
-pub fn partition(latest: &[&MeasBatch], k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
-    let mut ids: Vec<&String> = latest.iter().map(|b| &b.node).collect();
-    ids.sort();
-    let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
+/// Partition of the measurement graph — `ids` and the `links` between them (index pairs) —
+/// into `k` connected regions (multi-source BFS from seeds spread by hop distance), each with a
+/// halo: the outside nodes with two or more links into it. Deterministic in the order of `ids`.
+pub fn partition(ids: &[&str], links: &BTreeSet<(usize, usize)>, k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
     let n = ids.len();
     let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
-    for b in latest {
-        let a = index[b.node.as_str()];
-        for r in &b.ranges {
-            if let Some(&c) = index.get(r.to.as_str()) {
-                if c != a {
-                    adj[a].insert(c);
-                    adj[c].insert(a);
-                }
-            }
+    for &(a, c) in links {
+        if a != c {
+            adj[a].insert(c);
+            adj[c].insert(a);
         }
     }
     let bfs = |sources: &[usize]| -> (Vec<usize>, Vec<usize>) {
@@ -811,7 +777,7 @@ pub fn partition(latest: &[&MeasBatch], k: usize) -> (Vec<Vec<String>>, Vec<Vec<
     }
     let mut core = vec![Vec::new(); seeds.len()];
     for v in 0..n {
-        core[owner[v]].push(ids[v].clone());
+        core[owner[v]].push(ids[v].to_string());
     }
     let mut halo = vec![Vec::new(); seeds.len()];
     for v in 0..n {
@@ -823,7 +789,7 @@ pub fn partition(latest: &[&MeasBatch], k: usize) -> (Vec<Vec<String>>, Vec<Vec<
         }
         for (g, c) in links {
             if c >= 2 {
-                halo[g].push(ids[v].clone());
+                halo[g].push(ids[v].to_string());
             }
         }
     }

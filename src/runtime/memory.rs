@@ -101,7 +101,7 @@ impl MemoryBus {
                 Output::Table(t) => self.tables.push((self.now_us, t)),
                 Output::Handled(_) | Output::OwnPose(_) => {}
                 // run at once: the scripted clock does not move while it runs
-                Output::Job(job) => self.jobs.push(job),
+                Output::Job(job) => self.jobs.push(*job),
             }
         }
     }
@@ -182,17 +182,48 @@ mod tests {
     }
 
     fn bus_with_leaders(count: usize) -> (MemoryBus, Arc<World>) {
+        bus_with(count, 1)
+    }
+
+    /// `leaders` leaders; agents hosting `per_agent` nodes each.
+    fn bus_with(leaders: usize, per_agent: usize) -> (MemoryBus, Arc<World>) {
         let world = Arc::new(World::new(&SimConfig::preset("building").unwrap()).unwrap());
         let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
-        let leaders = (0..count).map(|k| LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap()).collect();
+        let leaders = (0..leaders).map(|k| LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap()).collect();
         let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
-        let agents = (0..world.node_count())
-            .map(|i| {
-                let src = Source::Sim { world: world.clone(), nodes: vec![i] };
-                AgentCore::new(acfg.clone(), vec![world.ids[i].clone()], src).unwrap()
+        let nodes: Vec<usize> = (0..world.node_count()).collect();
+        let agents = nodes
+            .chunks(per_agent)
+            .map(|hosted| {
+                let src = Source::Sim { world: world.clone(), nodes: hosted.to_vec() };
+                AgentCore::new(acfg.clone(), hosted.iter().map(|&i| world.ids[i].clone()).collect(), src).unwrap()
             })
             .collect();
         (MemoryBus::new(leaders, agents, 1_000_000), world)
+    }
+
+    /// Agents hosting several nodes publish one bundle a round: the leader takes every batch
+    /// in it; a bundle under another host's key is dropped and counted.
+    #[test]
+    fn bundles_of_several_nodes_feed_the_pipeline() {
+        let (mut bus, world) = bus_with(1, 8);
+        let first = bus.agents[0].as_ref().unwrap().host_id();
+        assert_eq!(first, format!("host-{}", world.ids[0]));
+        for _ in 0..300 {
+            bus.step(5_000);
+        }
+        let (_, table) = bus.tables.last().expect("pose tables flow").clone();
+        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+        let (e, _) = evaluate(&truth(&world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
+        assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+        let published: u64 = bus.agents.iter().flatten().map(|a| a.published).sum();
+        let l = bus.leaders[0].as_ref().unwrap();
+        assert_eq!(l.counters.batches, published, "every batch of every bundle is taken");
+        let (batches, stale) = (l.counters.batches, l.stats.stale);
+        let stray = wire::Message::MeasBundle(wire::MeasBundle { host: first, batches: Vec::new() });
+        bus.inject("swarmloc/t/meas/host-somebody-else", wire::encode(&stray));
+        let l = bus.leaders[0].as_ref().unwrap();
+        assert_eq!((l.counters.batches, l.stats.stale), (batches, stale + 1));
     }
 
     /// The measurements of the `window` rounds up to `round`, as the live leaders fuse them.

@@ -16,6 +16,7 @@ pub mod agent;
 pub mod keys;
 pub mod leader;
 pub mod memory;
+pub mod window;
 pub mod wire;
 
 use crate::format::{AnchorRecord, AttitudeRecord, PoseRecord, RangeRecord, Record};
@@ -36,7 +37,7 @@ pub enum Output {
     /// A pose of one of an agent's own nodes arrived (printed or forwarded).
     OwnPose(PoseRecord),
     /// Work to run off the state machine's thread; its result goes back to the leader.
-    Job(leader::BasinJob),
+    Job(Box<leader::BasinJob>),
 }
 
 /// A liveliness change seen by a process.
@@ -77,6 +78,19 @@ impl MeasBatch {
             })
         }));
         out
+    }
+}
+
+impl From<&WireRange> for crate::network::RangeReport {
+    fn from(r: &WireRange) -> Self {
+        crate::network::RangeReport {
+            range_m: r.range_m,
+            range_std_m: r.range_std_m,
+            azimuth_rad: r.azimuth_rad,
+            elevation_rad: r.elevation_rad,
+            angle_std_rad: r.angle_std_rad,
+            los: r.los,
+        }
     }
 }
 

@@ -134,6 +134,17 @@ pub enum Message {
     Schedule(Schedule),
     Subgraph(SubgraphSolution),
     Poses(PoseTable),
+    /// Appended: the batches of one round of every node an agent process hosts, in one
+    /// message (a process simulating many nodes would otherwise publish one per node).
+    MeasBundle(MeasBundle),
+}
+
+/// One round's batches of the nodes one agent process hosts, published on
+/// `…/meas/<host>` (see [`super::keys`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MeasBundle {
+    pub host: String,
+    pub batches: Vec<MeasBatch>,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -180,10 +191,31 @@ pub struct WireStats {
     pub stale: u64,
 }
 
+/// A received message decoded where it arrived (a transport's receive thread), so that the
+/// state machine's thread, busy solving, only counts and handles it.
+#[derive(Clone, Debug)]
+pub struct Decoded {
+    pub result: Result<(Message, usize), WireError>,
+    /// Bytes received.
+    pub len: usize,
+}
+
+impl Decoded {
+    pub fn of(bytes: &[u8]) -> Self {
+        Self { result: decode(bytes), len: bytes.len() }
+    }
+}
+
 impl WireStats {
     /// Decodes `bytes`, counting the outcome; `None` when the message is dropped.
     pub fn accept(&mut self, key: &str, bytes: &[u8]) -> Option<Message> {
-        match decode(bytes) {
+        self.count(key, Decoded::of(bytes))
+    }
+
+    /// Counts a message decoded elsewhere (see [`Decoded`]); `None` when it is dropped.
+    pub fn count(&mut self, key: &str, d: Decoded) -> Option<Message> {
+        let bytes_len = d.len;
+        match d.result {
             Ok((m, extra)) => {
                 self.received += 1;
                 if extra > 0 {
@@ -198,7 +230,7 @@ impl WireStats {
                     WireError::UnknownVersion(_) => self.unknown_version += 1,
                     WireError::Malformed(_) => self.malformed += 1,
                 }
-                tracing::warn!(key, error = %e, len = bytes.len(), "dropped a message");
+                tracing::warn!(key, error = %e, len = bytes_len, "dropped a message");
                 None
             }
         }

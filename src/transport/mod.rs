@@ -12,7 +12,10 @@ use crate::format::{to_line, Record};
 use crate::runtime::agent::AgentCore;
 use crate::runtime::keys::{Keys, Role};
 use crate::runtime::leader::{BasinResult, LeaderCore};
+use crate::runtime::wire::Decoded;
 use crate::runtime::{Liveliness, Output};
+use std::collections::hash_map::Entry;
+use std::collections::HashMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -97,7 +100,8 @@ pub fn locators(s: &zenoh::Session) -> Vec<String> {
 }
 
 enum Event {
-    Message(String, Vec<u8>),
+    /// Decoded on zenoh's receive thread (see [`Decoded`]).
+    Message(String, Decoded),
     Alive(Liveliness),
     Basin(BasinResult),
 }
@@ -115,7 +119,8 @@ fn subscribe(
         let sub = session
             .declare_subscriber(p.as_str())
             .callback(move |s| {
-                let _ = tx.send(Event::Message(s.key_expr().as_str().to_string(), s.payload().to_bytes().into_owned()));
+                let decoded = Decoded::of(&s.payload().to_bytes());
+                let _ = tx.send(Event::Message(s.key_expr().as_str().to_string(), decoded));
             })
             .wait()
             .map_err(|e| anyhow::anyhow!("subscribing {p}: {e}"))?;
@@ -139,9 +144,41 @@ fn subscribe(
     Ok(held)
 }
 
-fn put(session: &zenoh::Session, key: &str, bytes: Vec<u8>) {
-    if let Err(e) = session.put(key, bytes).congestion_control(zenoh::qos::CongestionControl::Block).wait() {
-        tracing::warn!(key, error = %e, "publish failed");
+/// A process's publishers, declared on first use of a key and kept: a declared publisher's key
+/// goes on the wire once and is routed from then on by id, where a bare `Session::put` sends the
+/// key with every sample and every receiver matches it against its subscriptions again (at
+/// 1,000 nodes and 20 Hz that matching alone took a fifth of a core in each receiving process).
+struct Publishers<'s> {
+    session: &'s zenoh::Session,
+    by_key: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+}
+
+impl<'s> Publishers<'s> {
+    fn new(session: &'s zenoh::Session) -> Self {
+        Self { session, by_key: HashMap::new() }
+    }
+
+    fn put(&mut self, key: String, bytes: Vec<u8>) {
+        let publisher = match self.by_key.entry(key) {
+            Entry::Occupied(o) => o.into_mut(),
+            Entry::Vacant(v) => {
+                let declared = self
+                    .session
+                    .declare_publisher(v.key().clone())
+                    .congestion_control(zenoh::qos::CongestionControl::Block)
+                    .wait();
+                match declared {
+                    Ok(p) => v.insert(p),
+                    Err(e) => {
+                        tracing::warn!(key = %v.key(), error = %e, "publisher could not be declared");
+                        return;
+                    }
+                }
+            }
+        };
+        if let Err(e) = publisher.put(bytes).wait() {
+            tracing::warn!(key = %publisher.key_expr(), error = %e, "publish failed");
+        }
     }
 }
 
@@ -196,6 +233,7 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
         .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?;
     tracing::info!(id = %core.id, swarm = %keys, "leader up");
     let mut last_status = Instant::now();
+    let mut publishers = Publishers::new(session);
     while !run.stop.load(Ordering::Relaxed) {
         let mut events = Vec::new();
         if let Ok(e) = rx.recv_timeout(Duration::from_millis(1)) {
@@ -206,7 +244,7 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
         for e in events {
             let now = now_us();
             match e {
-                Event::Message(k, b) => outs.extend(core.on_message(&k, &b, now)),
+                Event::Message(k, d) => outs.extend(core.on_decoded(&k, d, now)),
                 Event::Alive(l) => core.on_liveliness(&l),
                 Event::Basin(r) => core.on_basin_result(r),
             }
@@ -214,7 +252,7 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
         outs.extend(core.tick(now_us()));
         for o in outs {
             match o {
-                Output::Publish { key, bytes } => put(session, &key, bytes),
+                Output::Publish { key, bytes } => publishers.put(key, bytes),
                 Output::Table(t) => {
                     if let Some(s) = run.shm.as_mut() {
                         if let Err(e) = s.publish(&t) {
@@ -285,6 +323,7 @@ pub fn run_agent(
                 .map_err(|e| anyhow::anyhow!("liveliness token: {e}"))?,
         );
     }
+    let mut publishers = Publishers::new(session);
     while !stop.load(Ordering::Relaxed) {
         if let Some(l) = &lines {
             for r in l.try_iter() {
@@ -297,15 +336,15 @@ pub fn run_agent(
         let wait = core.until_next_round(now_us()).clamp(200, if lines.is_some() { 10_000 } else { 50_000 });
         if let Ok(e) = rx.recv_timeout(Duration::from_micros(wait)) {
             for e in std::iter::once(e).chain(rx.try_iter()) {
-                if let Event::Message(k, b) = e {
-                    outs.extend(core.on_message(&k, &b));
+                if let Event::Message(k, d) = e {
+                    outs.extend(core.on_decoded(&k, d));
                 }
             }
         }
         outs.extend(core.tick(now_us()));
         for o in outs {
             match o {
-                Output::Publish { key, bytes } => put(session, &key, bytes),
+                Output::Publish { key, bytes } => publishers.put(key, bytes),
                 Output::OwnPose(p) => own_pose(p),
                 _ => {}
             }
