@@ -1,9 +1,10 @@
 //! Transports: zenoh sessions, the event loops that run the runtime's state machines over
 //! them, recording, and the iceoryx2 pose table ([`shm`]).
 //!
-//! A state machine runs on one thread. Zenoh callbacks (subscribers, liveliness) only push
-//! events into a channel; the loop drains it, ticks the machine every millisecond or so and
-//! publishes what it returns with zenoh's synchronous API. Basin checks run on a worker
+//! A state machine runs on one thread. Zenoh callbacks (subscribers, liveliness) decode what
+//! arrives and push it into a channel; the loop drains it, ticks the machine every millisecond
+//! or so and publishes what it returns with zenoh's synchronous API, through publishers
+//! declared once per key. Basin checks run on a worker
 //! thread and come back as events.
 
 pub mod shm;
