@@ -7,7 +7,7 @@
 //! repeated reports. Angles outside `fov − tolerance` are flagged wrong (SPEC: outside the field
 //! of view a radio reports angles pinned near the edge) and dropped, leaving a range-only edge.
 
-use crate::format::{AnchorRecord, Record};
+use crate::format::{AnchorRecord, RangeRecord, Record};
 use crate::geometry::{direction_from_angles, rotation_from_ypr, Mat3, Vec3};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -205,18 +205,7 @@ impl Network {
             match rec {
                 Record::Range(r) => {
                     let (i, j) = (b.node(&r.from), b.node(&r.to));
-                    b.range(
-                        i,
-                        j,
-                        &RangeReport {
-                            range_m: r.range_m,
-                            range_std_m: r.range_std_m,
-                            azimuth_rad: r.azimuth_rad,
-                            elevation_rad: r.elevation_rad,
-                            angle_std_rad: r.angle_std_rad,
-                            los: r.los,
-                        },
-                    );
+                    b.range(i, j, &RangeReport::from(r));
                 }
                 Record::Anchor(AnchorRecord { id, x, y, z, std_m }) => {
                     let i = b.node(id);
@@ -245,6 +234,70 @@ pub struct RangeReport {
     pub los: Option<bool>,
 }
 
+impl From<&RangeRecord> for RangeReport {
+    fn from(r: &RangeRecord) -> Self {
+        RangeReport {
+            range_m: r.range_m,
+            range_std_m: r.range_std_m,
+            azimuth_rad: r.azimuth_rad,
+            elevation_rad: r.elevation_rad,
+            angle_std_rad: r.angle_std_rad,
+            los: r.los,
+        }
+    }
+}
+
+/// A [`RangeReport`] with the work that depends only on itself and the defaults done: its
+/// range corrected and weighted (NLOS), its angles judged against the field of view and turned
+/// into a unit vector. A runtime that fuses each report into many networks (every round of its
+/// window) prepares it once, when it arrives.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PreparedReport {
+    range_m: f64,
+    /// 1 / σ².
+    w: f64,
+    los: Option<bool>,
+    angle: AngleReport,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum AngleReport {
+    Missing,
+    /// Only one of azimuth and elevation.
+    Incomplete,
+    /// Both; the direction and its weight unless the filter drops it.
+    Pair {
+        outside_fov: bool,
+        kept: Option<(Vec3, f64)>,
+    },
+}
+
+impl PreparedReport {
+    pub fn new(r: &RangeReport, d: &MeasurementDefaults) -> Self {
+        let nlos = r.los == Some(false);
+        let mut std = r.range_std_m.unwrap_or(if nlos { d.nlos_range_std_m } else { d.range_std_m });
+        let mut range_m = r.range_m;
+        if nlos {
+            std *= d.nlos_std_scale;
+            range_m = (range_m - d.nlos_bias_m).max(0.5 * range_m);
+        }
+        let fov_limit = (d.fov_deg - d.fov_tolerance_deg).to_radians();
+        let angle = match (r.azimuth_rad, r.elevation_rad) {
+            (Some(az), Some(el)) => {
+                let outside_fov = az.abs() > fov_limit || el.abs() > fov_limit;
+                let kept = (!outside_fov || !d.filter_angles).then(|| {
+                    let std = r.angle_std_rad.unwrap_or(d.angle_std_rad);
+                    (direction_from_angles(az, el), 1.0 / (std * std))
+                });
+                AngleReport::Pair { outside_fov, kept }
+            }
+            (None, None) => AngleReport::Missing,
+            _ => AngleReport::Incomplete,
+        };
+        Self { range_m, w: 1.0 / (std * std), los: r.los, angle }
+    }
+}
+
 /// Builds a [`Network`] one report at a time, as [`Network::from_records`] does from records:
 /// for callers that hold measurements in another shape (the runtime's batches) and should not
 /// turn each into a record first. Nodes are indexed in the order [`Self::node`] first sees them.
@@ -256,7 +309,6 @@ pub struct NetworkBuilder<'d> {
     att: HashMap<usize, (f64, f64, usize)>,
     yaw: HashMap<usize, (f64, f64)>,
     d: &'d MeasurementDefaults,
-    fov_limit: f64,
 }
 
 impl<'d> NetworkBuilder<'d> {
@@ -268,7 +320,6 @@ impl<'d> NetworkBuilder<'d> {
             att: HashMap::new(),
             yaw: HashMap::new(),
             d,
-            fov_limit: (d.fov_deg - d.fov_tolerance_deg).to_radians(),
         }
     }
 
@@ -279,7 +330,12 @@ impl<'d> NetworkBuilder<'d> {
 
     /// A range (and angles) reported by `i` of `j`.
     pub fn range(&mut self, i: usize, j: usize, r: &RangeReport) {
-        let d = self.d;
+        let p = PreparedReport::new(r, self.d);
+        self.add(i, j, &p);
+    }
+
+    /// A report of `i` of `j` prepared beforehand (with this builder's defaults).
+    pub fn add(&mut self, i: usize, j: usize, p: &PreparedReport) {
         self.net.stats.range_records += 1;
         let key = (i.min(j), i.max(j));
         let order = &mut self.order;
@@ -287,41 +343,30 @@ impl<'d> NetworkBuilder<'d> {
             order.push(key);
             EdgeAcc::default()
         });
-        let nlos = r.los == Some(false);
-        let mut std = r.range_std_m.unwrap_or(if nlos { d.nlos_range_std_m } else { d.range_std_m });
-        let mut range = r.range_m;
-        if nlos {
-            std *= d.nlos_std_scale;
-            range = (range - d.nlos_bias_m).max(0.5 * range);
-        }
-        let w = 1.0 / (std * std);
-        e.w_sum += w;
-        e.wr_sum += w * range;
+        e.w_sum += p.w;
+        e.wr_sum += p.w * p.range_m;
         e.reports += 1;
-        match r.los {
+        match p.los {
             Some(false) => e.nlos = true,
             Some(true) => e.los_seen = true,
             None => {}
         }
-        match (r.azimuth_rad, r.elevation_rad) {
-            (Some(az), Some(el)) => {
+        match p.angle {
+            AngleReport::Missing => {}
+            AngleReport::Incomplete => self.net.stats.angles_incomplete += 1,
+            AngleReport::Pair { outside_fov, kept } => {
                 self.net.stats.angles_total += 1;
-                let wrong = az.abs() > self.fov_limit || el.abs() > self.fov_limit;
-                if wrong {
+                if outside_fov {
                     self.net.stats.angles_outside_fov += 1;
                 }
-                if !wrong || !d.filter_angles {
+                if let Some((u, w)) = kept {
                     let slot = usize::from(i != key.0);
-                    let std = r.angle_std_rad.unwrap_or(d.angle_std_rad);
-                    let u = direction_from_angles(az, el);
                     let cur = e.dir[slot].get_or_insert((Vec3::zeros(), 0.0, 0));
                     cur.0 += u;
-                    cur.1 += 1.0 / (std * std);
+                    cur.1 += w;
                     cur.2 += 1;
                 }
             }
-            (None, None) => {}
-            _ => self.net.stats.angles_incomplete += 1,
         }
     }
 

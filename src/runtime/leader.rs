@@ -146,7 +146,7 @@ impl LeaderCore {
     pub fn new(id: &str, cfg: LeaderConfig) -> Result<Self, super::keys::KeyError> {
         super::keys::check_chunk("leader id", id)?;
         let keys = Keys::new(&cfg.swarm)?;
-        let window_rounds = cfg.window_rounds;
+        let window = MeasWindow::new(cfg.window_rounds, cfg.solver.measurement.clone());
         let mut leaders = BTreeSet::new();
         leaders.insert(id.to_string());
         Ok(Self {
@@ -155,7 +155,7 @@ impl LeaderCore {
             keys,
             leaders,
             agents: BTreeMap::new(),
-            window: MeasWindow::new(window_rounds),
+            window,
             first_seen: BTreeMap::new(),
             newest_round: 0,
             last_new_node_round: 0,
@@ -440,7 +440,7 @@ impl LeaderCore {
             .par_iter()
             .map(|(k, r, members)| {
                 let started = std::time::Instant::now();
-                let (net, oldest) = window.network(members, from, &cfg.measurement);
+                let (net, oldest) = window.network(members, from);
                 let built_ms = started.elapsed().as_secs_f64() * 1e3;
                 let (poses, _) = solve_network(&net, prior, cfg, Some(*k), Start::Warm);
                 tracing::debug!(
@@ -580,7 +580,7 @@ impl LeaderCore {
                 starts.push(std::mem::take(&mut self.prior));
             }
             starts.extend(self.basin.take());
-            let (net, _) = self.window.network(&members, self.window_start(), &refine_cfg.measurement);
+            let (net, _) = self.window.network(&members, self.window_start());
             let refined: Vec<(Vec<WirePose>, f64)> =
                 starts.par_iter().map(|s| solve_network(&net, s, &refine_cfg, None, Start::Warm)).collect();
             let Some((poses, _)) = refined.into_iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { return };
@@ -622,7 +622,7 @@ impl LeaderCore {
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            let (net, _) = self.window.network(&members, self.window_start(), &self.cfg.solver.measurement);
+            let (net, _) = self.window.network(&members, self.window_start());
             out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
                 net,

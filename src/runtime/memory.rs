@@ -202,6 +202,17 @@ mod tests {
         (MemoryBus::new(leaders, agents, 1_000_000), world)
     }
 
+    /// 1.5 s (30 rounds) of the bus; its last table places every node, median under 1.6 m.
+    fn run_until_settled(bus: &mut MemoryBus, world: &World) {
+        for _ in 0..300 {
+            bus.step(5_000);
+        }
+        let (_, table) = bus.tables.last().expect("pose tables flow");
+        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+        let (e, _) = evaluate(&truth(world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
+        assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+    }
+
     /// Agents hosting several nodes publish one bundle a round: the leader takes every batch
     /// in it; a bundle under another host's key is dropped and counted.
     #[test]
@@ -209,13 +220,7 @@ mod tests {
         let (mut bus, world) = bus_with(1, 8);
         let first = bus.agents[0].as_ref().unwrap().host_id();
         assert_eq!(first, format!("host-{}", world.ids[0]));
-        for _ in 0..300 {
-            bus.step(5_000);
-        }
-        let (_, table) = bus.tables.last().expect("pose tables flow").clone();
-        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
-        let (e, _) = evaluate(&truth(&world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
-        assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+        run_until_settled(&mut bus, &world);
         let published: u64 = bus.agents.iter().flatten().map(|a| a.published).sum();
         let l = bus.leaders[0].as_ref().unwrap();
         assert_eq!(l.counters.batches, published, "every batch of every bundle is taken");
@@ -301,13 +306,7 @@ mod tests {
     #[test]
     fn one_leader_publishes_its_whole_map_solve() {
         let (mut bus, world) = bus_with_leaders(1);
-        for _ in 0..300 {
-            bus.step(5_000);
-        }
-        let (_, table) = bus.tables.last().expect("pose tables flow").clone();
-        assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
-        let (e, _) = evaluate(&truth(&world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
-        assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+        run_until_settled(&mut bus, &world);
         let c = &bus.leaders[0].as_ref().unwrap().counters;
         assert!(c.whole_map_tables > 0 && c.whole_map_tables <= c.tables, "{c:?}");
         assert!(c.basin_agreed + c.basin_adopted > 0, "basin checks ran: {c:?}");

@@ -1,11 +1,12 @@
 //! A leader's measurement window: each node's batches of the last few rounds, held in the
-//! shape a solve consumes. Names are interned once, when a batch arrives; a batch's ranges keep
-//! their peer as an index, so building the network of a subgraph (every round, over every
-//! batch of the window) neither hashes nor compares names.
+//! shape a solve consumes. When a batch arrives its names are interned and each report is
+//! prepared ([`PreparedReport`]: weights, field-of-view check, direction vector), so building
+//! the network of a subgraph — every round, over every batch of the window — neither hashes
+//! names nor repeats the trigonometry.
 
 use super::wire::MeasBatch;
 use crate::geometry::Vec3;
-use crate::network::{Anchor, MeasurementDefaults, Network, NetworkBuilder, RangeReport};
+use crate::network::{Anchor, MeasurementDefaults, Network, NetworkBuilder, PreparedReport, RangeReport};
 use std::collections::{BTreeSet, HashMap, VecDeque};
 
 /// One accepted batch (see [`MeasBatch`]), its peers interned.
@@ -16,7 +17,7 @@ pub struct Stored {
     pub sent_unix_us: u64,
     pub attitude: Option<(f64, f64)>,
     pub anchor: Option<([f64; 3], Option<f64>)>,
-    ranges: Vec<(u32, RangeReport)>,
+    ranges: Vec<(u32, PreparedReport)>,
 }
 
 /// What [`MeasWindow::push`] did with a batch.
@@ -33,6 +34,8 @@ pub enum Intake {
 pub struct MeasWindow {
     /// Batches kept per node.
     rounds: usize,
+    /// What the reports are prepared with (the solves' measurement settings).
+    defaults: MeasurementDefaults,
     names: Vec<String>,
     index: HashMap<String, u32>,
     /// Per interned name, oldest first; empty for a name seen only as a peer.
@@ -41,8 +44,8 @@ pub struct MeasWindow {
 }
 
 impl MeasWindow {
-    pub fn new(rounds: usize) -> Self {
-        Self { rounds: rounds.max(1), ..Self::default() }
+    pub fn new(rounds: usize, defaults: MeasurementDefaults) -> Self {
+        Self { rounds: rounds.max(1), defaults, ..Self::default() }
     }
 
     fn intern(&mut self, id: &str) -> u32 {
@@ -62,7 +65,11 @@ impl MeasWindow {
         if self.batches[node].back().is_some_and(|old| old.round >= b.round) {
             return Intake::Stale;
         }
-        let ranges = b.ranges.iter().map(|r| (self.intern(&r.to), RangeReport::from(r))).collect();
+        let ranges = b
+            .ranges
+            .iter()
+            .map(|r| (self.intern(&r.to), PreparedReport::new(&RangeReport::from(r), &self.defaults)))
+            .collect();
         let h = &mut self.batches[node];
         let new = h.is_empty();
         h.push_back(Stored {
@@ -139,8 +146,9 @@ impl MeasWindow {
     /// member's newest batch gives its anchor and attitude), and the earliest publication time
     /// of the newest round's batches (latency counts the newest round: a silent node's old
     /// batch is not news; 0 when there is none). Nodes are indexed in order of first sight, as
-    /// [`Network::from_records`] indexes the same batches turned into records.
-    pub fn network(&self, members: &[String], from: u64, d: &MeasurementDefaults) -> (Network, u64) {
+    /// [`Network::from_records`] indexes the same batches turned into records; the settings are
+    /// the window's.
+    pub fn network(&self, members: &[String], from: u64) -> (Network, u64) {
         // interned name → member position
         let mut member = vec![usize::MAX; self.names.len()];
         for (k, m) in members.iter().enumerate() {
@@ -150,7 +158,7 @@ impl MeasWindow {
         }
         // member → network index, given on first sight
         let mut slot: Vec<Option<usize>> = vec![None; members.len()];
-        let mut b = NetworkBuilder::new(d);
+        let mut b = NetworkBuilder::new(&self.defaults);
         let mut node = |b: &mut NetworkBuilder, k: usize| *slot[k].get_or_insert_with(|| b.node(&members[k]));
         let history = |m: &String| self.index.get(m).map(|&i| &self.batches[i as usize]);
         let newest = members.iter().filter_map(|m| history(m)?.back()).map(|x| x.round).max().unwrap_or(0);
@@ -176,7 +184,7 @@ impl MeasWindow {
                 }
                 let i = node(&mut b, k);
                 let j = node(&mut b, p);
-                b.range(i, j, r);
+                b.add(i, j, r);
             }
         }
         (b.finish(), if oldest == u64::MAX { 0 } else { oldest })
@@ -203,7 +211,8 @@ mod tests {
                     to: to.into(),
                     range_m: r,
                     range_std_m: Some(0.1),
-                    azimuth_rad: Some(0.2),
+                    // c's array sees b outside its field of view: a wrong angle, dropped
+                    azimuth_rad: Some(if node == "c" { 1.2 } else { 0.2 }),
                     elevation_rad: Some(-0.1),
                     angle_std_rad: None,
                     los: Some(true),
@@ -216,7 +225,7 @@ mod tests {
     /// restricted to the members and the window's rounds.
     #[test]
     fn the_window_network_is_that_of_its_batches_as_records() {
-        let mut w = MeasWindow::new(3);
+        let mut w = MeasWindow::new(3, MeasurementDefaults::default());
         let mut kept: Vec<MeasBatch> = Vec::new();
         for round in 0..5 {
             for b in [
@@ -231,7 +240,7 @@ mod tests {
         assert_eq!(w.push(&batch("a", 4, &[])), Intake::Stale, "not newer than the newest");
         let members: Vec<String> = ["a", "b", "c"].map(String::from).to_vec();
         let from = 3;
-        let (net, oldest) = w.network(&members, from, &MeasurementDefaults::default());
+        let (net, oldest) = w.network(&members, from);
         assert_eq!(oldest, 1_004, "the newest round's publication time");
         // the same as records: each member's newest header, then its ranges to members
         let mut recs = Vec::new();
@@ -253,6 +262,8 @@ mod tests {
         assert_eq!(net.edges, expected.edges);
         assert_eq!(net.anchors, expected.anchors);
         assert_eq!(net.attitude, expected.attitude);
+        assert_eq!(net.stats, expected.stats);
+        assert_eq!(net.stats.angles_outside_fov, 2, "c's two reports in the rounds used");
         assert_eq!(net.edges.iter().map(|e| e.reports).sum::<usize>(), 2 * 5, "rounds 3 and 4, x left out");
         let (names, links) = w.links(VecDeque::back);
         assert_eq!(names, ["a", "b", "c"]);
