@@ -240,6 +240,9 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     let reader = shm::PoseTableReader::new(&cfg, &keys.shm_service())?;
     let started = Instant::now();
     let mut e2e_ms: Vec<f64> = Vec::new();
+    // ...of the tables read from STEADY_AFTER_S after the first one on (the cold start and the
+    // first plans are over: their latency is "first pose after")
+    let mut e2e_steady_ms: Vec<f64> = Vec::new();
     let mut last_round = None;
     let mut last_table: Option<shm::LocalTable> = None;
     let mut last_print = Instant::now();
@@ -261,7 +264,11 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
                 tables += 1;
                 first_pose_s.get_or_insert(started.elapsed().as_secs_f64());
                 if t.header.oldest_sent_unix_us > 0 {
-                    e2e_ms.push(t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0);
+                    let e2e = t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0;
+                    e2e_ms.push(e2e);
+                    if first_pose_s.is_some_and(|f| started.elapsed().as_secs_f64() >= f + STEADY_AFTER_S) {
+                        e2e_steady_ms.push(e2e);
+                    }
                 }
                 if let Some((at, epoch)) = leader_killed {
                     if failover_s.is_none() && t.header.epoch > epoch {
@@ -356,6 +363,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     }
     let e2e50 = pct(&e2e_ms, 0.5);
     let e2e99 = pct(&e2e_ms, 0.99);
+    let (steady50, steady99) = (pct(&e2e_steady_ms, 0.5), pct(&e2e_steady_ms, 0.99));
     println!("\nlaunch summary ({} s, {} tables read over iceoryx2)", a.duration.as_secs_f64(), tables);
     let rows = vec![
         vec!["nodes".into(), n.to_string()],
@@ -369,6 +377,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         ],
         vec!["round latency (schedule model)".into(), format!("{rl:.0} ms")],
         vec!["e2e latency p50 / p99".into(), format!("{e2e50:.1} / {e2e99:.1} ms")],
+        vec![
+            format!("e2e latency p50 / p99, from {STEADY_AFTER_S:.0} s after the first pose"),
+            format!("{steady50:.1} / {steady99:.1} ms"),
+        ],
         vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
@@ -388,6 +400,8 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "e2e_latency_p99_ms": e2e99,
             "tables": tables,
             "first_pose_s": first_pose_s,
+            "e2e_steady_p50_ms": steady50,
+            "e2e_steady_p99_ms": steady99,
             "failover_s": failover_s,
             "agent_lost_s": lost_s,
             "dropped_messages": dropped,
@@ -399,6 +413,9 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     }
     Ok(())
 }
+
+/// Latency "in steady state" counts tables read this long after the first one.
+const STEADY_AFTER_S: f64 = 2.0;
 
 fn pct(v: &[f64], q: f64) -> f64 {
     let mut s = v.to_vec();

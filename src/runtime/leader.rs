@@ -44,6 +44,10 @@ pub struct LeaderConfig {
     pub per_node_poses: bool,
     /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
     pub basin_check_rounds: u64,
+    /// While checks agree with the map, the interval doubles up to this (rounds): a settled map
+    /// is checked less often; a check that is adopted, or a new plan, starts again from
+    /// `basin_check_rounds`.
+    pub basin_check_max_rounds: u64,
     /// A basin check's map is adopted only when it places some node farther than this from the
     /// current map (m): a different basin moves a group by metres, the same one by its noise
     /// and the nodes' motion since the check's round.
@@ -72,6 +76,7 @@ impl Default for LeaderConfig {
             warm_large_iterations: 1,
             per_node_poses: true,
             basin_check_rounds: 10,
+            basin_check_max_rounds: 80,
             basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,
@@ -133,6 +138,8 @@ pub struct LeaderCore {
     /// A basin check is out (see [`BasinJob`]).
     basin_pending: bool,
     basin_round: Option<u64>,
+    /// Rounds between basin checks now (see `basin_check_max_rounds`).
+    basin_interval: u64,
     /// A basin check's result, the start of the next map.
     basin: Option<HashMap<String, PriorPose>>,
     first_solution_us: BTreeMap<u64, u64>,
@@ -171,6 +178,7 @@ impl LeaderCore {
             table_round: None,
             basin_pending: false,
             basin_round: None,
+            basin_interval: 0,
             basin: None,
             first_solution_us: BTreeMap::new(),
             stats: WireStats::default(),
@@ -342,6 +350,7 @@ impl LeaderCore {
             tracing::info!(id = %self.id, epoch = term.epoch, "elected aggregator");
             self.counters.takeovers += 1;
             self.solutions.clear();
+            self.basin_interval = self.cfg.basin_check_rounds;
             // keep the partition of the previous aggregator: its subgraphs are re-served
             if let Some(p) = self.plan.as_mut().map(Arc::make_mut) {
                 p.term = term.clone();
@@ -386,6 +395,7 @@ impl LeaderCore {
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
             self.basin_round = None;
+            self.basin_interval = self.cfg.basin_check_rounds;
         } else if self.newest_round < self.plan_published_round + self.cfg.replan_every_rounds {
             return;
         }
@@ -618,7 +628,8 @@ impl LeaderCore {
                 self.publish(self.keys.pose(&p.id), &Message::Poses(single), out);
             }
         }
-        let check_due = self.basin_round.is_none_or(|r| newest >= r + self.cfg.basin_check_rounds);
+        let interval = self.basin_interval.max(self.cfg.basin_check_rounds);
+        let check_due = self.basin_round.is_none_or(|r| newest >= r + interval);
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
@@ -633,17 +644,21 @@ impl LeaderCore {
     }
 
     /// A basin check came back: the next map starts from it, unless it landed in the current
-    /// map's basin (see [`same_basin`]), where refining it again would only cost a table.
+    /// map's basin (see [`same_basin`]), where refining it again would only cost a table — and
+    /// the next check waits twice as long (up to `basin_check_max_rounds`).
     pub fn on_basin_result(&mut self, r: BasinResult) {
         self.basin_pending = false;
         if self.aggregating.is_none() {
             return;
         }
+        let first = self.cfg.basin_check_rounds;
         if same_basin(&r.poses, &self.prior, self.cfg.basin_adopt_m) {
             self.counters.basin_agreed += 1;
-            tracing::debug!(round = r.round, "basin check agreed with the map");
+            self.basin_interval = (2 * self.basin_interval.max(first)).min(self.cfg.basin_check_max_rounds.max(first));
+            tracing::debug!(round = r.round, next_in_rounds = self.basin_interval, "basin check agreed with the map");
         } else {
             self.counters.basin_adopted += 1;
+            self.basin_interval = first;
             tracing::debug!(round = r.round, nodes = r.poses.len(), "basin check adopted");
             self.basin = Some(r.poses);
         }
@@ -888,6 +903,33 @@ mod tests {
         new_node.insert("n9".into(), pose(0.0));
         assert!(!same_basin(&new_node, &map, 2.0), "a node the map lacks is news");
         assert!(!same_basin(&map, &HashMap::new(), 2.0), "no map yet: adopt");
+    }
+
+    /// Agreeing checks space the next ones out (×2 up to the maximum); an adopted one starts
+    /// again from the first interval.
+    #[test]
+    fn basin_checks_back_off_while_they_agree() {
+        let cfg = LeaderConfig {
+            swarm: "t".into(),
+            basin_check_rounds: 10,
+            basin_check_max_rounds: 40,
+            ..Default::default()
+        };
+        let mut l = LeaderCore::new("leader-0", cfg).unwrap();
+        l.aggregating = Some(Term::default());
+        let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
+        l.prior = (0..3).map(|i| (format!("n{i}"), pose(i as f64))).collect();
+        let agree = BasinResult { round: 1, poses: l.prior.clone() };
+        let mut intervals = Vec::new();
+        for _ in 0..4 {
+            l.on_basin_result(agree.clone());
+            intervals.push(l.basin_interval);
+        }
+        assert_eq!(intervals, [20, 40, 40, 40]);
+        let mut moved = l.prior.clone();
+        moved.insert("n1".into(), pose(9.0));
+        l.on_basin_result(BasinResult { round: 2, poses: moved });
+        assert_eq!((l.basin_interval, l.counters.basin_adopted, l.counters.basin_agreed), (10, 1, 4));
     }
 
     fn batch(node: &str, peer: &str, round: u64) -> MeasBatch {
