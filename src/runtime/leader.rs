@@ -44,9 +44,10 @@ pub struct LeaderConfig {
     pub per_node_poses: bool,
     /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
     pub basin_check_rounds: u64,
-    /// While checks agree with the map, the interval doubles up to this (rounds): a settled map
-    /// is checked less often; a check that is adopted, or a new plan, starts again from
-    /// `basin_check_rounds`.
+    /// While checks agree with a map of `solver.large.min_nodes` nodes or more (where a check, a
+    /// cold solve of the whole map, is costly), the interval doubles up to this (rounds); a
+    /// check that is adopted, a new plan or a take-over start again from `basin_check_rounds`.
+    /// Smaller maps are checked every `basin_check_rounds`.
     pub basin_check_max_rounds: u64,
     /// A basin check's map is adopted only when it places some node farther than this from the
     /// current map (m): a different basin moves a group by metres, the same one by its noise
@@ -654,7 +655,12 @@ impl LeaderCore {
         let first = self.cfg.basin_check_rounds;
         if same_basin(&r.poses, &self.prior, self.cfg.basin_adopt_m) {
             self.counters.basin_agreed += 1;
-            self.basin_interval = (2 * self.basin_interval.max(first)).min(self.cfg.basin_check_max_rounds.max(first));
+            let costly = r.poses.len() >= self.cfg.solver.large.min_nodes;
+            self.basin_interval = if costly {
+                (2 * self.basin_interval.max(first)).min(self.cfg.basin_check_max_rounds.max(first))
+            } else {
+                first
+            };
             tracing::debug!(round = r.round, next_in_rounds = self.basin_interval, "basin check agreed with the map");
         } else {
             self.counters.basin_adopted += 1;
@@ -909,12 +915,14 @@ mod tests {
     /// again from the first interval.
     #[test]
     fn basin_checks_back_off_while_they_agree() {
-        let cfg = LeaderConfig {
+        let mut cfg = LeaderConfig {
             swarm: "t".into(),
             basin_check_rounds: 10,
             basin_check_max_rounds: 40,
             ..Default::default()
         };
+        let mut small = LeaderCore::new("leader-1", cfg.clone()).unwrap();
+        cfg.solver.large.min_nodes = 3; // a "large" map of three nodes
         let mut l = LeaderCore::new("leader-0", cfg).unwrap();
         l.aggregating = Some(Term::default());
         let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
@@ -926,6 +934,10 @@ mod tests {
             intervals.push(l.basin_interval);
         }
         assert_eq!(intervals, [20, 40, 40, 40]);
+        small.aggregating = Some(Term::default());
+        small.prior = l.prior.clone();
+        small.on_basin_result(agree.clone());
+        assert_eq!(small.basin_interval, 10, "a small map's checks are cheap: no back-off");
         let mut moved = l.prior.clone();
         moved.insert("n1".into(), pose(9.0));
         l.on_basin_result(BasinResult { round: 2, poses: moved });
