@@ -35,7 +35,8 @@ pub struct LeaderConfig {
     /// The first partition waits until no new node has appeared for this many rounds.
     pub settle_rounds: u64,
     /// LM iterations of a warm solve (subgraphs, and the aggregator's refinement) on the
-    /// multi-start solver; solves that take the large path use `solver.large` instead.
+    /// multi-start solver; solves that take the large path use `warm_large_iterations` and
+    /// `solver.large.relative_tolerance` instead.
     pub refine_iterations: usize,
     /// LM iterations of a warm solve on the large-network path (`solver.large.min_nodes` nodes or
     /// more): the map is refined again with every round, so each solve only has to follow it.
