@@ -13,7 +13,7 @@ use crate::solver::{pose_records, solve, Quiet};
 use crate::transport::{self, now_us, shm, ZenohArgs};
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::Ordering;
@@ -124,8 +124,8 @@ struct Observed {
     history: HashMap<String, VecDeque<MeasBatch>>,
     lost: Vec<String>,
     term_leader: String,
-    /// The aggregator's schedule length of its latest round (latency model).
-    round_latency_ms: f64,
+    /// The schedule length of each round a table came for (latency model).
+    round_latency_ms: BTreeMap<u64, f64>,
     stats: WireStats,
 }
 
@@ -152,7 +152,8 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     let session = transport::open_session(&ZenohArgs::default())?;
     let hub = transport::locators(&session).into_iter().next().context("the launch session has no locator")?;
     let observed = Arc::new(Mutex::new(Observed::default()));
-    let window = crate::process::config_or_default::<LeaderConfig>(a.leader_config.as_deref())?.window_rounds;
+    let leader_cfg = crate::process::config_or_default::<LeaderConfig>(a.leader_config.as_deref())?;
+    let window = leader_cfg.window_rounds;
     let o = observed.clone();
     let _meas = session
         .declare_subscriber(keys.meas_all())
@@ -183,7 +184,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             if let Some(Message::Poses(t)) = g.stats.accept(s.key_expr().as_str(), &bytes) {
                 g.lost = t.lost;
                 g.term_leader = t.term.leader;
-                g.round_latency_ms = t.round_latency_ms;
+                g.round_latency_ms.insert(t.round, t.round_latency_ms);
             }
         })
         .wait()
@@ -347,14 +348,18 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             .flat_map(|h| h.iter().filter(|b| b.round + window as u64 > r && b.round <= r))
             .flat_map(|b| b.records())
             .collect();
-        let cfg = LeaderConfig::default().solver;
+        // the leaders' settings (with edge selection, the NLOS cap of their fused windows)
+        let cfg = leader_cfg.fused_solver();
         let net = Network::from_records(&recs, &cfg.measurement);
         let t0 = Instant::now();
         let sol = solve(&net, &cfg, &mut Quiet);
         (evaluate(&truth, &pose_records(&net, &sol, 0.0)).0, t0.elapsed().as_secs_f64())
     });
     let dropped = g.stats.dropped();
-    let rl = if tables > 0 { g.round_latency_ms } else { f64::NAN };
+    // mean over the rounds (full rounds included), and the longest: a full round's
+    let latencies: Vec<f64> = g.round_latency_ms.values().copied().collect();
+    let rl = latencies.iter().sum::<f64>() / latencies.len() as f64;
+    let rl_full = latencies.iter().copied().fold(f64::NAN, f64::max);
     tracing::info!(nodes = g.history.len(), received = g.stats.received, "observed measurements");
     drop(g);
     transport::close(session);
@@ -375,7 +380,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "median error (offline, same measurements)".into(),
             offline.as_ref().map_or("-".into(), |(e, s)| format!("{:.2} m ({:.2} s)", e.median_3d_m, s)),
         ],
-        vec!["round latency (schedule model)".into(), format!("{rl:.0} ms")],
+        vec![
+            "round latency (schedule model): mean / full round".into(),
+            format!("{rl:.0} / {rl_full:.0} ms ({:.0} %)", 100.0 * rl / rl_full),
+        ],
         vec!["e2e latency p50 / p99".into(), format!("{e2e50:.1} / {e2e99:.1} ms")],
         vec![
             format!("e2e latency p50 / p99, from {STEADY_AFTER_S:.0} s after the first pose"),
@@ -396,6 +404,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "last_median_error_m": last.median_3d_m,
             "offline_median_error_m": offline.as_ref().map(|o| o.0.median_3d_m),
             "round_latency_ms": rl,
+            "full_round_latency_ms": rl_full,
             "e2e_latency_p50_ms": e2e50,
             "e2e_latency_p99_ms": e2e99,
             "tables": tables,

@@ -32,6 +32,11 @@ pub struct MeasurementDefaults {
     pub nlos_bias_m: f64,
     /// Their standard deviation is multiplied by this (the bias varies from link to link).
     pub nlos_std_scale: f64,
+    /// Repeated range reports of an edge flagged NLOS are averaged but weigh as at most this
+    /// many (0: no cap): their error is mostly the link's bias, which repeating does not
+    /// average out (angles are not capped). Matters where some edges are reported far more often than others (the live
+    /// leaders fuse a window of rounds in which the selected edges are measured every round).
+    pub nlos_max_reports: usize,
 }
 
 impl Default for MeasurementDefaults {
@@ -45,6 +50,7 @@ impl Default for MeasurementDefaults {
             filter_angles: true,
             nlos_bias_m: 0.0,
             nlos_std_scale: 1.0,
+            nlos_max_reports: 0,
         }
     }
 }
@@ -395,8 +401,12 @@ impl<'d> NetworkBuilder<'d> {
         for (i, (s, c)) in self.yaw {
             net.heading.insert(i, s.atan2(c));
         }
+        let cap = self.d.nlos_max_reports;
         for key in self.order {
             let e = &self.acc[&key];
+            // range std × √(n / counted): an NLOS edge's reports count as at most `cap` (its
+            // angles keep every report: their error is noise, not the link's bias)
+            let inflate = |n: usize| if e.nlos && cap > 0 && n > cap { (n as f64 / cap as f64).sqrt() } else { 1.0 };
             let bearing = |slot: usize| {
                 e.dir[slot].and_then(|(sum, w, n)| {
                     let norm = sum.norm();
@@ -409,7 +419,7 @@ impl<'d> NetworkBuilder<'d> {
                 a: key.0,
                 b: key.1,
                 range_m: e.wr_sum / e.w_sum,
-                range_std_m: (1.0 / e.w_sum).sqrt(),
+                range_std_m: (1.0 / e.w_sum).sqrt() * inflate(e.reports),
                 los: if e.nlos {
                     Some(false)
                 } else if e.los_seen {

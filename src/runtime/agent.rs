@@ -41,8 +41,8 @@ pub struct AgentCore {
     /// Ids of the hosted nodes.
     pub nodes: Vec<String>,
     source: Source,
-    /// Peers each node is to measure (absent: all it can reach).
-    schedules: HashMap<String, Vec<String>>,
+    /// Peers each node is to measure (absent: all it can reach), and its full rounds.
+    schedules: HashMap<String, (Vec<String>, u64)>,
     last_round: Option<u64>,
     first_round: Option<u64>,
     pub stats: WireStats,
@@ -101,7 +101,7 @@ impl AgentCore {
         match msg {
             Message::Schedule(s) if self.nodes.contains(&s.node) => {
                 match s.peers {
-                    Some(p) => self.schedules.insert(s.node, p),
+                    Some(p) => self.schedules.insert(s.node, (p, s.full_every_rounds)),
                     None => self.schedules.remove(&s.node),
                 };
                 Vec::new()
@@ -161,6 +161,13 @@ impl AgentCore {
         format!("host-{}", self.nodes.first().map_or("", String::as_str))
     }
 
+    /// The peers `node` is to measure in `round` (`None`: every peer it can reach).
+    fn scheduled(&self, node: &str, round: u64) -> Option<&[String]> {
+        let (peers, full_every) = self.schedules.get(node)?;
+        let full = *full_every > 0 && round.is_multiple_of(*full_every);
+        (!full).then_some(peers.as_slice())
+    }
+
     fn measure(&mut self, round: u64, played: u64, t: f64, now_us: u64) -> Vec<MeasBatch> {
         let batch = |node: &str, ranges: Vec<WireRange>, statics: &[Record]| {
             let mut b =
@@ -174,13 +181,15 @@ impl AgentCore {
             }
             b
         };
+        // this round's peers of the nodes that follow a selection
+        let scheduled: HashMap<String, Vec<String>> =
+            self.nodes.iter().filter_map(|n| self.scheduled(n, round).map(|p| (n.clone(), p.to_vec()))).collect();
         match &mut self.source {
             Source::Sim { world, nodes } => nodes
                 .iter()
                 .map(|&i| {
                     let id = &world.ids[i];
-                    let peers: Option<Vec<usize>> = self
-                        .schedules
+                    let peers: Option<Vec<usize>> = scheduled
                         .get(id)
                         .map(|p| p.iter().filter_map(|q| world.ids.iter().position(|x| x == q)).collect());
                     let ranges = world.measure(i, round, t, peers.as_deref()).iter().map(WireRange::from).collect();
@@ -192,11 +201,11 @@ impl AgentCore {
                 .collect(),
             Source::Replay { rounds, statics } => {
                 let Some(recs) = rounds.get(played as usize).or(rounds.last()) else { return Vec::new() };
-                group(recs, &self.nodes, &self.schedules).into_iter().map(|(n, r)| batch(&n, r, statics)).collect()
+                group(recs, &self.nodes, &scheduled).into_iter().map(|(n, r)| batch(&n, r, statics)).collect()
             }
             Source::Lines { pending, statics } => {
                 let recs = std::mem::take(pending);
-                group(&recs, &self.nodes, &self.schedules).into_iter().map(|(n, r)| batch(&n, r, statics)).collect()
+                group(&recs, &self.nodes, &scheduled).into_iter().map(|(n, r)| batch(&n, r, statics)).collect()
             }
         }
     }

@@ -1,6 +1,7 @@
 //! Leader candidates and the aggregator (see the module docs of [`crate::runtime`]).
 
 use super::keys::{Keys, Role};
+use super::links::LinkBook;
 use super::window::{Intake, MeasWindow};
 use super::wire::{
     self, Decoded, MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireStats,
@@ -54,12 +55,27 @@ pub struct LeaderConfig {
     /// current map (m): a different basin moves a group by metres, the same one by its noise
     /// and the nodes' motion since the check's round.
     pub basin_adopt_m: f64,
+    /// The aggregator's refinement of the stitched subgraph solutions replaces the refined
+    /// previous map only when its cost is lower by more than this fraction.
+    pub stitch_switch_margin: f64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
     /// multi-start solver, as `refine_iterations`).
     pub warm_relative_tolerance: f64,
     /// Rounds of measurements each solve fuses (repeated reports of an edge are averaged):
     /// static nodes gain accuracy and a stable map; 1 = each round on its own.
     pub window_rounds: usize,
+    /// After each solve, send the subgraph's nodes the peers Algorithm 1 selects (the minimum
+    /// spanning tree by area of uncertainty plus critical edges, see [`super::links`]); off:
+    /// every node measures every peer it reaches, every round.
+    pub select_edges: bool,
+    /// With `select_edges`: rounds that are a multiple of this are full rounds, where every
+    /// node measures all it reaches (new links are found there); 0 = never. At most
+    /// `window_rounds`, so that every solve fuses a full round (building, 3 leaders: every 20
+    /// rounds, median 2.6-2.7 m; every 10, 1.8 m; all edges every round 1.5-1.8 m).
+    pub full_round_every: u64,
+    /// A link not measured for this many rounds is no longer a candidate.
+    pub link_memory_rounds: u64,
+    pub selection: crate::mst::SelectionConfig,
     pub solver: SolverConfig,
 }
 
@@ -82,8 +98,30 @@ impl Default for LeaderConfig {
             basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,
+            stitch_switch_margin: 0.05,
+            select_edges: true,
+            full_round_every: 10,
+            link_memory_rounds: 60,
+            selection: crate::mst::SelectionConfig::default(),
             solver: SolverConfig::default(),
         }
+    }
+}
+
+impl LeaderConfig {
+    /// The solver settings of the leaders' solves. With `select_edges` the window holds the
+    /// selected edges of every round but the other links of its full rounds only: an NLOS
+    /// range's reports then count as at most those of its full rounds (both ends each), so
+    /// that the link biases of the edges measured every round do not outweigh the rest
+    /// (building, 3 leaders, 100 rounds: tables drifted to 4 m median without it). Unless
+    /// `solver.measurement.nlos_max_reports` is set.
+    pub fn fused_solver(&self) -> SolverConfig {
+        let mut s = self.solver.clone();
+        if self.select_edges && self.full_round_every > 0 && s.measurement.nlos_max_reports == 0 {
+            let full_rounds = (self.window_rounds as u64).div_ceil(self.full_round_every).max(1);
+            s.measurement.nlos_max_reports = 2 * full_rounds as usize;
+        }
+        s
     }
 }
 
@@ -102,6 +140,8 @@ pub struct LeaderCounters {
     /// found the current one (dropped: refining the same map again would only cost a table).
     pub basin_adopted: u64,
     pub basin_agreed: u64,
+    /// Schedules sent (a node's peers changed, or the periodic re-send).
+    pub schedules: u64,
 }
 
 struct AgentSeen {
@@ -130,6 +170,12 @@ pub struct LeaderCore {
     /// Subgraphs this process served at its last tick (to notice take-overs).
     serving: BTreeSet<u32>,
     solved_round: HashMap<u32, u64>,
+    /// Links seen measured, the candidates of edge selection.
+    links: LinkBook,
+    /// The schedule last sent to each node this process serves, and when they were all sent
+    /// again last (a restarted agent gets its schedule back).
+    scheduled: HashMap<String, Option<Vec<String>>>,
+    schedules_resent_round: u64,
     /// The latest map (from any aggregator), the warm start of every solve.
     prior: HashMap<String, PriorPose>,
     prior_term: Term,
@@ -152,8 +198,9 @@ pub struct LeaderCore {
 }
 
 impl LeaderCore {
-    pub fn new(id: &str, cfg: LeaderConfig) -> Result<Self, super::keys::KeyError> {
+    pub fn new(id: &str, mut cfg: LeaderConfig) -> Result<Self, super::keys::KeyError> {
         super::keys::check_chunk("leader id", id)?;
+        cfg.solver = cfg.fused_solver();
         let keys = Keys::new(&cfg.swarm)?;
         let window = MeasWindow::new(cfg.window_rounds, cfg.solver.measurement.clone());
         let mut leaders = BTreeSet::new();
@@ -173,6 +220,9 @@ impl LeaderCore {
             plan_published_round: 0,
             serving: BTreeSet::new(),
             solved_round: HashMap::new(),
+            links: LinkBook::default(),
+            scheduled: HashMap::new(),
+            schedules_resent_round: 0,
             prior: HashMap::new(),
             prior_term: Term::default(),
             aggregating: None,
@@ -413,12 +463,12 @@ impl LeaderCore {
         let Some(plan) = self.plan.clone() else { return };
         let mine: BTreeSet<u32> =
             (0..plan.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)).collect();
-        for &k in mine.difference(&self.serving) {
+        let taken: Vec<u32> = mine.difference(&self.serving).copied().collect();
+        for k in taken {
             tracing::info!(id = %self.id, subgraph = k, "serving subgraph");
+            // every peer until this process has selected (a cold start, or a take-over)
             for node in &plan.core[k as usize] {
-                let s =
-                    Schedule { term: plan.term.clone(), round: self.newest_round + 1, node: node.clone(), peers: None };
-                self.publish(self.keys.schedule(node), &Message::Schedule(s), out);
+                self.send_schedule(&plan, node, None, out);
             }
         }
         self.serving = mine.clone();
@@ -448,7 +498,7 @@ impl LeaderCore {
         let sub_cfg = self.warm_cfg(self.aggregating.is_some() && plan.core.len() == 1);
         let cfg = &sub_cfg;
         let id = &self.id;
-        let solved: Vec<SubgraphSolution> = jobs
+        let solved: Vec<(SubgraphSolution, Network)> = jobs
             .par_iter()
             .map(|(k, r, members)| {
                 let started = std::time::Instant::now();
@@ -464,7 +514,7 @@ impl LeaderCore {
                     solved_ms = started.elapsed().as_secs_f64() * 1e3 - built_ms,
                     "subgraph solved"
                 );
-                SubgraphSolution {
+                let s = SubgraphSolution {
                     plan: plan.term.clone(),
                     leader: id.clone(),
                     subgraph: *k,
@@ -472,10 +522,28 @@ impl LeaderCore {
                     oldest_sent_unix_us: oldest,
                     solve_us: started.elapsed().as_micros() as u64,
                     poses,
-                }
+                };
+                (s, net)
             })
             .collect();
-        for s in solved {
+        if self.cfg.select_edges {
+            // a restarted agent, or a lost message, gets its schedule back
+            if self.newest_round >= self.schedules_resent_round + self.cfg.replan_every_rounds.max(1) {
+                self.schedules_resent_round = self.newest_round;
+                self.scheduled.clear();
+            }
+            let memory = self.cfg.link_memory_rounds.max(1);
+            self.links.forget_before(self.newest_round.saturating_sub(memory));
+        }
+        for (s, net) in solved {
+            if self.cfg.select_edges {
+                self.links.learn(&net, s.round);
+                let peers = self.links.select(&s.poses, &self.cfg.selection);
+                for node in &plan.core[s.subgraph as usize] {
+                    self.send_schedule(&plan, node, peers.get(node).cloned(), out);
+                }
+            }
+            drop(net);
             self.solved_round.insert(s.subgraph, s.round);
             self.counters.subgraph_solves += 1;
             self.counters.solve_us_total += s.solve_us;
@@ -484,6 +552,23 @@ impl LeaderCore {
                 self.accept_solution(s, now_us);
             }
         }
+    }
+
+    /// Sends `node` its peers (`None`: every peer it reaches) unless it has them already.
+    fn send_schedule(&mut self, plan: &Plan, node: &str, peers: Option<Vec<String>>, out: &mut Vec<Output>) {
+        if self.scheduled.get(node) == Some(&peers) {
+            return;
+        }
+        let s = Schedule {
+            term: plan.term.clone(),
+            round: self.newest_round + 1,
+            node: node.to_string(),
+            peers: peers.clone(),
+            full_every_rounds: self.cfg.full_round_every,
+        };
+        self.publish(self.keys.schedule(node), &Message::Schedule(s), out);
+        self.counters.schedules += 1;
+        self.scheduled.insert(node.to_string(), peers);
     }
 
     /// The newest round of subgraph `k` that is complete (every member reported) or whose
@@ -588,13 +673,20 @@ impl LeaderCore {
             // came back; the lowest cost wins (warm subgraph solutions can drift where a
             // subgraph is weakly connected inside; the previous map keeps a good basin)
             let mut starts = vec![stitched];
-            if !self.prior.is_empty() {
+            let had_prior = !self.prior.is_empty();
+            if had_prior {
                 starts.push(std::mem::take(&mut self.prior));
             }
             starts.extend(self.basin.take());
             let (net, _) = self.window.network(&members, self.window_start());
-            let refined: Vec<(Vec<WirePose>, f64)> =
+            let mut refined: Vec<(Vec<WirePose>, f64)> =
                 starts.par_iter().map(|s| solve_network(&net, s, &refine_cfg, None, Start::Warm)).collect();
+            // the stitched map must beat the previous map's by `stitch_switch_margin` to replace
+            // its basin: NLOS-biased objectives have near-equal minima metres apart, and a
+            // stitch of noisy subgraph solutions would otherwise make the map jump between them
+            if had_prior {
+                refined[0].1 *= 1.0 + self.cfg.stitch_switch_margin;
+            }
             let Some((poses, _)) = refined.into_iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { return };
             poses
         };

@@ -34,6 +34,8 @@ pub struct MemoryBus {
     pub agents: Vec<Option<AgentCore>>,
     /// Pose tables the aggregators produced, in order, with the time they became readable.
     pub tables: Vec<(u64, PoseTable)>,
+    /// Every measurement batch published, in order (what the leaders fused).
+    pub measured: Vec<super::wire::MeasBatch>,
     queue: VecDeque<(String, Vec<u8>)>,
     jobs: Vec<super::leader::BasinJob>,
     /// Each process's subscriptions (fixed for its life), by index.
@@ -50,6 +52,7 @@ impl MemoryBus {
             leaders: leaders.into_iter().map(Some).collect(),
             agents: agents.into_iter().map(Some).collect(),
             tables: Vec::new(),
+            measured: Vec::new(),
             queue: VecDeque::new(),
             jobs: Vec::new(),
             leader_subs,
@@ -97,7 +100,14 @@ impl MemoryBus {
     fn take(&mut self, outs: Vec<Output>) {
         for o in outs {
             match o {
-                Output::Publish { key, bytes } => self.queue.push_back((key, bytes)),
+                Output::Publish { key, bytes } => {
+                    match super::wire::decode(&bytes) {
+                        Ok((super::wire::Message::Measurements(b), _)) => self.measured.push(b),
+                        Ok((super::wire::Message::MeasBundle(m), _)) => self.measured.extend(m.batches),
+                        _ => {}
+                    }
+                    self.queue.push_back((key, bytes))
+                }
                 Output::Table(t) => self.tables.push((self.now_us, t)),
                 Output::Handled(_) | Output::OwnPose(_) => {}
                 // run at once: the scripted clock does not move while it runs
@@ -231,23 +241,10 @@ mod tests {
         assert_eq!((l.counters.batches, l.stats.stale), (batches, stale + 1));
     }
 
-    /// The measurements of the `window` rounds up to `round`, as the live leaders fuse them.
-    fn window_records(world: &World, round: u64, window: u64) -> Vec<Record> {
-        (0..world.node_count())
-            .flat_map(|i| (round.saturating_sub(window - 1)..=round).map(move |r| (i, r)))
-            .flat_map(|(i, r)| {
-                let b = wire::MeasBatch {
-                    node: world.ids[i].clone(),
-                    round: r,
-                    t: r as f64 * 0.05,
-                    sent_unix_us: 0,
-                    attitude: world.attitude[i].as_ref().map(|a| (a.roll_rad, a.pitch_rad)),
-                    anchor: None,
-                    ranges: world.measure(i, r, r as f64 * 0.05, None).iter().map(wire::WireRange::from).collect(),
-                };
-                b.records()
-            })
-            .collect()
+    /// The measurements of the `window` rounds up to `round`, as the live leaders fused them.
+    fn window_records(bus: &MemoryBus, round: u64, window: u64) -> Vec<Record> {
+        let from = (round + 1).saturating_sub(window);
+        bus.measured.iter().filter(|b| (from..=round).contains(&b.round)).flat_map(|b| b.records()).collect()
     }
 
     fn cost(s: &crate::solver::Solution) -> f64 {
@@ -269,12 +266,12 @@ mod tests {
         );
         // the same measurements solved offline: the live map is as good an optimum of the
         // objective (cost) and as accurate
-        let cfg = LeaderConfig::default();
-        let net = Network::from_records(&window_records(&world, table.round, 10), &cfg.solver.measurement);
-        let offline = solve(&net, &cfg.solver, &mut Quiet);
+        let cfg = LeaderConfig::default().fused_solver();
+        let net = Network::from_records(&window_records(&bus, table.round, 10), &cfg.measurement);
+        let offline = solve(&net, &cfg, &mut Quiet);
         let prior: Vec<_> =
             net.ids.iter().map(|id| table.poses.iter().find(|p| &p.id == id).map(|p| p.prior())).collect();
-        let live_refined = crate::solver::solve_warm(&net, &cfg.solver, &prior, &mut Quiet);
+        let live_refined = crate::solver::solve_warm(&net, &cfg, &prior, &mut Quiet);
         assert!(
             cost(&live_refined) <= cost(&offline) * 1.05,
             "live {} vs offline {}",
@@ -299,6 +296,67 @@ mod tests {
         assert_eq!(last.poses.len(), world.node_count());
         let (e_after, _) = evaluate(&truth(&world), &last.poses.iter().map(|p| p.record(last.t)).collect::<Vec<_>>());
         assert!(e_after.median_3d_m < 1.6, "after failover {} m", e_after.median_3d_m);
+    }
+
+    /// 100 rounds with 3 leaders, edges selected: every table from round 10 on stays within
+    /// 2 m median error. (Before the aggregator kept its map's basin unless the stitched map was
+    /// 5 % cheaper, tables jumped to 5-8 m: near-equal minima of the NLOS-biased objective.)
+    #[test]
+    fn the_stitched_map_stays_accurate_over_many_rounds() {
+        let (mut bus, world) = building_bus();
+        for _ in 0..1000 {
+            bus.step(5_000);
+        }
+        let truth = truth(&world);
+        let worst = bus
+            .tables
+            .iter()
+            .filter(|(_, t)| t.round >= 10)
+            .map(|(_, t)| {
+                (evaluate(&truth, &t.poses.iter().map(|p| p.record(t.t)).collect::<Vec<_>>()).0.median_3d_m, t.round)
+            })
+            .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+        assert!(bus.tables.len() > 80, "{} tables", bus.tables.len());
+        assert!(worst.0 < 2.0, "median {:.2} m in round {}", worst.0, worst.1);
+    }
+
+    /// Leaders send their nodes the edges Algorithm 1 selects: between full rounds (every
+    /// `full_round_every`) nodes measure only those, rounds are far shorter under the latency
+    /// model, and the map stays as accurate (`run_until_settled`).
+    #[test]
+    fn leaders_schedule_the_selected_edges_between_full_rounds() {
+        let (mut bus, world) = building_bus();
+        run_until_settled(&mut bus, &world);
+        let schedules: u64 = bus.leaders.iter().flatten().map(|l| l.counters.schedules).sum();
+        assert!(schedules >= world.node_count() as u64, "{schedules} schedules sent");
+        let every = LeaderConfig::default().full_round_every;
+        let reports = |r: u64| bus.measured.iter().filter(|b| b.round == r).map(|b| b.ranges.len()).sum::<usize>();
+        let (newest, _) = bus.tables.last().map(|(_, t)| (t.round, ())).unwrap();
+        let full = newest - newest % every;
+        assert!(full > every, "a selection ran before the last full round");
+        for r in [full - 1, full + 1] {
+            assert!(
+                2 * reports(r) < reports(full),
+                "round {r}: {} reports vs {} in full round {full}",
+                reports(r),
+                reports(full)
+            );
+        }
+        let latency = |full: bool| {
+            let v: Vec<f64> = bus
+                .tables
+                .iter()
+                .filter(|(_, t)| t.round > every && t.round.is_multiple_of(every) == full)
+                .map(|(_, t)| t.round_latency_ms)
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        assert!(
+            latency(false) < 0.5 * latency(true),
+            "tree rounds {} ms vs full rounds {} ms",
+            latency(false),
+            latency(true)
+        );
     }
 
     /// One leader: its single subgraph over every node is the whole map, published without a

@@ -15,6 +15,7 @@
 pub mod agent;
 pub mod keys;
 pub mod leader;
+pub mod links;
 pub mod memory;
 pub mod window;
 pub mod wire;
