@@ -70,8 +70,9 @@ pub struct LeaderConfig {
     pub select_edges: bool,
     /// With `select_edges`: rounds that are a multiple of this are full rounds, where every
     /// node measures all it reaches (new links are found there); 0 = never. At most
-    /// `window_rounds`, so that every solve fuses a full round (building, 3 leaders: every 20
-    /// rounds, median 2.6-2.7 m; every 10, 1.8 m; all edges every round 1.5-1.8 m).
+    /// `window_rounds`, so that every solve fuses a full round (building, 3 leaders, before
+    /// the NLOS cap of [`Self::fused_solver`]: every 20 rounds, median 2.6-2.7 m; every 10,
+    /// 1.8 m).
     pub full_round_every: u64,
     /// A link not measured for this many rounds is no longer a candidate.
     pub link_memory_rounds: u64,
