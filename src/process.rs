@@ -5,6 +5,7 @@ use crate::cli::{load_toml, sim_config, ScenarioArgs};
 use crate::format::{parse_bytes, Record};
 use crate::runtime::agent::{log_nodes, replay_rounds, AgentConfig, AgentCore, Source};
 use crate::runtime::leader::{LeaderConfig, LeaderCore};
+use crate::runtime::Output;
 use crate::sim::World;
 use crate::transport::{self, shm, LeaderRun, Recorder, ZenohArgs};
 use anyhow::{bail, Context, Result};
@@ -192,10 +193,14 @@ pub fn agent_main(a: AgentArgs) -> Result<()> {
     let stop = transport::stop_signal(a.stop_on_stdin_eof && !a.stdin);
     let session = transport::open_session(&a.zenoh)?;
     let print = a.print_pose;
-    let r = transport::run_agent(core, &session, stop, lines, |p| {
-        if print {
-            println!("{}", crate::format::to_line(&Record::Pose(p)));
+    let r = transport::run_agent(core, &session, stop, lines, |o| match o {
+        Output::OwnPose(p) if print => println!("{}", crate::format::to_line(&Record::Pose(p))),
+        // the driver's side of the stdin source: what to range from this round on (SPEC
+        // readers ignore the unknown type)
+        Output::DriverSchedule { node, round, peers } => {
+            println!("{}", serde_json::json!({"type": "schedule", "node": node, "round": round, "peers": peers}))
         }
+        _ => {}
     });
     transport::close(session);
     r

@@ -158,6 +158,11 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     }
     let err = device.err.recv_timeout(Duration::from_secs(20)).expect("the bad line is reported");
     assert!(err.contains("stdin:1"), "{err}");
+    // and it is told what to range: every peer, until its leader has selected
+    let told =
+        device.wait_line(Duration::from_secs(20), |l| l.contains("\"type\":\"schedule\"")).expect("a schedule line");
+    let v: serde_json::Value = serde_json::from_str(&told).unwrap();
+    assert_eq!((v["node"].as_str(), v["peers"].is_null()), (Some("dev-1"), true), "{told}");
 
     // garbage on a measurement key, from a plain zenoh client: dropped and counted
     let z = swarmloc::transport::ZenohArgs { mode: "client".into(), connect: vec![ep.clone()], ..Default::default() };

@@ -43,6 +43,8 @@ pub struct AgentCore {
     source: Source,
     /// Peers each node is to measure (absent: all it can reach), and its full rounds.
     schedules: HashMap<String, (Vec<String>, u64)>,
+    /// The peers last passed on to the device driver (the stdin source), per node.
+    driver_told: HashMap<String, Option<Vec<String>>>,
     last_round: Option<u64>,
     first_round: Option<u64>,
     pub stats: WireStats,
@@ -63,6 +65,7 @@ impl AgentCore {
             nodes,
             source,
             schedules: HashMap::new(),
+            driver_told: HashMap::new(),
             last_round: None,
             first_round: None,
             stats: WireStats::default(),
@@ -141,19 +144,33 @@ impl AgentCore {
         self.last_round = Some(round);
         let first = *self.first_round.get_or_insert(round);
         let t = round as f64 * self.cfg.round_period_ms as f64 / 1000.0;
+        // a device driver learns what to measure this round when it changes
+        let mut told = Vec::new();
+        if matches!(self.source, Source::Lines { .. }) {
+            for n in &self.nodes {
+                let peers = self.scheduled(n, round).map(<[String]>::to_vec);
+                if self.driver_told.get(n) != Some(&peers) {
+                    self.driver_told.insert(n.clone(), peers.clone());
+                    told.push(Output::DriverSchedule { node: n.clone(), round, peers });
+                }
+            }
+        }
         let mut batches = self.measure(round, round - first, t, now_us);
         self.published += batches.len() as u64;
         // one message per round: a bundle when this process hosts several nodes
         if self.nodes.len() > 1 && !batches.is_empty() {
             let host = self.host_id();
             let bundle = Message::MeasBundle(MeasBundle { host: host.clone(), batches });
-            return vec![Output::Publish { key: self.keys.meas(&host), bytes: wire::encode(&bundle) }];
+            told.push(Output::Publish { key: self.keys.meas(&host), bytes: wire::encode(&bundle) });
+            return told;
         }
-        batches
-            .pop()
-            .map(|b| Output::Publish { key: self.keys.meas(&b.node), bytes: wire::encode(&Message::Measurements(b)) })
-            .into_iter()
-            .collect()
+        told.extend(
+            batches.pop().map(|b| Output::Publish {
+                key: self.keys.meas(&b.node),
+                bytes: wire::encode(&Message::Measurements(b)),
+            }),
+        );
+        told
     }
 
     /// The name this process publishes its bundles under: `host-<its first node>`.
@@ -266,4 +283,72 @@ pub fn log_nodes(records: &[Record]) -> Vec<String> {
     v.sort();
     v.dedup();
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::wire::{Schedule, Term};
+
+    fn told(outs: &[Output]) -> Vec<(u64, Option<Vec<String>>)> {
+        outs.iter()
+            .filter_map(|o| match o {
+                Output::DriverSchedule { round, peers, .. } => Some((*round, peers.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// A device driver (the stdin source) is told what to range when that changes: every
+    /// peer until a schedule comes, then the scheduled peers, every peer in full rounds; the
+    /// ranges it reports to other peers meanwhile are not published.
+    #[test]
+    fn the_driver_is_told_its_schedule_and_full_rounds() {
+        let cfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
+        let src = Source::Lines { pending: Vec::new(), statics: Vec::new() };
+        let mut a = AgentCore::new(cfg, vec!["dev".into()], src).unwrap();
+        let at = |round: u64| 1_000_000 + round * 50_000 + 10;
+        assert_eq!(told(&a.tick(at(1))), [(1, None)]);
+        let s = Schedule {
+            term: Term::default(),
+            round: 2,
+            node: "dev".into(),
+            peers: Some(vec!["p1".into()]),
+            full_every_rounds: 10,
+        };
+        let bytes = wire::encode(&Message::Schedule(s));
+        assert!(a.on_message("swarmloc/t/schedule/dev", &bytes).is_empty());
+        for to in ["p1", "p2"] {
+            a.push_record(Record::Range(RangeRecord {
+                t: 0.1,
+                from: "dev".into(),
+                to: to.into(),
+                range_m: 2.0,
+                range_std_m: None,
+                azimuth_rad: None,
+                elevation_rad: None,
+                angle_std_rad: None,
+                los: None,
+            }));
+        }
+        let outs = a.tick(at(2));
+        assert_eq!(told(&outs), [(2, Some(vec!["p1".to_string()]))]);
+        let published: Vec<MeasBatch> = outs
+            .iter()
+            .filter_map(|o| match o {
+                Output::Publish { bytes, .. } => match wire::decode(bytes) {
+                    Ok((Message::Measurements(b), _)) => Some(b),
+                    _ => None,
+                },
+                _ => None,
+            })
+            .collect();
+        assert_eq!(published.len(), 1);
+        assert_eq!(published[0].ranges.iter().map(|r| r.to.as_str()).collect::<Vec<_>>(), ["p1"]);
+        let mut later = Vec::new();
+        for r in 3..=11 {
+            later.extend(told(&a.tick(at(r))));
+        }
+        assert_eq!(later, [(10, None), (11, Some(vec!["p1".to_string()]))]);
+    }
 }

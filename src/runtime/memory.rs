@@ -109,7 +109,7 @@ impl MemoryBus {
                     self.queue.push_back((key, bytes))
                 }
                 Output::Table(t) => self.tables.push((self.now_us, t)),
-                Output::Handled(_) | Output::OwnPose(_) => {}
+                Output::Handled(_) | Output::OwnPose(_) | Output::DriverSchedule { .. } => {}
                 // run at once: the scripted clock does not move while it runs
                 Output::Job(job) => self.jobs.push(*job),
             }

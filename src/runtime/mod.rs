@@ -37,6 +37,9 @@ pub enum Output {
     Handled(MeasBatch),
     /// A pose of one of an agent's own nodes arrived (printed or forwarded).
     OwnPose(PoseRecord),
+    /// What the device driver of a node on the stdin source is to measure from `round` on
+    /// (`None`: every peer it reaches), each time that changes (a new schedule, a full round).
+    DriverSchedule { node: String, round: u64, peers: Option<Vec<String>> },
     /// Work to run off the state machine's thread; its result goes back to the leader.
     Job(Box<leader::BasinJob>),
 }

@@ -275,7 +275,7 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
                         let _ = tx.send(Event::Basin(job.run()));
                     });
                 }
-                Output::OwnPose(_) => {}
+                Output::OwnPose(_) | Output::DriverSchedule { .. } => {}
             }
         }
         if last_status.elapsed() >= run.status_every {
@@ -303,13 +303,14 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
 }
 
 /// Runs an agent until `stop` is set. `lines` delivers records from a device driver (the
-/// stdin source); `own_pose` receives this agent's nodes' poses.
+/// stdin source); `own` receives this agent's nodes' poses ([`Output::OwnPose`]) and what the
+/// driver is to measure ([`Output::DriverSchedule`]).
 pub fn run_agent(
     mut core: AgentCore,
     session: &zenoh::Session,
     stop: Arc<AtomicBool>,
     lines: Option<mpsc::Receiver<Record>>,
-    mut own_pose: impl FnMut(crate::format::PoseRecord),
+    mut own: impl FnMut(Output),
 ) -> anyhow::Result<()> {
     let (tx, rx) = mpsc::channel();
     let keys = core.keys().clone();
@@ -346,7 +347,7 @@ pub fn run_agent(
         for o in outs {
             match o {
                 Output::Publish { key, bytes } => publishers.put(key, bytes),
-                Output::OwnPose(p) => own_pose(p),
+                o @ (Output::OwnPose(_) | Output::DriverSchedule { .. }) => own(o),
                 _ => {}
             }
         }
