@@ -363,6 +363,11 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     tracing::info!(nodes = g.history.len(), received = g.stats.received, "observed measurements");
     drop(g);
     transport::close(session);
+    // each leader's subgraph solves, from the counters it logged when it stopped
+    let solving: Vec<(String, u64, f64)> =
+        (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
+    // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
+    let solving_ms = solving.iter().map(|s| s.2).fold(f64::NAN, f64::max);
     if !interrupted && tables > 0 {
         let _ = std::fs::remove_dir_all(&log_dir);
     }
@@ -389,6 +394,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             format!("e2e latency p50 / p99, from {STEADY_AFTER_S:.0} s after the first pose"),
             format!("{steady50:.1} / {steady99:.1} ms"),
         ],
+        vec![
+            "subgraph solve, mean per leader (solves)".into(),
+            solving.iter().map(|(id, n, ms)| format!("{id} {ms:.1} ms ({n})")).collect::<Vec<_>>().join(", "),
+        ],
         vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
@@ -405,6 +414,8 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "offline_median_error_m": offline.as_ref().map(|o| o.0.median_3d_m),
             "round_latency_ms": rl,
             "full_round_latency_ms": rl_full,
+            "subgraph_solve_ms": solving_ms,
+            "subgraph_solves": solving.iter().map(|s| s.1).sum::<u64>(),
             "e2e_latency_p50_ms": e2e50,
             "e2e_latency_p99_ms": e2e99,
             "tables": tables,
@@ -421,6 +432,19 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         bail!("no pose table was read in {:.0} s (see the process logs)", a.duration.as_secs_f64());
     }
     Ok(())
+}
+
+/// A leader's subgraph solves and their mean time (ms), from the `leader stopped` line of its
+/// log (`LeaderCounters` in debug form); `None` when it did not stop cleanly (killed).
+fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<(String, u64, f64)> {
+    let log = std::fs::read_to_string(log_dir.join(format!("{id}.log"))).ok()?;
+    let line = log.lines().rev().find(|l| l.contains("leader stopped"))?;
+    let field = |name: &str| -> Option<u64> {
+        let rest = &line[line.find(&format!("{name}: "))? + name.len() + 2..];
+        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
+    };
+    let (solves, us) = (field("subgraph_solves")?, field("solve_us_total")?);
+    (solves > 0).then(|| (id.to_string(), solves, us as f64 / solves as f64 / 1e3))
 }
 
 /// Latency "in steady state" counts tables read this long after the first one.
