@@ -101,6 +101,8 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     assert!(failover < 10.0, "{j}");
     assert!(j["agent_lost_s"].as_f64().is_some(), "the killed agent's node is reported lost: {j}");
     assert!(j["e2e_latency_p50_ms"].as_f64().unwrap() > 0.0);
+    // the surviving leaders logged their subgraph solves when they stopped
+    assert!(j["subgraph_solves"].as_u64().unwrap() > 0 && j["subgraph_solve_ms"].as_f64().unwrap() > 0.0, "{j}");
     // the surviving leader recorded what it handled; it solves offline
     let meas = rec.join("leader-1").join("meas.jsonl");
     let poses = rec.join("leader-1").join("poses.jsonl");
