@@ -665,6 +665,9 @@ impl LeaderCore {
             && sols[0].leader == self.id
             && self.basin.is_none()
             && members.iter().all(|m| planned.contains(m.as_str()));
+        // the whole map's network of this tick: the refinement's, and a basin check's when one
+        // is due (built once for both)
+        let mut whole_net: Option<Network> = None;
         let mut poses = if whole_map {
             let p = sols[0].poses.clone();
             self.counters.whole_map_tables += 1;
@@ -679,9 +682,9 @@ impl LeaderCore {
                 starts.push(std::mem::take(&mut self.prior));
             }
             starts.extend(self.basin.take());
-            let (net, _) = self.window.network(&members, self.window_start());
+            let net = &*whole_net.insert(self.window.network(&members, self.window_start()).0);
             let mut refined: Vec<(Vec<WirePose>, f64)> =
-                starts.par_iter().map(|s| solve_network(&net, s, &refine_cfg, None, Start::Warm)).collect();
+                starts.par_iter().map(|s| solve_network(net, s, &refine_cfg, None, Start::Warm)).collect();
             // the stitched map must beat the previous map's by `stitch_switch_margin` to replace
             // its basin: NLOS-biased objectives have near-equal minima metres apart, and a
             // stitch of noisy subgraph solutions would otherwise make the map jump between them
@@ -728,7 +731,7 @@ impl LeaderCore {
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            let (net, _) = self.window.network(&members, self.window_start());
+            let net = whole_net.take().unwrap_or_else(|| self.window.network(&members, self.window_start()).0);
             out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
                 net,
