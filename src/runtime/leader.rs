@@ -541,10 +541,9 @@ impl LeaderCore {
                 self.links.learn(&net, s.round);
                 let peers = self.links.select(&s.poses, &self.cfg.selection);
                 for node in &plan.core[s.subgraph as usize] {
-                    self.send_schedule(&plan, node, peers.get(node).cloned(), out);
+                    self.send_schedule(&plan, node, peers.get(node), out);
                 }
             }
-            drop(net);
             self.solved_round.insert(s.subgraph, s.round);
             self.counters.subgraph_solves += 1;
             self.counters.solve_us_total += s.solve_us;
@@ -556,10 +555,11 @@ impl LeaderCore {
     }
 
     /// Sends `node` its peers (`None`: every peer it reaches) unless it has them already.
-    fn send_schedule(&mut self, plan: &Plan, node: &str, peers: Option<Vec<String>>, out: &mut Vec<Output>) {
-        if self.scheduled.get(node) == Some(&peers) {
+    fn send_schedule(&mut self, plan: &Plan, node: &str, peers: Option<&Vec<String>>, out: &mut Vec<Output>) {
+        if self.scheduled.get(node).is_some_and(|sent| sent.as_ref() == peers) {
             return;
         }
+        let peers = peers.cloned();
         let s = Schedule {
             term: plan.term.clone(),
             round: self.newest_round + 1,
