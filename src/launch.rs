@@ -118,10 +118,28 @@ fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path
     Ok(Proc { name: name.into(), child })
 }
 
+/// Rounds of measurements kept beyond the window, per node.
+const HISTORY_SLACK_ROUNDS: usize = 8;
+
+/// A sampled map's median error and the measurements of the window it was solved from.
+struct Snapshot {
+    live_median_m: f64,
+    batches: Vec<Arc<MeasBatch>>,
+}
+
+/// The batches of the window that ends at `round` (shared: taken while the reading loop waits).
+fn window_batches(g: &Observed, round: u64, window: usize) -> Vec<Arc<MeasBatch>> {
+    g.history
+        .values()
+        .flat_map(|h| h.iter().filter(|b| b.round + window as u64 > round && b.round <= round))
+        .cloned()
+        .collect()
+}
+
 #[derive(Default)]
 struct Observed {
     /// Recent batches per node (for the offline comparison).
-    history: HashMap<String, VecDeque<MeasBatch>>,
+    history: HashMap<String, VecDeque<Arc<MeasBatch>>>,
     lost: Vec<String>,
     term_leader: String,
     /// The schedule length of each round a table came for (latency model).
@@ -167,8 +185,9 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             };
             for b in batches {
                 let h = g.history.entry(b.node.clone()).or_default();
-                h.push_back(b);
-                while h.len() > window.max(1) {
+                h.push_back(Arc::new(b));
+                // a little beyond the window: the map being sampled lags the newest batches
+                while h.len() > window.max(1) + HISTORY_SLACK_ROUNDS {
                     h.pop_front();
                 }
             }
@@ -255,6 +274,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     let mut tables = 0usize;
     // (median, p90) of the current map, once a second
     let mut samples: Vec<(f64, f64)> = Vec::new();
+    // the measurements some of those maps were solved from, to be solved offline afterwards:
+    // every sample for small swarms, about ten over the run for large ones (memory)
+    let snapshot_every = if n <= 64 { 1 } else { (a.duration.as_secs() / 10).max(1) as usize };
+    let mut snapshots: Vec<Snapshot> = Vec::new();
     while started.elapsed() < a.duration + Duration::from_millis(1500) && !stop.load(Ordering::Relaxed) {
         std::thread::sleep(Duration::from_millis(1));
         if let Some(t) = reader.latest()? {
@@ -317,8 +340,12 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         if last_print.elapsed() >= Duration::from_secs(1) {
             last_print = Instant::now();
             let s = summary(&truth, last_table.as_ref());
-            if last_table.is_some() {
+            if let (Some(_), Some(r)) = (&last_table, last_round) {
                 samples.push((s.1.median_3d_m, s.1.p90_3d_m));
+                if samples.len().is_multiple_of(snapshot_every) {
+                    let g = observed.lock().unwrap_or_else(|e| e.into_inner());
+                    snapshots.push(Snapshot { live_median_m: s.1.median_3d_m, batches: window_batches(&g, r, window) });
+                }
             }
             eprintln!(
                 "  t={:5.1}s round {:>5}  localized {:>5}/{n}  median {:6.2} m  p90 {:6.2} m  e2e p50 {:6.1} ms p99 {:6.1} ms",
@@ -341,20 +368,32 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     // alone can be a transient)
     let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);
     let run_p90 = pct(&samples.iter().map(|s| s.1).collect::<Vec<_>>(), 0.5);
-    let offline = last_round.map(|r| {
-        let recs: Vec<Record> = g
-            .history
-            .values()
-            .flat_map(|h| h.iter().filter(|b| b.round + window as u64 > r && b.round <= r))
-            .flat_map(|b| b.records())
-            .collect();
-        // the leaders' settings (with edge selection, the NLOS cap of their fused windows)
-        let cfg = leader_cfg.fused_solver();
-        let net = Network::from_records(&recs, &cfg.measurement);
+    // the leaders' settings (with edge selection, the NLOS cap of their fused windows)
+    let offline_cfg = leader_cfg.fused_solver();
+    let solve_offline = |batches: &[Arc<MeasBatch>]| {
+        let recs: Vec<Record> = batches.iter().flat_map(|b| b.records()).collect();
+        let net = Network::from_records(&recs, &offline_cfg.measurement);
         let t0 = Instant::now();
-        let sol = solve(&net, &cfg, &mut Quiet);
+        let sol = solve(&net, &offline_cfg, &mut Quiet);
         (evaluate(&truth, &pose_records(&net, &sol, 0.0)).0, t0.elapsed().as_secs_f64())
-    });
+    };
+    let offline = last_round.map(|r| solve_offline(&window_batches(&g, r, window)));
+    drop(g);
+    // paired: each sampled map against the offline solve of the window it was solved from
+    let mut paired: Vec<(f64, f64)> = Vec::new();
+    for (k, snap) in snapshots.iter().enumerate() {
+        if snapshots.len() > 3 {
+            eprint!("\rlaunch: solving the sampled windows offline {}/{}", k + 1, snapshots.len());
+        }
+        let (e, _) = solve_offline(&snap.batches);
+        paired.push((snap.live_median_m, e.median_3d_m));
+    }
+    if snapshots.len() > 3 {
+        eprintln!();
+    }
+    let paired_live = pct(&paired.iter().map(|p| p.0).collect::<Vec<_>>(), 0.5);
+    let paired_offline = pct(&paired.iter().map(|p| p.1).collect::<Vec<_>>(), 0.5);
+    let g = observed.lock().unwrap_or_else(|e| e.into_inner());
     let dropped = g.stats.dropped();
     // mean over the rounds (full rounds included), and the longest: a full round's
     let latencies: Vec<f64> = g.round_latency_ms.values().copied().collect();
@@ -382,8 +421,15 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         vec!["p90 error (live, over the run)".into(), format!("{run_p90:.2} m")],
         vec!["median error (last map)".into(), format!("{:.2} m", last.median_3d_m)],
         vec![
-            "median error (offline, same measurements)".into(),
+            "median error (offline, the last map's measurements)".into(),
             offline.as_ref().map_or("-".into(), |(e, s)| format!("{:.2} m ({:.2} s)", e.median_3d_m, s)),
+        ],
+        vec![
+            format!("median error, {} sampled maps: live / offline, same measurements", paired.len()),
+            format!(
+                "{paired_live:.2} / {paired_offline:.2} m (live {:+.1} %)",
+                100.0 * (paired_live / paired_offline - 1.0)
+            ),
         ],
         vec![
             "round latency (schedule model): mean / full round".into(),
@@ -412,6 +458,9 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "p90_error_m": run_p90,
             "last_median_error_m": last.median_3d_m,
             "offline_median_error_m": offline.as_ref().map(|o| o.0.median_3d_m),
+            "paired_maps": paired.len(),
+            "paired_live_median_error_m": paired_live,
+            "paired_offline_median_error_m": paired_offline,
             "round_latency_ms": rl,
             "full_round_latency_ms": rl_full,
             "subgraph_solve_ms": solving_ms,

@@ -97,6 +97,12 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     assert!(j["localized"].as_u64().unwrap() >= 31, "{j}");
     let median = j["median_error_m"].as_f64().unwrap();
     assert!(median < 2.0, "median error {median} m: {j}");
+    // the sampled maps against offline solves of the windows they were solved from (the 5 %
+    // target is a benchmark figure; here a loose bound through a failover, in a debug build)
+    let (live, offline) =
+        (j["paired_live_median_error_m"].as_f64().unwrap(), j["paired_offline_median_error_m"].as_f64().unwrap());
+    assert!(j["paired_maps"].as_u64().unwrap() >= 5, "{j}");
+    assert!(live <= 1.25 * offline, "live {live} m against offline {offline} m on the same measurements: {j}");
     let failover = j["failover_s"].as_f64().expect("poses resumed after the aggregator was killed");
     assert!(failover < 10.0, "{j}");
     assert!(j["agent_lost_s"].as_f64().is_some(), "the killed agent's node is reported lost: {j}");
