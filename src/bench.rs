@@ -345,7 +345,13 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     let world = MobileWorld::new(&cfg, &motion, rounds.rounds as f64 * rounds.period_s)?;
     let mut summaries = Vec::new();
     let mut full_rows = Vec::new();
-    for strategy in ablation_ladder(&crate::solver::SolverConfig::default()) {
+    let mut ladder = ablation_ladder(&crate::solver::SolverConfig::default());
+    if let Some(d) = a.max_degree {
+        for s in &mut ladder {
+            s.selection.max_degree = d;
+        }
+    }
+    for strategy in ladder {
         let t0 = Instant::now();
         let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
         let rows = run_rounds(&world, &strategy, &rounds, &mut |r| {

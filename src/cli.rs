@@ -292,6 +292,10 @@ pub struct BenchArgs {
     /// `bench ablation`: a selection that came out loose gets one extra slot of critical edges.
     #[arg(long)]
     pub repair: bool,
+    /// `bench ablation`: the selection's degree cap (a round lasts at least its busiest node's
+    /// degree in slots; default 3, 0: none).
+    #[arg(long)]
+    pub max_degree: Option<usize>,
     /// Scenario seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
