@@ -7,7 +7,7 @@ use super::wire::{
     self, Decoded, MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireStats,
 };
 use super::{Liveliness, Output};
-use crate::geometry::{kabsch, Vec3};
+use crate::geometry::{kabsch, Mat3, Vec3};
 use crate::network::Network;
 use crate::solver::{self, PriorPose, Quiet, SolverConfig};
 use rayon::prelude::*;
@@ -76,6 +76,12 @@ pub struct LeaderConfig {
     pub full_round_every: u64,
     /// A link not measured for this many rounds is no longer a candidate.
     pub link_memory_rounds: u64,
+    /// The prior angle filter (issue 3) in every solve: a bearing of a node with known
+    /// roll/pitch whose peer the previous map puts outside its array's field of view plus this
+    /// margin (degrees) is dropped, the range kept; negative = off. Building, 3 leaders, 30 s,
+    /// five interleaved pairs: median 1.19–1.27 m against 1.21–1.28 m without (lower in each
+    /// pair), p90 1.80–1.93 against 1.85–1.97 m; campus, one pair: 0.190 against 0.195 m.
+    pub prior_fov_margin_deg: f64,
     pub selection: crate::mst::SelectionConfig,
     pub solver: SolverConfig,
 }
@@ -103,6 +109,7 @@ impl Default for LeaderConfig {
             select_edges: true,
             full_round_every: 10,
             link_memory_rounds: 60,
+            prior_fov_margin_deg: 10.0,
             selection: crate::mst::SelectionConfig::default(),
             solver: SolverConfig::default(),
         }
@@ -143,6 +150,8 @@ pub struct LeaderCounters {
     pub basin_agreed: u64,
     /// Schedules sent (a node's peers changed, or the periodic re-send).
     pub schedules: u64,
+    /// Bearings the prior angle filter dropped (subgraph solves and the aggregator's).
+    pub prior_dropped_bearings: u64,
 }
 
 struct AgentSeen {
@@ -497,13 +506,16 @@ impl LeaderCore {
         // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep;
         // but the aggregator's own single subgraph is the whole map (see `whole_map`)
         let sub_cfg = self.warm_cfg(self.aggregating.is_some() && plan.core.len() == 1);
+        let prior_limit = self.prior_fov_limit_rad();
         let cfg = &sub_cfg;
         let id = &self.id;
-        let solved: Vec<(SubgraphSolution, Network)> = jobs
+        let solved: Vec<(SubgraphSolution, Network, usize)> = jobs
             .par_iter()
             .map(|(k, r, members)| {
                 let started = std::time::Instant::now();
-                let (net, oldest) = window.network(members, from);
+                let (mut net, oldest) = window.network(members, from);
+                let dropped =
+                    if prior_limit > 0.0 { drop_impossible_bearings(&mut net, prior, prior_limit) } else { 0 };
                 let built_ms = started.elapsed().as_secs_f64() * 1e3;
                 let (poses, _) = solve_network(&net, prior, cfg, Some(*k), Start::Warm);
                 tracing::debug!(
@@ -524,7 +536,7 @@ impl LeaderCore {
                     solve_us: started.elapsed().as_micros() as u64,
                     poses,
                 };
-                (s, net)
+                (s, net, dropped)
             })
             .collect();
         if self.cfg.select_edges {
@@ -536,7 +548,8 @@ impl LeaderCore {
             let memory = self.cfg.link_memory_rounds.max(1);
             self.links.forget_before(self.newest_round.saturating_sub(memory));
         }
-        for (s, net) in solved {
+        for (s, net, dropped) in solved {
+            self.counters.prior_dropped_bearings += dropped as u64;
             if self.cfg.select_edges {
                 self.links.learn(&net, s.round);
                 let peers = self.links.select(&s.poses, &self.cfg.selection);
@@ -600,6 +613,14 @@ impl LeaderCore {
     /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
     /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
     /// uncertainty.
+    /// The prior angle filter's limit (field of view plus margin), 0 when it is off.
+    fn prior_fov_limit_rad(&self) -> f64 {
+        if self.cfg.prior_fov_margin_deg < 0.0 {
+            return 0.0;
+        }
+        (self.cfg.solver.measurement.fov_deg + self.cfg.prior_fov_margin_deg).to_radians()
+    }
+
     fn warm_cfg(&self, final_map: bool) -> SolverConfig {
         let s = &self.cfg.solver;
         SolverConfig {
@@ -682,7 +703,14 @@ impl LeaderCore {
                 starts.push(std::mem::take(&mut self.prior));
             }
             starts.extend(self.basin.take());
-            let net = &*whole_net.insert(self.window.network(&members, self.window_start()).0);
+            let mut built = self.window.network(&members, self.window_start()).0;
+            if self.prior_fov_limit_rad() > 0.0 {
+                // the previous map when there is one (the rounds' prior), else the stitched one
+                let reference = if had_prior { &starts[1] } else { &starts[0] };
+                let dropped = drop_impossible_bearings(&mut built, reference, self.prior_fov_limit_rad());
+                self.counters.prior_dropped_bearings += dropped as u64;
+            }
+            let net = &*whole_net.insert(built);
             let mut refined: Vec<(Vec<WirePose>, f64)> =
                 starts.par_iter().map(|s| solve_network(net, s, &refine_cfg, None, Start::Warm)).collect();
             // the stitched map must beat the previous map's by `stitch_switch_margin` to replace
@@ -821,6 +849,15 @@ enum Start {
 }
 
 /// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
+/// The prior angle filter of the rounds (issue 3) on a leader's network: a bearing of a node
+/// with known roll/pitch whose peer the previous map puts outside its array's field of view
+/// (plus a margin, `limit_rad`) is wrong; it is dropped, the range kept. Returns how many.
+fn drop_impossible_bearings(net: &mut Network, prior: &HashMap<String, PriorPose>, limit_rad: f64) -> usize {
+    let poses: Vec<Option<(Vec3, Mat3)>> =
+        net.ids.iter().map(|id| prior.get(id).and_then(|p| Some((p.position, p.rotation?)))).collect();
+    net.drop_bearings_outside_fov(&poses, limit_rad)
+}
+
 fn solve_network(
     net: &Network,
     prior: &HashMap<String, PriorPose>,
@@ -1059,6 +1096,33 @@ mod tests {
                 los: Some(true),
             }],
         }
+    }
+
+    /// The prior angle filter maps the previous map onto the network by node id: b sits
+    /// behind a (a faces +x, its roll/pitch known), so a's angle of b is dropped, the range
+    /// kept; a prior without rotations judges nothing.
+    #[test]
+    fn the_prior_drops_angles_the_array_cannot_see() {
+        let mut a = batch("a", "b", 1);
+        a.attitude = Some((0.0, 0.0));
+        a.ranges[0].azimuth_rad = Some(0.3);
+        a.ranges[0].elevation_rad = Some(0.0);
+        let recs: Vec<_> = [a, batch("b", "a", 1)].iter().flat_map(|b| b.records()).collect();
+        let fresh = || Network::from_records(&recs, &Default::default());
+        assert!(fresh().edges[0].bearing_ab.is_some(), "inside the field of view: the plain filter keeps it");
+        let pose = |x: f64, rotation| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation };
+        let behind: HashMap<String, PriorPose> =
+            [("a".into(), pose(0.0, Some(Mat3::identity()))), ("b".into(), pose(-5.0, Some(Mat3::identity())))].into();
+        let mut net = fresh();
+        assert_eq!(drop_impossible_bearings(&mut net, &behind, 70f64.to_radians()), 1);
+        assert!(net.edges[0].bearing_ab.is_none() && net.edges[0].bearing_ba.is_none());
+        assert!((net.edges[0].range_m - 5.0).abs() < 1e-9, "the range is kept");
+        let in_front: HashMap<String, PriorPose> =
+            [("a".into(), pose(0.0, Some(Mat3::identity()))), ("b".into(), pose(5.0, None))].into();
+        assert_eq!(drop_impossible_bearings(&mut fresh(), &in_front, 70f64.to_radians()), 0);
+        let unrotated: HashMap<String, PriorPose> =
+            [("a".into(), pose(0.0, None)), ("b".into(), pose(-5.0, None))].into();
+        assert_eq!(drop_impossible_bearings(&mut fresh(), &unrotated, 70f64.to_radians()), 0);
     }
 
     /// A table's edges are its own round's, even when newer rounds came in before the stitch.
