@@ -145,12 +145,7 @@ fn run_apex(net: &Network, cfg: &SolverConfig, start: &Solution) -> Result<(Solu
     use apex_solver::optimizer::levenberg_marquardt::LevenbergMarquardtConfig;
     use apex_solver::{JacobianMode, ManifoldType, NoiseModel};
     let n = net.node_count();
-    let mut x: Vec<Option<Vec3>> = vec![None; n];
-    let mut yaw: Vec<Option<f64>> = vec![None; n];
-    for p in &start.poses {
-        x[p.node] = Some(p.position);
-        yaw[p.node] = p.rotation.map(|r| yaw_of(&r, &net.leveling(p.node)));
-    }
+    let (x, yaw) = state(net, start);
     let mut problem = Problem::new(JacobianMode::Sparse);
     let mut pk = vec![None; n];
     let mut yk = vec![None; n];
@@ -165,13 +160,6 @@ fn run_apex(net: &Network, cfg: &SolverConfig, start: &Solution) -> Result<(Solu
         })
     };
     let mut uf: Vec<usize> = (0..n).collect();
-    let root = |uf: &mut Vec<usize>, mut i: usize| {
-        while uf[i] != i {
-            uf[i] = uf[uf[i]];
-            i = uf[i];
-        }
-        i
-    };
     for e in &net.edges {
         let (Some(_), Some(_)) = (x[e.a], x[e.b]) else { continue };
         let (ka, kb) = (key(&mut problem, e.a), key(&mut problem, e.b));
@@ -283,6 +271,27 @@ impl OptObserver for Count {
     }
 }
 
+/// Positions and world yaws by node, as `sol` places them.
+fn state(net: &Network, sol: &Solution) -> (Vec<Option<Vec3>>, Vec<Option<f64>>) {
+    let n = net.node_count();
+    let mut x: Vec<Option<Vec3>> = vec![None; n];
+    let mut yaw: Vec<Option<f64>> = vec![None; n];
+    for p in &sol.poses {
+        x[p.node] = Some(p.position);
+        yaw[p.node] = p.rotation.map(|r| yaw_of(&r, &net.leveling(p.node)));
+    }
+    (x, yaw)
+}
+
+/// The root of `i` in a union-find forest (path halving).
+fn root(uf: &mut [usize], mut i: usize) -> usize {
+    while uf[i] != i {
+        uf[i] = uf[uf[i]];
+        i = uf[i];
+    }
+    i
+}
+
 fn yaw_of(r: &Mat3, leveling: &Mat3) -> f64 {
     let m = r * leveling.transpose();
     m[(1, 0)].atan2(m[(0, 0)])
@@ -294,24 +303,12 @@ fn yaw_of(r: &Mat3, leveling: &Mat3) -> f64 {
 /// turn about its peer) makes it do.
 fn build(net: &Network, cfg: &SolverConfig, sol: &Solution, weak: bool) -> (Graph, Values, usize) {
     let n = net.node_count();
-    let mut x: Vec<Option<Vec3>> = vec![None; n];
-    let mut yaw: Vec<Option<f64>> = vec![None; n];
-    for p in &sol.poses {
-        x[p.node] = Some(p.position);
-        yaw[p.node] = p.rotation.map(|r| yaw_of(&r, &net.leveling(p.node)));
-    }
+    let (x, yaw) = state(net, sol);
     let huber = || Huber::new(cfg.robust_delta);
     let mut graph = Graph::new();
     let mut has_yaw_factor = vec![false; n];
     let mut touched = vec![false; n];
     let mut uf: Vec<usize> = (0..n).collect();
-    fn root(uf: &mut [usize], mut i: usize) -> usize {
-        while uf[i] != i {
-            uf[i] = uf[uf[i]];
-            i = uf[i];
-        }
-        i
-    }
     for e in &net.edges {
         let (Some(_), Some(_)) = (x[e.a], x[e.b]) else { continue };
         graph.add_factor(fac![
