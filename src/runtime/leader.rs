@@ -609,10 +609,6 @@ impl LeaderCore {
         (now_us >= t + self.cfg.collect_ms * 1000).then_some(newest)
     }
 
-    /// Solver settings of the warm solves of a live round: they start near the optimum (the
-    /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
-    /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
-    /// uncertainty.
     /// The prior angle filter's limit (field of view plus margin), 0 when it is off.
     fn prior_fov_limit_rad(&self) -> f64 {
         if self.cfg.prior_fov_margin_deg < 0.0 {
@@ -621,6 +617,10 @@ impl LeaderCore {
         (self.cfg.solver.measurement.fov_deg + self.cfg.prior_fov_margin_deg).to_radians()
     }
 
+    /// Solver settings of the warm solves of a live round: they start near the optimum (the
+    /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
+    /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
+    /// uncertainty.
     fn warm_cfg(&self, final_map: bool) -> SolverConfig {
         let s = &self.cfg.solver;
         SolverConfig {
@@ -687,8 +687,10 @@ impl LeaderCore {
             && self.basin.is_none()
             && members.iter().all(|m| planned.contains(m.as_str()));
         // the whole map's network of this tick: the refinement's, and a basin check's when one
-        // is due (built once for both)
+        // is due (built once for both, unless the prior filter changed it: a check judges the
+        // map, so it gets every angle)
         let mut whole_net: Option<Network> = None;
+        let mut whole_net_filtered = false;
         let mut poses = if whole_map {
             let p = sols[0].poses.clone();
             self.counters.whole_map_tables += 1;
@@ -709,6 +711,7 @@ impl LeaderCore {
                 let reference = if had_prior { &starts[1] } else { &starts[0] };
                 let dropped = drop_impossible_bearings(&mut built, reference, self.prior_fov_limit_rad());
                 self.counters.prior_dropped_bearings += dropped as u64;
+                whole_net_filtered = dropped > 0;
             }
             let net = &*whole_net.insert(built);
             let mut refined: Vec<(Vec<WirePose>, f64)> =
@@ -759,7 +762,10 @@ impl LeaderCore {
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            let net = whole_net.take().unwrap_or_else(|| self.window.network(&members, self.window_start()).0);
+            let net = whole_net
+                .take()
+                .filter(|_| !whole_net_filtered)
+                .unwrap_or_else(|| self.window.network(&members, self.window_start()).0);
             out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
                 net,
