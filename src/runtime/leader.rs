@@ -514,8 +514,7 @@ impl LeaderCore {
             .map(|(k, r, members)| {
                 let started = std::time::Instant::now();
                 let (mut net, oldest) = window.network(members, from);
-                let dropped =
-                    if prior_limit > 0.0 { drop_impossible_bearings(&mut net, prior, prior_limit) } else { 0 };
+                let dropped = drop_impossible_bearings(&mut net, prior, prior_limit);
                 let built_ms = started.elapsed().as_secs_f64() * 1e3;
                 let (poses, _) = solve_network(&net, prior, cfg, Some(*k), Start::Warm);
                 tracing::debug!(
@@ -706,13 +705,11 @@ impl LeaderCore {
             }
             starts.extend(self.basin.take());
             let mut built = self.window.network(&members, self.window_start()).0;
-            if self.prior_fov_limit_rad() > 0.0 {
-                // the previous map when there is one (the rounds' prior), else the stitched one
-                let reference = if had_prior { &starts[1] } else { &starts[0] };
-                let dropped = drop_impossible_bearings(&mut built, reference, self.prior_fov_limit_rad());
-                self.counters.prior_dropped_bearings += dropped as u64;
-                whole_net_filtered = dropped > 0;
-            }
+            // the previous map when there is one (the rounds' prior), else the stitched one
+            let reference = if had_prior { &starts[1] } else { &starts[0] };
+            let dropped = drop_impossible_bearings(&mut built, reference, self.prior_fov_limit_rad());
+            self.counters.prior_dropped_bearings += dropped as u64;
+            whole_net_filtered = dropped > 0;
             let net = &*whole_net.insert(built);
             let mut refined: Vec<(Vec<WirePose>, f64)> =
                 starts.par_iter().map(|s| solve_network(net, s, &refine_cfg, None, Start::Warm)).collect();
@@ -857,8 +854,12 @@ enum Start {
 /// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
 /// The prior angle filter of the rounds (issue 3) on a leader's network: a bearing of a node
 /// with known roll/pitch whose peer the previous map puts outside its array's field of view
-/// (plus a margin, `limit_rad`) is wrong; it is dropped, the range kept. Returns how many.
+/// (plus a margin, `limit_rad`) is wrong; it is dropped, the range kept. Returns how many
+/// (none when `limit_rad` is 0: the filter is off).
 fn drop_impossible_bearings(net: &mut Network, prior: &HashMap<String, PriorPose>, limit_rad: f64) -> usize {
+    if limit_rad <= 0.0 {
+        return 0;
+    }
     let poses: Vec<Option<(Vec3, Mat3)>> =
         net.ids.iter().map(|id| prior.get(id).and_then(|p| Some((p.position, p.rotation?)))).collect();
     net.drop_bearings_outside_fov(&poses, limit_rad)
@@ -1119,6 +1120,7 @@ mod tests {
         let pose = |x: f64, rotation| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation };
         let behind: HashMap<String, PriorPose> =
             [("a".into(), pose(0.0, Some(Mat3::identity()))), ("b".into(), pose(-5.0, Some(Mat3::identity())))].into();
+        assert_eq!(drop_impossible_bearings(&mut fresh(), &behind, 0.0), 0, "a limit of 0: the filter is off");
         let mut net = fresh();
         assert_eq!(drop_impossible_bearings(&mut net, &behind, 70f64.to_radians()), 1);
         assert!(net.edges[0].bearing_ab.is_none() && net.edges[0].bearing_ba.is_none());
