@@ -178,6 +178,11 @@ impl AgentCore {
         format!("host-{}", self.nodes.first().map_or("", String::as_str))
     }
 
+    /// The peers `node` was last told to measure (`None`: every peer it reaches).
+    pub fn scheduled_peers(&self, node: &str) -> Option<&[String]> {
+        self.schedules.get(node).map(|(p, _)| p.as_slice())
+    }
+
     /// The peers `node` is to measure in `round` (`None`: every peer it can reach).
     fn scheduled(&self, node: &str, round: u64) -> Option<&[String]> {
         let (peers, full_every) = self.schedules.get(node)?;

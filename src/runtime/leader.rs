@@ -427,9 +427,12 @@ impl LeaderCore {
             }
         }
         let Some(term) = self.aggregating.clone() else { return };
-        // a (re)plan once a round has been collected, or when unplanned nodes appear
-        let collected =
-            self.first_seen.iter().next_back().is_some_and(|(_, &t)| now_us >= t + self.cfg.collect_ms * 1000);
+        // a (re)plan once a round has been collected, or when unplanned nodes appear. Any
+        // round of the last few counts: a leader busy solving takes each round's first batch
+        // in just before it ticks, so the newest round has always "just arrived" — waiting for
+        // it would never replan a saturated leader (late nodes left unplanned, measuring every
+        // peer in every round)
+        let collected = self.first_seen.values().any(|&t| now_us >= t + self.cfg.collect_ms * 1000);
         if !collected {
             return;
         }

@@ -361,6 +361,34 @@ mod tests {
         );
     }
 
+    /// Agents that start after the first plan (processes come up at different moments) join
+    /// the next plan, also when the leader is saturated: their nodes get a leader, a schedule,
+    /// and the single leader's whole-map tables resume.
+    #[test]
+    fn nodes_that_join_after_the_plan_are_planned_and_scheduled() {
+        let (mut bus, world) = bus_with(1, 8);
+        // the last agent process (8 nodes) is not up yet
+        let late = bus.agents[3].take();
+        for _ in 0..200 {
+            bus.step(5_000); // 1 s: the plan is made over 24 nodes
+        }
+        let planned = |bus: &MemoryBus| bus.leaders[0].as_ref().unwrap().plan().map_or(0, |p| p.core.concat().len());
+        assert_eq!(planned(&bus), 24);
+        bus.agents[3] = late;
+        // a leader busy solving sees each round's first batch only when it ticks next (here:
+        // in the same step): the newest round always "just arrived"
+        for _ in 0..60 {
+            bus.step(50_000); // 3 s: 60 rounds
+        }
+        assert_eq!(planned(&bus), world.node_count(), "the late nodes are planned");
+        let a = bus.agents[3].as_ref().unwrap();
+        assert!(a.nodes.iter().all(|n| a.scheduled_peers(n).is_some()), "the late nodes follow a selection");
+        let c = &bus.leaders[0].as_ref().unwrap().counters;
+        let (_, last) = bus.tables.last().unwrap();
+        assert_eq!(last.poses.len(), world.node_count());
+        assert!(c.whole_map_tables * 2 > c.tables, "{c:?}");
+    }
+
     /// One leader: its single subgraph over every node is the whole map, published without a
     /// second refinement (only a basin check that found another basin gets one).
     #[test]
