@@ -483,15 +483,13 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     Ok(())
 }
 
-/// A leader's subgraph solves and their mean time (ms), from the `leader stopped` line of its
-/// log (`LeaderCounters` in debug form); `None` when it did not stop cleanly (killed).
+/// A leader's subgraph solves and their mean time (ms), from the counters in the `leader
+/// stopped` line of its log; `None` when it did not stop cleanly (killed).
 fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<(String, u64, f64)> {
     let log = std::fs::read_to_string(log_dir.join(format!("{id}.log"))).ok()?;
     let line = log.lines().rev().find(|l| l.contains("leader stopped"))?;
-    let field = |name: &str| -> Option<u64> {
-        let rest = &line[line.find(&format!("{name}: "))? + name.len() + 2..];
-        rest.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok()
-    };
+    let counters = transport::logged_json(line, "counters")?;
+    let field = |name: &str| counters.get(name).and_then(serde_json::Value::as_u64);
     let (solves, us) = (field("subgraph_solves")?, field("solve_us_total")?);
     (solves > 0).then(|| (id.to_string(), solves, us as f64 / solves as f64 / 1e3))
 }

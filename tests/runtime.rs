@@ -186,6 +186,7 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     let _ = agent.stop();
     let log = leader.stop();
     let stopped = log.lines().find(|l| l.contains("leader stopped")).unwrap_or_else(|| panic!("{log}"));
-    assert!(stopped.contains("bad_header: 3"), "{stopped}");
+    let wire = swarmloc::transport::logged_json(stopped, "wire").unwrap_or_else(|| panic!("{stopped}"));
+    assert_eq!(wire["bad_header"], 3, "{stopped}");
     drop(router);
 }

@@ -298,8 +298,18 @@ pub fn run_leader(mut core: LeaderCore, session: &zenoh::Session, mut run: Leade
     if let Some(r) = run.record.as_mut() {
         r.flush();
     }
-    tracing::info!(id = %core.id, counters = ?core.counters, wire = ?core.stats, "leader stopped");
+    // JSON, for the tools that read the log (`launch`, the tests): see [`logged_json`]
+    let counters = serde_json::to_string(&core.counters).unwrap_or_default();
+    let wire = serde_json::to_string(&core.stats).unwrap_or_default();
+    tracing::info!(id = %core.id, %counters, %wire, "leader stopped");
     Ok(())
+}
+
+/// The JSON object a log line carries as `name={…}` (a leader's `leader stopped` line has
+/// `counters` and `wire`); `None` when the line has no such field.
+pub fn logged_json(line: &str, name: &str) -> Option<serde_json::Value> {
+    let at = line.find(&format!(" {name}="))? + name.len() + 2;
+    serde_json::Deserializer::from_str(&line[at..]).into_iter::<serde_json::Value>().next()?.ok()
 }
 
 /// Runs an agent until `stop` is set. `lines` delivers records from a device driver (the
@@ -395,4 +405,17 @@ pub fn close(session: zenoh::Session) {
         let _ = tx.send(());
     });
     let _ = rx.recv_timeout(Duration::from_secs(3));
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_stopped_line_carries_its_counters_as_json() {
+        let line = r#"2026-12-15T10:35:33Z  INFO swarmloc::transport: leader stopped id=leader-0 counters={"batches":7,"tables":2} wire={"received":9,"bad_header":3}"#;
+        let counters = super::logged_json(line, "counters").unwrap();
+        assert_eq!((counters["batches"].as_u64(), counters["tables"].as_u64()), (Some(7), Some(2)));
+        assert_eq!(super::logged_json(line, "wire").unwrap()["bad_header"], 3);
+        assert!(super::logged_json(line, "absent").is_none());
+        assert!(super::logged_json("counters={broken", "counters").is_none());
+    }
 }
