@@ -101,11 +101,11 @@ impl MemoryBus {
         for o in outs {
             match o {
                 Output::Publish { key, bytes } => {
-                    // only measurement keys: the tests' record of what the leaders fused
-                    let decoded = if key.contains("/meas/") { super::wire::decode(&bytes).ok() } else { None };
-                    match decoded {
-                        Some((super::wire::Message::Measurements(b), _)) => self.measured.push(b),
-                        Some((super::wire::Message::MeasBundle(m), _)) => self.measured.extend(m.batches),
+                    // the measurements, by what the message is (not by its key): the tests'
+                    // record of what the leaders fused
+                    match super::wire::decode(&bytes) {
+                        Ok((super::wire::Message::Measurements(b), _)) => self.measured.push(b),
+                        Ok((super::wire::Message::MeasBundle(m), _)) => self.measured.extend(m.batches),
                         _ => {}
                     }
                     self.queue.push_back((key, bytes))

@@ -121,6 +121,8 @@ pub struct PoseTable {
     pub round: u64,
     pub t: f64,
     pub oldest_sent_unix_us: u64,
+    /// The aggregator's clock at the start of the tick that stitched the table (before that
+    /// tick's solves; the shared-memory header stamps its own publication).
     pub published_unix_us: u64,
     pub poses: Vec<WirePose>,
     /// Nodes whose agent left (liveliness token gone) or went silent.
