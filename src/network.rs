@@ -230,7 +230,7 @@ impl Network {
 }
 
 /// One range report of an observer toward a peer (a SPEC `range` record without its ids).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RangeReport {
     pub range_m: f64,
     pub range_std_m: Option<f64>,
@@ -249,6 +249,23 @@ impl From<&RangeRecord> for RangeReport {
             elevation_rad: r.elevation_rad,
             angle_std_rad: r.angle_std_rad,
             los: r.los,
+        }
+    }
+}
+
+impl RangeReport {
+    /// The SPEC `range` record of this report, `from` → `to` at `t`.
+    pub fn record(&self, t: f64, from: &str, to: &str) -> RangeRecord {
+        RangeRecord {
+            t,
+            from: from.to_string(),
+            to: to.to_string(),
+            range_m: self.range_m,
+            range_std_m: self.range_std_m,
+            azimuth_rad: self.azimuth_rad,
+            elevation_rad: self.elevation_rad,
+            angle_std_rad: self.angle_std_rad,
+            los: self.los,
         }
     }
 }

@@ -446,12 +446,14 @@ pub fn bench_kernels(a: &crate::cli::BenchArgs) -> Result<()> {
                             let e = &net.edges[k];
                             WireRange {
                                 to: net.ids[e.other(i)].clone(),
-                                range_m: e.range_m,
-                                range_std_m: Some(e.range_std_m),
-                                azimuth_rad: Some(0.1),
-                                elevation_rad: Some(0.01),
-                                angle_std_rad: None,
-                                los: e.los,
+                                report: crate::network::RangeReport {
+                                    range_m: e.range_m,
+                                    range_std_m: Some(e.range_std_m),
+                                    azimuth_rad: Some(0.1),
+                                    elevation_rad: Some(0.01),
+                                    angle_std_rad: None,
+                                    los: e.los,
+                                },
                             }
                         })
                         .collect(),

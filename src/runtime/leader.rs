@@ -1098,12 +1098,14 @@ mod tests {
             anchor: None,
             ranges: vec![WireRange {
                 to: peer.into(),
-                range_m: 5.0,
-                range_std_m: Some(0.1),
-                azimuth_rad: None,
-                elevation_rad: None,
-                angle_std_rad: None,
-                los: Some(true),
+                report: crate::network::RangeReport {
+                    range_m: 5.0,
+                    range_std_m: Some(0.1),
+                    azimuth_rad: None,
+                    elevation_rad: None,
+                    angle_std_rad: None,
+                    los: Some(true),
+                },
             }],
         }
     }
@@ -1115,8 +1117,8 @@ mod tests {
     fn the_prior_drops_angles_the_array_cannot_see() {
         let mut a = batch("a", "b", 1);
         a.attitude = Some((0.0, 0.0));
-        a.ranges[0].azimuth_rad = Some(0.3);
-        a.ranges[0].elevation_rad = Some(0.0);
+        a.ranges[0].report.azimuth_rad = Some(0.3);
+        a.ranges[0].report.elevation_rad = Some(0.0);
         let recs: Vec<_> = [a, batch("b", "a", 1)].iter().flat_map(|b| b.records()).collect();
         let fresh = || Network::from_records(&recs, &Default::default());
         assert!(fresh().edges[0].bearing_ab.is_some(), "inside the field of view: the plain filter keeps it");

@@ -68,47 +68,14 @@ impl MeasBatch {
                 yaw_rad: None,
             }));
         }
-        out.extend(self.ranges.iter().map(|r| {
-            Record::Range(RangeRecord {
-                t: self.t,
-                from: self.node.clone(),
-                to: r.to.clone(),
-                range_m: r.range_m,
-                range_std_m: r.range_std_m,
-                azimuth_rad: r.azimuth_rad,
-                elevation_rad: r.elevation_rad,
-                angle_std_rad: r.angle_std_rad,
-                los: r.los,
-            })
-        }));
+        out.extend(self.ranges.iter().map(|r| Record::Range(r.report.record(self.t, &self.node, &r.to))));
         out
-    }
-}
-
-impl From<&WireRange> for crate::network::RangeReport {
-    fn from(r: &WireRange) -> Self {
-        crate::network::RangeReport {
-            range_m: r.range_m,
-            range_std_m: r.range_std_m,
-            azimuth_rad: r.azimuth_rad,
-            elevation_rad: r.elevation_rad,
-            angle_std_rad: r.angle_std_rad,
-            los: r.los,
-        }
     }
 }
 
 impl From<&RangeRecord> for WireRange {
     fn from(r: &RangeRecord) -> Self {
-        WireRange {
-            to: r.to.clone(),
-            range_m: r.range_m,
-            range_std_m: r.range_std_m,
-            azimuth_rad: r.azimuth_rad,
-            elevation_rad: r.elevation_rad,
-            angle_std_rad: r.angle_std_rad,
-            los: r.los,
-        }
+        WireRange { to: r.to.clone(), report: r.into() }
     }
 }
 

@@ -6,7 +6,7 @@
 
 use super::wire::MeasBatch;
 use crate::geometry::Vec3;
-use crate::network::{Anchor, MeasurementDefaults, Network, NetworkBuilder, PreparedReport, RangeReport};
+use crate::network::{Anchor, MeasurementDefaults, Network, NetworkBuilder, PreparedReport};
 use std::collections::{BTreeSet, HashMap, VecDeque};
 
 /// One accepted batch (see [`MeasBatch`]), its peers interned.
@@ -65,11 +65,8 @@ impl MeasWindow {
         if self.batches[node].back().is_some_and(|old| old.round >= b.round) {
             return Intake::Stale;
         }
-        let ranges = b
-            .ranges
-            .iter()
-            .map(|r| (self.intern(&r.to), PreparedReport::new(&RangeReport::from(r), &self.defaults)))
-            .collect();
+        let ranges =
+            b.ranges.iter().map(|r| (self.intern(&r.to), PreparedReport::new(&r.report, &self.defaults))).collect();
         let h = &mut self.batches[node];
         let new = h.is_empty();
         h.push_back(Stored {
@@ -195,6 +192,7 @@ impl MeasWindow {
 mod tests {
     use super::*;
     use crate::format::Record;
+    use crate::network::RangeReport;
     use crate::runtime::wire::WireRange;
 
     fn batch(node: &str, round: u64, peers: &[(&str, f64)]) -> MeasBatch {
@@ -209,13 +207,15 @@ mod tests {
                 .iter()
                 .map(|&(to, r)| WireRange {
                     to: to.into(),
-                    range_m: r,
-                    range_std_m: Some(0.1),
-                    // c's array sees b outside its field of view: a wrong angle, dropped
-                    azimuth_rad: Some(if node == "c" { 1.2 } else { 0.2 }),
-                    elevation_rad: Some(-0.1),
-                    angle_std_rad: None,
-                    los: Some(true),
+                    report: RangeReport {
+                        range_m: r,
+                        range_std_m: Some(0.1),
+                        // c's array sees b outside its field of view: a wrong angle, dropped
+                        azimuth_rad: Some(if node == "c" { 1.2 } else { 0.2 }),
+                        elevation_rad: Some(-0.1),
+                        angle_std_rad: None,
+                        los: Some(true),
+                    },
                 })
                 .collect(),
         }

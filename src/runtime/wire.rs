@@ -34,16 +34,12 @@ pub struct Term {
     pub leader: String,
 }
 
-/// One two-way exchange as reported by the batch's node (SPEC `range` fields).
+/// One two-way exchange as reported by the batch's node (SPEC `range` fields). On the wire
+/// the peer and then the report's fields in order, as if flat (bincode has no nesting).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WireRange {
     pub to: String,
-    pub range_m: f64,
-    pub range_std_m: Option<f64>,
-    pub azimuth_rad: Option<f64>,
-    pub elevation_rad: Option<f64>,
-    pub angle_std_rad: Option<f64>,
-    pub los: Option<bool>,
+    pub report: crate::network::RangeReport,
 }
 
 /// Everything one node measured in one round.
@@ -261,14 +257,27 @@ mod tests {
             anchor: None,
             ranges: vec![WireRange {
                 to: "n02".into(),
-                range_m: 3.5,
-                range_std_m: Some(0.1),
-                azimuth_rad: Some(0.2),
-                elevation_rad: None,
-                angle_std_rad: None,
-                los: Some(true),
+                report: crate::network::RangeReport {
+                    range_m: 3.5,
+                    range_std_m: Some(0.1),
+                    azimuth_rad: Some(0.2),
+                    elevation_rad: None,
+                    angle_std_rad: None,
+                    los: Some(true),
+                },
             }],
         })
+    }
+
+    /// A range on the wire is the peer and then the report's fields, flat: the bytes of
+    /// version 1 from before the report was its own type.
+    #[test]
+    fn a_range_encodes_as_its_flat_fields() {
+        let Message::Measurements(b) = batch() else { unreachable!() };
+        let (r, p) = (&b.ranges[0], &b.ranges[0].report);
+        let flat = (&r.to, p.range_m, p.range_std_m, p.azimuth_rad, p.elevation_rad, p.angle_std_rad, p.los);
+        let nested = bincode::serde::encode_to_vec(r, config()).unwrap();
+        assert_eq!(nested, bincode::serde::encode_to_vec(flat, config()).unwrap());
     }
 
     #[test]
