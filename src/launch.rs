@@ -403,10 +403,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     drop(g);
     transport::close(session);
     // each leader's subgraph solves, from the counters it logged when it stopped
-    let solving: Vec<(String, u64, f64)> =
+    let solving: Vec<LeaderSolving> =
         (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
     // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
-    let solving_ms = solving.iter().map(|s| s.2).fold(f64::NAN, f64::max);
+    let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
     if !interrupted && tables > 0 {
         let _ = std::fs::remove_dir_all(&log_dir);
     }
@@ -442,8 +442,16 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         ],
         vec![
             "subgraph solve, mean per leader (solves)".into(),
-            solving.iter().map(|(id, n, ms)| format!("{id} {ms:.1} ms ({n})")).collect::<Vec<_>>().join(", "),
+            solving
+                .iter()
+                .map(|s| format!("{} {:.1} ms ({})", s.id, s.mean_ms, s.solves))
+                .collect::<Vec<_>>()
+                .join(", "),
         ],
+        vec!["schedule messages sent (per solve)".into(), {
+            let (sent, solves) = solving.iter().fold((0, 0), |(a, b), s| (a + s.schedules, b + s.solves));
+            format!("{sent} ({:.1})", sent as f64 / solves.max(1) as f64)
+        }],
         vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
@@ -464,7 +472,8 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             "round_latency_ms": rl,
             "full_round_latency_ms": rl_full,
             "subgraph_solve_ms": solving_ms,
-            "subgraph_solves": solving.iter().map(|s| s.1).sum::<u64>(),
+            "subgraph_solves": solving.iter().map(|s| s.solves).sum::<u64>(),
+            "schedules_sent": solving.iter().map(|s| s.schedules).sum::<u64>(),
             "e2e_latency_p50_ms": e2e50,
             "e2e_latency_p99_ms": e2e99,
             "tables": tables,
@@ -483,15 +492,30 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     Ok(())
 }
 
-/// A leader's subgraph solves and their mean time (ms), from the counters in the `leader
-/// stopped` line of its log; `None` when it did not stop cleanly (killed).
-fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<(String, u64, f64)> {
+/// What a leader's counters say of its solving.
+struct LeaderSolving {
+    id: String,
+    solves: u64,
+    mean_ms: f64,
+    /// Schedule messages it sent (a node's peers changed, or a periodic resend).
+    schedules: u64,
+}
+
+/// A leader's subgraph solves, their mean time and its schedules, from the counters in the
+/// `leader stopped` line of its log; `None` when it did not stop cleanly (killed) or solved
+/// nothing.
+fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<LeaderSolving> {
     let log = std::fs::read_to_string(log_dir.join(format!("{id}.log"))).ok()?;
     let line = log.lines().rev().find(|l| l.contains("leader stopped"))?;
     let counters = transport::logged_json(line, "counters")?;
     let field = |name: &str| counters.get(name).and_then(serde_json::Value::as_u64);
-    let (solves, us) = (field("subgraph_solves")?, field("solve_us_total")?);
-    (solves > 0).then(|| (id.to_string(), solves, us as f64 / solves as f64 / 1e3))
+    let (solves, us, schedules) = (field("subgraph_solves")?, field("solve_us_total")?, field("schedules")?);
+    (solves > 0).then(|| LeaderSolving {
+        id: id.to_string(),
+        solves,
+        mean_ms: us as f64 / solves as f64 / 1e3,
+        schedules,
+    })
 }
 
 /// Latency "in steady state" counts tables read this long after the first one.

@@ -76,6 +76,9 @@ pub struct LeaderConfig {
     pub full_round_every: u64,
     /// A link not measured for this many rounds is no longer a candidate.
     pub link_memory_rounds: u64,
+    /// Links already selected count with their area of uncertainty times this (1 = no
+    /// preference): fewer schedule changes (see [`super::links`]).
+    pub selection_stickiness: f64,
     /// The prior angle filter (issue 3) in every solve: a bearing of a node with known
     /// roll/pitch whose peer the previous map puts outside its array's field of view plus this
     /// margin (degrees) is dropped, the range kept; negative = off. Building, 3 leaders, 30 s,
@@ -109,6 +112,7 @@ impl Default for LeaderConfig {
             select_edges: true,
             full_round_every: 10,
             link_memory_rounds: 60,
+            selection_stickiness: 0.5,
             prior_fov_margin_deg: 10.0,
             selection: crate::mst::SelectionConfig::default(),
             solver: SolverConfig::default(),
@@ -554,7 +558,7 @@ impl LeaderCore {
             self.counters.prior_dropped_bearings += dropped as u64;
             if self.cfg.select_edges {
                 self.links.learn(&net, s.round);
-                let peers = self.links.select(&s.poses, &self.cfg.selection);
+                let peers = self.links.select(&s.poses, &self.cfg.selection, self.cfg.selection_stickiness);
                 for node in &plan.core[s.subgraph as usize] {
                     self.send_schedule(&plan, node, peers.get(node), out);
                 }

@@ -8,6 +8,11 @@
 //! measures only its selected peers, except in full rounds (every `full_every_rounds`), where
 //! every node measures all it reaches so that new links are found. A link not seen for
 //! `memory_rounds` is forgotten (the peers moved apart, or one of them left).
+//!
+//! Links of the previous selection count with their area of uncertainty times `stickiness`
+//! (≤ 1): without it nearly equal trees trade places from one solve to the next as the
+//! window slides, and each change is a schedule message (at 1,000 nodes about half the nodes
+//! got a new schedule after every solve).
 
 use super::wire::WirePose;
 use crate::mst::{select, Candidate, SelectionConfig};
@@ -27,6 +32,16 @@ struct Seen {
 pub struct LinkBook {
     seen: HashMap<String, HashMap<String, Seen>>,
     anchors: HashSet<String>,
+    /// The links the last selections chose (lower id, higher id).
+    selected: HashSet<(String, String)>,
+}
+
+fn link_key(x: &str, y: &str) -> (String, String) {
+    if x < y {
+        (x.to_string(), y.to_string())
+    } else {
+        (y.to_string(), x.to_string())
+    }
 }
 
 impl LinkBook {
@@ -74,7 +89,12 @@ impl LinkBook {
     /// Algorithm 1 over the links among the nodes `poses` place (lengths from their positions):
     /// each such node's selected peers, sorted. A node the selection leaves without an edge is
     /// absent (it should measure every peer it reaches).
-    pub fn select(&self, poses: &[WirePose], cfg: &SelectionConfig) -> BTreeMap<String, Vec<String>> {
+    pub fn select(
+        &mut self,
+        poses: &[WirePose],
+        cfg: &SelectionConfig,
+        stickiness: f64,
+    ) -> BTreeMap<String, Vec<String>> {
         let index: HashMap<&str, usize> = poses.iter().enumerate().map(|(i, p)| (p.id.as_str(), i)).collect();
         let mut cands = Vec::new();
         for (a, p) in poses.iter().enumerate() {
@@ -84,16 +104,23 @@ impl LinkBook {
                 let q = &poses[b];
                 let d = ((0..3).map(|k| (p.position[k] - q.position[k]).powi(2)).sum::<f64>()).sqrt();
                 let to_anchor = self.anchors.contains(&p.id) || self.anchors.contains(other);
-                cands.push(Candidate { a, b, to_anchor, distance_m: d, ..s.look });
+                // the area goes with the range variance: σ × √stickiness makes it × stickiness
+                let kept = self.selected.contains(&link_key(&p.id, other));
+                let range_std_m =
+                    if kept { s.look.range_std_m * stickiness.clamp(0.0, 1.0).sqrt() } else { s.look.range_std_m };
+                cands.push(Candidate { a, b, to_anchor, distance_m: d, range_std_m, ..s.look });
             }
         }
         // candidates in a fixed order (the hash maps' order differs between processes)
         cands.sort_by_key(|c| (c.a.min(c.b), c.a.max(c.b)));
         let anchors: Vec<usize> = (0..poses.len()).filter(|&i| self.anchors.contains(&poses[i].id)).collect();
         let sel = select(poses.len(), &cands, &anchors, cfg);
+        // this selection replaces the last one among these nodes (a leader selects per subgraph)
+        self.selected.retain(|(x, y)| !(index.contains_key(x.as_str()) && index.contains_key(y.as_str())));
         let mut peers: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for &k in &sel.edges {
             let c = &cands[k];
+            self.selected.insert(link_key(&poses[c.a].id, &poses[c.b].id));
             peers.entry(poses[c.a].id.clone()).or_default().push(poses[c.b].id.clone());
             peers.entry(poses[c.b].id.clone()).or_default().push(poses[c.a].id.clone());
         }
@@ -153,7 +180,7 @@ mod tests {
         let cfg = SelectionConfig { rigidify: false, ..SelectionConfig::default() };
         // d is not placed: its link is no candidate
         let poses = vec![pose("a", 0.0, 0.0), pose("b", 3.0, 0.0), pose("c", 3.0, 4.0)];
-        let peers = book.select(&poses, &cfg);
+        let peers = book.select(&poses, &cfg, 1.0);
         assert_eq!(peers["a"], ["b"]);
         assert_eq!(peers["b"], ["a", "c"]);
         assert_eq!(peers["c"], ["b"]);
@@ -161,12 +188,38 @@ mod tests {
         // a newer look of a-c (now with angles, precise) takes its place in the tree
         let net2 = Network::from_records(&[range("a", "c", 5.0, true, 0.01)], &MeasurementDefaults::default());
         book.learn(&net2, 9);
-        let peers = book.select(&poses, &cfg);
+        let peers = book.select(&poses, &cfg, 1.0);
         assert_eq!(peers["a"], ["b", "c"]);
         book.forget_before(8);
         assert_eq!(book.len(), 1);
-        let peers = book.select(&poses, &cfg);
+        let peers = book.select(&poses, &cfg, 1.0);
         assert_eq!(peers["a"], ["c"]);
         assert!(!peers.contains_key("b"), "b's links were forgotten");
+    }
+
+    /// A link already selected keeps its place until another is better by more than the
+    /// stickiness allows.
+    #[test]
+    fn a_selected_link_gives_way_only_to_a_clearly_better_one() {
+        let learn = |book: &mut LinkBook, recs: &[Record], round| {
+            book.learn(&Network::from_records(recs, &MeasurementDefaults::default()), round)
+        };
+        let cfg = SelectionConfig { rigidify: false, ..SelectionConfig::default() };
+        let poses = vec![pose("a", 0.0, 0.0), pose("b", 3.0, 0.0), pose("c", 3.0, 4.0)];
+        let (mut sticky, mut plain) = (LinkBook::default(), LinkBook::default());
+        let first =
+            [range("a", "b", 3.0, true, 0.1), range("b", "c", 4.0, true, 0.1), range("a", "c", 5.0, true, 0.105)];
+        for book in [&mut sticky, &mut plain] {
+            learn(book, &first, 1);
+            assert_eq!(book.select(&poses, &cfg, 0.5)["b"], ["a", "c"]);
+        }
+        // a-c now 10 % better than b-c by area: only the book without stickiness switches
+        learn(&mut sticky, &[range("a", "c", 5.0, true, 0.095)], 2);
+        learn(&mut plain, &[range("a", "c", 5.0, true, 0.095)], 2);
+        assert_eq!(sticky.select(&poses, &cfg, 0.5)["b"], ["a", "c"]);
+        assert_eq!(plain.select(&poses, &cfg, 1.0)["b"], ["a"]);
+        // four times better: the sticky book switches too
+        learn(&mut sticky, &[range("a", "c", 5.0, true, 0.05)], 3);
+        assert_eq!(sticky.select(&poses, &cfg, 0.5)["a"], ["b", "c"]);
     }
 }
