@@ -25,6 +25,8 @@ struct Seen {
     /// As a candidate (its indices unused: the book keys links by node name).
     look: Candidate,
     round: u64,
+    /// In the last selection among its ends.
+    selected: bool,
 }
 
 /// The links a leader has seen, keyed by the lower node id, then the higher.
@@ -32,16 +34,6 @@ struct Seen {
 pub struct LinkBook {
     seen: HashMap<String, HashMap<String, Seen>>,
     anchors: HashSet<String>,
-    /// The links the last selections chose (lower id, higher id).
-    selected: HashSet<(String, String)>,
-}
-
-fn link_key(x: &str, y: &str) -> (String, String) {
-    if x < y {
-        (x.to_string(), y.to_string())
-    } else {
-        (y.to_string(), x.to_string())
-    }
 }
 
 impl LinkBook {
@@ -55,15 +47,15 @@ impl LinkBook {
         for e in &net.edges {
             let (x, y) = (net.ids[e.a].as_str(), net.ids[e.b].as_str());
             let (lo, hi) = if x < y { (x, y) } else { (y, x) };
-            let seen = Seen { look: Candidate::from_edge(e, false), round };
+            let look = Candidate::from_edge(e, false);
             let inner = match self.seen.get_mut(lo) {
                 Some(m) => m,
                 None => self.seen.entry(lo.to_string()).or_default(),
             };
             match inner.get_mut(hi) {
-                Some(s) => *s = seen,
+                Some(s) => (s.look, s.round) = (look, round),
                 None => {
-                    inner.insert(hi.to_string(), seen);
+                    inner.insert(hi.to_string(), Seen { look, round, selected: false });
                 }
             }
         }
@@ -105,9 +97,11 @@ impl LinkBook {
                 let d = ((0..3).map(|k| (p.position[k] - q.position[k]).powi(2)).sum::<f64>()).sqrt();
                 let to_anchor = self.anchors.contains(&p.id) || self.anchors.contains(other);
                 // the area goes with the range variance: σ × √stickiness makes it × stickiness
-                let kept = self.selected.contains(&link_key(&p.id, other));
-                let range_std_m =
-                    if kept { s.look.range_std_m * stickiness.clamp(0.0, 1.0).sqrt() } else { s.look.range_std_m };
+                let range_std_m = if s.selected {
+                    s.look.range_std_m * stickiness.clamp(0.0, 1.0).sqrt()
+                } else {
+                    s.look.range_std_m
+                };
                 cands.push(Candidate { a, b, to_anchor, distance_m: d, range_std_m, ..s.look });
             }
         }
@@ -116,11 +110,19 @@ impl LinkBook {
         let anchors: Vec<usize> = (0..poses.len()).filter(|&i| self.anchors.contains(&poses[i].id)).collect();
         let sel = select(poses.len(), &cands, &anchors, cfg);
         // this selection replaces the last one among these nodes (a leader selects per subgraph)
-        self.selected.retain(|(x, y)| !(index.contains_key(x.as_str()) && index.contains_key(y.as_str())));
+        for p in poses {
+            for (other, s) in self.seen.get_mut(&p.id).into_iter().flatten() {
+                s.selected &= !index.contains_key(other.as_str());
+            }
+        }
         let mut peers: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for &k in &sel.edges {
             let c = &cands[k];
-            self.selected.insert(link_key(&poses[c.a].id, &poses[c.b].id));
+            let (x, y) = (poses[c.a].id.as_str(), poses[c.b].id.as_str());
+            let (lo, hi) = if x < y { (x, y) } else { (y, x) };
+            if let Some(s) = self.seen.get_mut(lo).and_then(|m| m.get_mut(hi)) {
+                s.selected = true;
+            }
             peers.entry(poses[c.a].id.clone()).or_default().push(poses[c.b].id.clone());
             peers.entry(poses[c.b].id.clone()).or_default().push(poses[c.a].id.clone());
         }
