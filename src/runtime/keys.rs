@@ -115,6 +115,14 @@ impl Keys {
         Some((role, id))
     }
 
+    /// What a key of any swarm carries: the chunk after the swarm (`meas`, `schedule`, `plan`,
+    /// `subgraph`, `poses`, `pose`, `alive`); `None` for a key outside `swarmloc/`.
+    pub fn topic(key: &str) -> Option<&str> {
+        let mut chunks = key.strip_prefix("swarmloc/")?.split('/');
+        chunks.next()?;
+        chunks.next()
+    }
+
     /// The last chunk of a key (the node or subgraph id).
     pub fn last_chunk(key: &str) -> &str {
         key.rsplit('/').next().unwrap_or(key)
@@ -143,6 +151,9 @@ mod tests {
         assert_eq!(k.subgraph(3), "swarmloc/demo/subgraph/0003");
         assert_eq!(k.parse_alive(&k.alive(Role::Leader, "l1")), Some((Role::Leader, "l1")));
         assert_eq!(k.parse_alive("swarmloc/other/alive/leader/l1"), None);
+        assert_eq!(Keys::topic(&k.meas("n07")), Some("meas"));
+        assert_eq!(Keys::topic(&k.plan()), Some("plan"));
+        assert_eq!(Keys::topic("elsewhere/demo/meas/n07"), None);
         assert!(Keys::new("a/b").is_err());
         assert!(check_chunk("node id", "n*").is_err());
         assert!(check_chunk("node id", "").is_err());

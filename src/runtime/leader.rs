@@ -858,7 +858,6 @@ enum Start {
     Candidate,
 }
 
-/// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
 /// The prior angle filter of the rounds (issue 3) on a leader's network: a bearing of a node
 /// with known roll/pitch whose peer the previous map puts outside its array's field of view
 /// (plus a margin, `limit_rad`) is wrong; it is dropped, the range kept. Returns how many
@@ -872,6 +871,7 @@ fn drop_impossible_bearings(net: &mut Network, prior: &HashMap<String, PriorPose
     net.drop_bearings_outside_fov(&poses, limit_rad)
 }
 
+/// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
 fn solve_network(
     net: &Network,
     prior: &HashMap<String, PriorPose>,

@@ -36,6 +36,15 @@ pub struct LinkBook {
     anchors: HashSet<String>,
 }
 
+/// A link's ends, lower id first (the book's keys).
+fn ordered<'a>(x: &'a str, y: &'a str) -> (&'a str, &'a str) {
+    if x < y {
+        (x, y)
+    } else {
+        (y, x)
+    }
+}
+
 impl LinkBook {
     /// Remembers every edge of `net` as seen in `round` (the newest round the network fuses).
     pub fn learn(&mut self, net: &Network, round: u64) {
@@ -45,8 +54,7 @@ impl LinkBook {
             }
         }
         for e in &net.edges {
-            let (x, y) = (net.ids[e.a].as_str(), net.ids[e.b].as_str());
-            let (lo, hi) = if x < y { (x, y) } else { (y, x) };
+            let (lo, hi) = ordered(&net.ids[e.a], &net.ids[e.b]);
             let look = Candidate::from_edge(e, false);
             let inner = match self.seen.get_mut(lo) {
                 Some(m) => m,
@@ -118,8 +126,7 @@ impl LinkBook {
         let mut peers: BTreeMap<String, Vec<String>> = BTreeMap::new();
         for &k in &sel.edges {
             let c = &cands[k];
-            let (x, y) = (poses[c.a].id.as_str(), poses[c.b].id.as_str());
-            let (lo, hi) = if x < y { (x, y) } else { (y, x) };
+            let (lo, hi) = ordered(&poses[c.a].id, &poses[c.b].id);
             if let Some(s) = self.seen.get_mut(lo).and_then(|m| m.get_mut(hi)) {
                 s.selected = true;
             }

@@ -5,7 +5,7 @@
 //! every process at once.
 
 use super::agent::AgentCore;
-use super::keys::Role;
+use super::keys::{Keys, Role};
 use super::leader::LeaderCore;
 use super::wire::PoseTable;
 use super::{Liveliness, Output};
@@ -101,11 +101,13 @@ impl MemoryBus {
         for o in outs {
             match o {
                 Output::Publish { key, bytes } => {
-                    // the measurements, by what the message is (not by its key): the tests'
-                    // record of what the leaders fused
-                    match super::wire::decode(&bytes) {
-                        Ok((super::wire::Message::Measurements(b), _)) => self.measured.push(b),
-                        Ok((super::wire::Message::MeasBundle(m), _)) => self.measured.extend(m.batches),
+                    // the measurements (only those keys are decoded): the tests' record of what
+                    // the leaders fused
+                    let decoded =
+                        if Keys::topic(&key) == Some("meas") { super::wire::decode(&bytes).ok() } else { None };
+                    match decoded {
+                        Some((super::wire::Message::Measurements(b), _)) => self.measured.push(b),
+                        Some((super::wire::Message::MeasBundle(m), _)) => self.measured.extend(m.batches),
                         _ => {}
                     }
                     self.queue.push_back((key, bytes))
