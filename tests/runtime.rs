@@ -84,6 +84,7 @@ fn last_json(stdout: &str) -> serde_json::Value {
 fn launch_localizes_and_survives_a_leader_and_an_agent() {
     let rec = std::env::temp_dir().join(format!("swarmloc-test-{}-record", std::process::id()));
     let _ = std::fs::remove_dir_all(&rec);
+    let shm_before = shm_files();
     let out = bin()
         .args(["launch", "--preset", "building", "--leaders", "2", "--duration", "14s", "--json"])
         .args(["--kill-leader-at", "6s", "--kill-agent-at", "9s", "--record"])
@@ -118,6 +119,30 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     let s = bin().arg("solve").arg("--input").arg(&meas).arg("--output").arg(&solved).output().unwrap();
     assert!(s.status.success(), "{}", String::from_utf8_lossy(&s.stderr));
     let _ = std::fs::remove_dir_all(&rec);
+    // nothing of iceoryx2's is left behind, though a leader was killed mid-run (the survivors
+    // clean up its dead node); the one global management segment of the default prefix is
+    // created by the first run on a machine and kept by iceoryx2 by design
+    let left: Vec<String> =
+        shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
+    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+}
+
+/// Every file and directory iceoryx2 keeps: segments in /dev/shm, node and service records
+/// under /tmp/iceoryx2.
+fn shm_files() -> std::collections::BTreeSet<String> {
+    fn walk(dir: &std::path::Path, out: &mut std::collections::BTreeSet<String>) {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            out.insert(p.display().to_string());
+            if p.is_dir() {
+                walk(&p, out);
+            }
+        }
+    }
+    let mut out = std::collections::BTreeSet::new();
+    walk(std::path::Path::new("/dev/shm"), &mut out);
+    walk(std::path::Path::new("/tmp/iceoryx2"), &mut out);
+    out
 }
 
 /// Client mode through `swarmloc router`: a leader and an agent process hosting the room
