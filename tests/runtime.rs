@@ -84,6 +84,7 @@ fn last_json(stdout: &str) -> serde_json::Value {
 fn launch_localizes_and_survives_a_leader_and_an_agent() {
     let rec = std::env::temp_dir().join(format!("swarmloc-test-{}-record", std::process::id()));
     let _ = std::fs::remove_dir_all(&rec);
+    let _shm = SHM.lock().unwrap_or_else(|e| e.into_inner());
     let shm_before = shm_files();
     let out = bin()
         .args(["launch", "--preset", "building", "--leaders", "2", "--duration", "14s", "--json"])
@@ -125,6 +126,67 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     let left: Vec<String> =
         shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+}
+
+/// Ctrl-C stops `launch` cleanly: it prints its summary and exits 0, and leaves no process of
+/// its swarm and nothing of iceoryx2's behind.
+#[test]
+fn ctrl_c_stops_launch_and_everything_it_started() {
+    let _shm = SHM.lock().unwrap_or_else(|e| e.into_inner());
+    let shm_before = shm_files();
+    let mut p =
+        Proc::start(bin().args(["launch", "--preset", "room", "--leaders", "2", "--duration", "300s", "--json"]));
+    let pid = p.child.id();
+    let swarm = format!("launch-{pid}");
+    // the live summary (stderr) shows every node localized
+    let end = Instant::now() + Duration::from_secs(90);
+    let mut live = false;
+    while let Some(left) = end.checked_duration_since(Instant::now()) {
+        match p.err.recv_timeout(left) {
+            Ok(l) if l.contains("localized") && l.split_whitespace().any(|w| w == "6/6") => {
+                live = true;
+                break;
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    assert!(live, "launch never showed the six nodes localized");
+    assert!(!swarm_processes(&swarm).is_empty(), "the swarm's processes are not visible in /proc");
+    let sent = Command::new("kill").args(["-INT", &pid.to_string()]).status().expect("run kill");
+    assert!(sent.success());
+    let end = Instant::now() + Duration::from_secs(60);
+    let status = loop {
+        if let Some(s) = p.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "launch did not stop within 60 s of Ctrl-C");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "launch exited with {status} after Ctrl-C");
+    let stdout: Vec<String> = p.out.try_iter().collect();
+    let j = last_json(&stdout.join("\n"));
+    assert_eq!(j["localized"], 6, "{j}");
+    let left = swarm_processes(&swarm);
+    assert!(left.is_empty(), "processes of {swarm} still running after launch exited: {left:?}");
+    let left: Vec<String> =
+        shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
+    assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+}
+
+/// The tests that start iceoryx2 services take turns, so each sees only its own files.
+static SHM: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Command lines of the running processes that name `swarm`.
+fn swarm_processes(swarm: &str) -> Vec<String> {
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains(swarm))
+        .collect()
 }
 
 /// Every file and directory iceoryx2 keeps: segments in /dev/shm, node and service records
