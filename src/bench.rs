@@ -340,7 +340,13 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     use crate::sim::{MobileWorld, MotionConfig, SimConfig};
     let mut cfg = SimConfig::preset(&a.preset)?;
     cfg.seed = a.seed;
-    let rounds = RoundsConfig { rounds: a.rounds.max(1), repair: a.repair, ..RoundsConfig::default() };
+    let rounds = RoundsConfig {
+        rounds: a.rounds.max(1),
+        repair: a.repair,
+        prior_term: a.prior_speed > 0.0,
+        prior_speed_mps: a.prior_speed,
+        ..RoundsConfig::default()
+    };
     let motion = if a.mobile { MotionConfig::walking() } else { MotionConfig::default() };
     let world = MobileWorld::new(&cfg, &motion, rounds.rounds as f64 * rounds.period_s)?;
     let mut summaries = Vec::new();
@@ -382,6 +388,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
                 "rounds": rounds.rounds,
                 "mobile": a.mobile,
                 "repair": a.repair,
+                "prior_speed_mps": rounds.prior_term.then_some(rounds.prior_speed_mps),
                 "slot_ms": rounds.slot_ms,
                 "variants": summaries,
                 "latency_ratio_full_vs_range_only": latency_ratio,

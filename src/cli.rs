@@ -296,6 +296,10 @@ pub struct BenchArgs {
     /// degree in slots; default 3, 0: none).
     #[arg(long)]
     pub max_degree: Option<usize>,
+    /// `bench ablation`: carried estimates enter the next round as position priors whose σ
+    /// grows at this speed (m/s) since they were made; 0: warm starts only, no prior term.
+    #[arg(long, default_value_t = 1.5)]
+    pub prior_speed: f64,
     /// Scenario seed.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

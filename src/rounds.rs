@@ -53,11 +53,26 @@ pub struct RoundsConfig {
     /// Measure the most urgent critical edges of a selection that came out loose in one extra
     /// slot of the same round (more nodes localized in the main frame, for latency).
     pub repair: bool,
+    /// Each node's carried estimate enters the next round's solve as a soft position prior
+    /// (angle strategies; the range-only SMACOF baseline holds anchors, so it only starts warm).
+    pub prior_term: bool,
+    /// The prior's spread grows with the time since the estimate at this speed (m/s; a
+    /// pedestrian's): σ = √(std² + (v·Δt)²).
+    pub prior_speed_mps: f64,
 }
 
 impl Default for RoundsConfig {
     fn default() -> Self {
-        Self { rounds: 20, period_s: 1.0, slot_ms: 50.0, prior_margin_deg: 10.0, range_fraction: 0.95, repair: false }
+        Self {
+            rounds: 20,
+            period_s: 1.0,
+            slot_ms: 50.0,
+            prior_margin_deg: 10.0,
+            range_fraction: 0.95,
+            repair: false,
+            prior_term: true,
+            prior_speed_mps: 1.5,
+        }
     }
 }
 
@@ -106,6 +121,8 @@ pub fn run(
     let anchors: Vec<usize> = (0..n).filter(|&i| world.is_anchor[i]).collect();
     let defaults = &strategy.solver.measurement;
     let mut prior: Vec<Option<PriorPose>> = vec![None; n];
+    // when each carried estimate was made, and its spread then (0 when the solve gave none)
+    let mut estimated: Vec<(f64, f64)> = vec![(0.0, 0.0); n];
     let mut memory: HashMap<(usize, usize), LinkMemory> = HashMap::new();
     let mut rows = Vec::with_capacity(cfg.rounds);
     for round in 0..cfg.rounds {
@@ -121,8 +138,11 @@ pub fn run(
         let mut latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
         let mut ranges = world.measure(round as u64, t, &pairs);
         let headings = headings(&statics, &index, &prior, strategy.solver.range_only);
+        let priors = cfg.prior_term && !strategy.solver.range_only && have_prior;
+        let spread: Vec<f64> =
+            estimated.iter().map(|&(at, std)| (std * std + (cfg.prior_speed_mps * (t - at)).powi(2)).sqrt()).collect();
         let (mut net, mut to_world, mut local_prior, mut wrong_by_prior) =
-            measured_network(&headings, &ranges, &index, &prior, strategy, cfg);
+            measured_network(&headings, &ranges, &index, &prior, priors.then_some(&spread[..]), strategy, cfg);
         remember(&net, &to_world, round, &mut memory);
         // repair: a selection that came out loose (an angle lost, an exchange lost) gets its
         // most urgent critical edges measured at once, in one extra slot of the same round
@@ -162,7 +182,7 @@ pub fn run(
                 latency_ms += crate::schedule::round_latency_ms(&extra, n, cfg.slot_ms);
                 ranges.extend(world.measure(round as u64, t, &extra));
                 (net, to_world, local_prior, wrong_by_prior) =
-                    measured_network(&headings, &ranges, &index, &prior, strategy, cfg);
+                    measured_network(&headings, &ranges, &index, &prior, priors.then_some(&spread[..]), strategy, cfg);
                 remember(&net, &to_world, round, &mut memory);
             }
         }
@@ -187,10 +207,26 @@ pub fn run(
                 let w = to_world[p.node];
                 let rotation = p.rotation.or(prior[w].and_then(|q| q.rotation));
                 prior[w] = Some(PriorPose { position: p.position, rotation });
+                estimated[w] = (t, p.std_m.unwrap_or(0.0));
             }
         }
         let truth = world.truth_at(t);
-        let (summary, per_node) = evaluate(&truth, &pose_records(&net, &sol, t));
+        let mut records = pose_records(&net, &sol, t);
+        if priors {
+            // the priors pin each subgraph to the carried frame but are no anchors: a pose is
+            // in the world frame only through the real ones
+            let mut real: HashMap<usize, usize> = HashMap::new();
+            for p in sol.poses.iter().filter(|p| world.is_anchor[to_world[p.node]]) {
+                *real.entry(p.subgraph).or_insert(0) += 1;
+            }
+            let subgraph: HashMap<&str, usize> =
+                sol.poses.iter().map(|p| (net.ids[p.node].as_str(), p.subgraph)).collect();
+            for r in &mut records {
+                let k = subgraph.get(r.id.as_str()).and_then(|g| real.get(g)).copied().unwrap_or(0);
+                r.anchored = k >= 3 || (k >= 2 && !strategy.solver.range_only);
+            }
+        }
+        let (summary, per_node) = evaluate(&truth, &records);
         let row = RoundRow {
             round,
             t_s: t,
@@ -235,12 +271,15 @@ fn headings(
 }
 
 /// A round's network (field-of-view filter, then the prior filter), its node → world index
-/// map, the prior in its indices, and how many angles the prior flagged.
+/// map, the prior in its indices, and how many angles the prior flagged. With `spread`
+/// (world indices), each carried position joins the network as a soft anchor of that σ: a
+/// position prior, so a node this round's edges leave loose stays where it was.
 fn measured_network(
     statics: &[Record],
     ranges: &[crate::format::RangeRecord],
     index: &HashMap<&str, usize>,
     prior: &[Option<PriorPose>],
+    spread: Option<&[f64]>,
     strategy: &Strategy,
     cfg: &RoundsConfig,
 ) -> (Network, Vec<usize>, Vec<Option<PriorPose>>, usize) {
@@ -249,6 +288,14 @@ fn measured_network(
     let mut net = Network::from_records(&records, defaults);
     let to_world: Vec<usize> = net.ids.iter().map(|id| index[id.as_str()]).collect();
     let local_prior: Vec<Option<PriorPose>> = to_world.iter().map(|&w| prior[w]).collect();
+    if let Some(spread) = spread {
+        for (i, p) in local_prior.iter().enumerate() {
+            let std_m = spread[to_world[i]];
+            if let (Some(p), true) = (p, std_m > 0.0) {
+                net.anchors.entry(i).or_insert(crate::network::Anchor { position: p.position, std_m });
+            }
+        }
+    }
     let wrong = if strategy.prior_filter && prior.iter().any(Option::is_some) {
         let poses: Vec<Option<(Vec3, crate::geometry::Mat3)>> =
             local_prior.iter().map(|p| p.and_then(|p| p.rotation.map(|r| (p.position, r)))).collect();
@@ -442,6 +489,28 @@ mod tests {
         // after the cold start, rounds measure a tree-like selection: far fewer exchanges and slots
         let later = &rows[1..];
         assert!(later.iter().all(|r| r.edges * 2 < rows[0].edges && r.latency_ms < rows[0].latency_ms));
+    }
+
+    /// The carried estimates as position priors: a node whose tree edge lost its angle this
+    /// round stays localized where it was, instead of falling out of the round.
+    #[test]
+    fn the_prior_keeps_every_node_localized() {
+        let cfg = SimConfig { seed: 2, ..SimConfig::preset("building").unwrap_or_default() };
+        let world = MobileWorld::new(&cfg, &MotionConfig::default(), 8.0).expect("world");
+        let full = ablation_ladder(&SolverConfig::default()).pop().expect("full system");
+        let with = RoundsConfig { rounds: 8, ..RoundsConfig::default() };
+        let without = RoundsConfig { prior_term: false, ..with.clone() };
+        let (a, b) = (run(&world, &full, &with, &mut |_| {}), run(&world, &full, &without, &mut |_| {}));
+        let share = |rows: &[RoundRow]| rows.iter().map(|r| format!("{}/{}", r.localized, r.nodes)).collect::<Vec<_>>();
+        assert!(a.iter().all(|r| r.localized == r.nodes), "with the prior: {:?}", share(&a));
+        assert!(b.iter().any(|r| r.localized < r.nodes), "the case this guards: {:?}", share(&b));
+        let (sa, sb) = (summarize("with", &a), summarize("without", &b));
+        assert!(
+            sa.p90_error_m < sb.p90_error_m,
+            "p90 {:.2} m with the prior, {:.2} m without",
+            sa.p90_error_m,
+            sb.p90_error_m
+        );
     }
 
     #[test]
