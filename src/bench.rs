@@ -352,11 +352,15 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
     let mut summaries = Vec::new();
     let mut full_rows = Vec::new();
     let mut ladder = ablation_ladder(&crate::solver::SolverConfig::default());
-    if let Some(d) = a.max_degree {
-        for s in &mut ladder {
+    for s in &mut ladder {
+        if let Some(d) = a.max_degree {
             s.selection.max_degree = d;
         }
+        if a.loose_cap {
+            s.selection.strict_degree_cap = false;
+        }
     }
+    let selection = ladder[ladder.len() - 1].selection.clone();
     for strategy in ladder {
         let t0 = Instant::now();
         let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
@@ -389,6 +393,8 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
                 "mobile": a.mobile,
                 "repair": a.repair,
                 "prior_speed_mps": rounds.prior_term.then_some(rounds.prior_speed_mps),
+                "max_degree": selection.max_degree,
+                "strict_degree_cap": selection.strict_degree_cap,
                 "slot_ms": rounds.slot_ms,
                 "variants": summaries,
                 "latency_ratio_full_vs_range_only": latency_ratio,
@@ -406,6 +412,12 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
         rounds.rounds,
         rounds.period_s,
         rounds.slot_ms
+    );
+    println!(
+        "edge selection: degree cap {}{}; carried estimates as priors: {}",
+        selection.max_degree,
+        if selection.strict_degree_cap { " (strict)" } else { " (exceeded to connect and rigidify)" },
+        if rounds.prior_term { format!("sigma growing at {} m/s", rounds.prior_speed_mps) } else { "off".into() }
     );
     println!("\nfull system, per round:");
     let body: Vec<Vec<String>> = full_rows

@@ -293,9 +293,14 @@ pub struct BenchArgs {
     #[arg(long)]
     pub repair: bool,
     /// `bench ablation`: the selection's degree cap (a round lasts at least its busiest node's
-    /// degree in slots; default 3, 0: none).
+    /// degree in slots; default 2, 0: none).
     #[arg(long)]
     pub max_degree: Option<usize>,
+    /// `bench ablation`: let the selection exceed the cap where nothing else connects or
+    /// rigidifies (by default the cap is strict: with 2, two-slot rounds, the rounds' priors
+    /// holding the forest together).
+    #[arg(long)]
+    pub loose_cap: bool,
     /// `bench ablation`: carried estimates enter the next round as position priors whose σ
     /// grows at this speed (m/s) since they were made; 0: warm starts only, no prior term.
     #[arg(long, default_value_t = 1.5)]

@@ -43,6 +43,10 @@ pub struct SelectionConfig {
     /// the round lasts at least its busiest node's degree in slots; edges over the cap are
     /// only used where nothing else connects or rigidifies.
     pub max_degree: usize,
+    /// Never exceed `max_degree`, not even to connect or rigidify: the selection may then be a
+    /// forest that is not rigid, held together only by what the solve carries over (the rounds'
+    /// priors). With a cap of 2 a round is two slots.
+    pub strict_degree_cap: bool,
 }
 
 impl Default for SelectionConfig {
@@ -54,6 +58,7 @@ impl Default for SelectionConfig {
             rigidify: true,
             max_rigidify_passes: 20,
             max_degree: 3,
+            strict_degree_cap: false,
         }
     }
 }
@@ -109,7 +114,8 @@ pub fn kruskal(n: usize, cands: &[Candidate], cfg: &SelectionConfig) -> Vec<usiz
     let mut tree = Vec::with_capacity(n.saturating_sub(1));
     let mut degree = vec![0usize; n];
     let cap = if cfg.max_degree == 0 { usize::MAX } else { cfg.max_degree };
-    for (angles, limit) in [(true, cap), (true, usize::MAX), (false, cap), (false, usize::MAX)] {
+    let beyond = if cfg.strict_degree_cap { cap } else { usize::MAX };
+    for (angles, limit) in [(true, cap), (true, beyond), (false, cap), (false, beyond)] {
         for &k in &order {
             let c = &cands[k];
             if c.has_angle() != angles
@@ -205,6 +211,9 @@ pub fn rigidify(
         for &k in &by_distance {
             let c = &cands[k];
             if chosen[k] || d.subgraph_of[c.a] == d.subgraph_of[c.b] {
+                continue;
+            }
+            if cfg.strict_degree_cap && (degree[c.a] >= cap || degree[c.b] >= cap) {
                 continue;
             }
             let used = budget.entry(key(c)).or_insert(0);
@@ -353,6 +362,13 @@ mod tests {
         assert_eq!(kruskal(4, &star, &SelectionConfig { max_degree: 0, ..cfg.clone() }), vec![0, 1, 2]);
         star[3].angle = None;
         assert_eq!(kruskal(4, &star, &capped), vec![0, 1, 2]);
+        // a strict cap never exceeds it: the leaf that only the centre reaches is left out,
+        // and no critical edge puts a third exchange on the centre either
+        let strict = SelectionConfig { strict_degree_cap: true, ..capped.clone() };
+        assert_eq!(kruskal(4, &star[..3], &strict), vec![0, 1]);
+        let sel = select(4, &star[..3], &[], &strict);
+        assert_eq!(sel.edges, vec![0, 1]);
+        assert_eq!(sel.subgraphs, 2, "node 3 left out: {sel:?}");
         // ties break on estimated distance
         let tie = vec![cand(0, 1, 0.1, true, None, 3.0), cand(0, 1, 0.1, true, None, 2.0)];
         assert_eq!(kruskal(2, &tie, &cfg), vec![1]);

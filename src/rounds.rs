@@ -437,6 +437,9 @@ pub fn summarize(name: &str, rows: &[RoundRow]) -> RunSummary {
 
 /// The ablation ladder of Locate3D's Fig. 14, in order: range-only; range + raw angles;
 /// + angle filter; + rigidity; + MST edge selection.
+///
+/// The selection is capped strictly at degree 2 (two-slot rounds): the rounds' priors hold
+/// what a forest of paths leaves loose.
 pub fn ablation_ladder(base: &SolverConfig) -> Vec<Strategy> {
     let with = |filter_angles: bool, rigid_subgraphs: bool| SolverConfig {
         measurement: MeasurementDefaults { filter_angles, ..base.measurement.clone() },
@@ -448,7 +451,7 @@ pub fn ablation_ladder(base: &SolverConfig) -> Vec<Strategy> {
         solver,
         prior_filter,
         select,
-        selection: SelectionConfig::default(),
+        selection: SelectionConfig { max_degree: 2, strict_degree_cap: true, ..SelectionConfig::default() },
     };
     vec![
         strategy("range-only", SolverConfig { range_only: true, ..with(true, false) }, false, false),
