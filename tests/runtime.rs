@@ -172,6 +172,10 @@ fn ctrl_c_stops_launch_and_everything_it_started() {
     let left: Vec<String> =
         shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
+    // an interrupted launch keeps its processes' logs for the user; the test removes them
+    let logs = std::env::temp_dir().join(format!("swarmloc-{swarm}"));
+    assert!(logs.join("leader-0.log").exists(), "the interrupted launch kept its logs in {}", logs.display());
+    let _ = std::fs::remove_dir_all(&logs);
 }
 
 /// The tests that start iceoryx2 services take turns, so each sees only its own files.
