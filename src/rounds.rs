@@ -13,7 +13,10 @@
 //!
 //! The prior carried to the next round is updated from the largest rigid subgraph's poses (plus
 //! anchored ones): the other subgraphs live in frames of their own, and mixing frames in a warm
-//! start would misplace them. A node the round did not place keeps its last estimate.
+//! start would misplace them. A node the round did not place keeps its last estimate. With
+//! [`RoundsConfig::prior_term`] the carried estimates also enter the solve, as soft position
+//! priors whose spread grows with their age; they pin every subgraph to the carried frame, so
+//! a selection left loose (the default two-slot forests) still places every node.
 
 use crate::eval::{evaluate, percentile};
 use crate::format::Record;
