@@ -23,7 +23,7 @@
 //!    edges plus one factorisation and long-wavelength errors — which sweeps of local updates
 //!    would take hundreds of iterations to remove — go in one step. The normal equations are
 //!    accumulated in node blocks straight into a lower-triangle pattern fixed for the whole
-//!    refinement ([`NodeSystem`]), so ordering, symbolic analysis, factor storage and workspace
+//!    refinement (`NodeSystem`), so ordering, symbolic analysis, factor storage and workspace
 //!    are set up once. Roll and pitch come from the IMU (level when unknown); only yaw is
 //!    estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
 //!    whose residuals are far beyond their noise move to their best local candidate

@@ -62,7 +62,7 @@ pub struct LaunchArgs {
     /// Kill one agent process at this time and measure until its node is reported lost
     #[arg(long, value_parser = parse_duration)]
     pub kill_agent_at: Option<Duration>,
-    /// Leaders write every measurement and pose they handle under DIR/<leader-id>/
+    /// Leaders write every measurement and pose they handle under `DIR/<leader-id>/`
     #[arg(long)]
     pub record: Option<PathBuf>,
     /// Print the final summary as one JSON object (the last line)

@@ -1,6 +1,6 @@
 //! swarmloc — localization of UWB swarms from peer-to-peer ranges and angles of arrival.
 //!
-//! Data flow: [`format`] (interchange records) → [`network`] (fused edges, angle filter) →
+//! Data flow: [`format`](mod@format) (interchange records) → [`network`] (fused edges, angle filter) →
 //! [`orientation`] → [`solver`] (init, joint refinement; [`mds`] for range-only) → poses,
 //! scored by [`eval`] against [`sim`] truth and bounded by [`crlb`].
 //! The math modules are pure: no files, clocks or network.
