@@ -673,6 +673,8 @@ fn anchor_gauge(net: &Network, comp: &[usize], ncomp: usize, est: &mut Estimate)
 struct Block {
     rows: usize,
     e: [f64; 3],
+    /// A range's one-sided NLOS threshold ([`crate::robust::RobustKernel::range`]).
+    one_sided: Option<f64>,
     /// (variable index, column over the rows)
     cols: Vec<(usize, [f64; 3])>,
 }
@@ -736,7 +738,7 @@ fn refine(
                         cols.push((xv[e.a] + k, [-u[k], 0.0, 0.0]));
                     }
                 }
-                Block { rows: 1, e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0], cols }
+                Block { rows: 1, e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0], one_sided: cfg.one_sided(e), cols }
             })
             .collect();
         out.par_extend(angles.par_iter().map(|b| {
@@ -760,14 +762,22 @@ fn refine(
                 // ∂(−m)/∂ψ = −ẑ × m
                 cols.push((yv[b.i], [m.y * s, -m.x * s, 0.0]));
             }
-            Block { rows: 3, e: [e.x, e.y, e.z], cols }
+            Block { rows: 3, e: [e.x, e.y, e.z], one_sided: None, cols }
         }));
         out
     };
     let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
+    // (cost, weight) of a block: a range keeps its sign (the one-sided NLOS cost)
+    let robust = |b: &Block| {
+        if b.rows == 1 {
+            kernel.range(b.e[0], delta, b.one_sided)
+        } else {
+            let s = norm(b);
+            (kernel.cost(s, delta), kernel.weight(s, delta))
+        }
+    };
     // summed in block order (not in Rayon's split order), so a run is reproducible bit for bit
-    let cost =
-        |bs: &[Block]| bs.par_iter().map(|b| kernel.cost(norm(b), delta)).collect::<Vec<f64>>().iter().sum::<f64>();
+    let cost = |bs: &[Block]| bs.par_iter().map(|b| robust(b).0).collect::<Vec<f64>>().iter().sum::<f64>();
     let mut bs = blocks(&est.x, &est.yaw);
     let mut current = cost(&bs);
     let initial = current;
@@ -802,7 +812,7 @@ fn refine(
             }
         }
         let t_it = std::time::Instant::now();
-        let (values, g, diag) = system.assemble(&bs, |b| kernel.weight(norm(b), delta));
+        let (values, g, diag) = system.assemble(&bs, |b| robust(b).1);
         // Levenberg–Marquardt: retry with more damping until the cost goes down; in the tail
         // (the last iteration gained under 1 %) one retry, then the refinement ends rather
         // than buying factorisations (0.8 s each at 10⁵ nodes) for a vanishing gain
@@ -1032,7 +1042,7 @@ fn relocate(
         for &k in &range_of[i] {
             let e = ranges[k];
             let Some(q) = x[e.other(i)] else { continue };
-            c += kernel(((p - q).norm() - e.range_m) / e.range_std_m);
+            c += cfg.robust.range(((p - q).norm() - e.range_m) / e.range_std_m, cfg.robust_delta, cfg.one_sided(e)).0;
             terms += 1;
         }
         for &k in &seen[i] {
@@ -1148,7 +1158,7 @@ mod tests {
                 cols.push((xv[b] + k, [r(), 0.0, 0.0]));
                 cols.push((xv[a] + k, [r(), 0.0, 0.0]));
             }
-            bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], cols });
+            bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], one_sided: None, cols });
         }
         for (i, j) in [(0, 1), (2, 0), (3, 1), (3, 2)] {
             let mut cols = Vec::new();
@@ -1161,7 +1171,7 @@ mod tests {
                 }
             }
             cols.push((yv[i], col(&mut r)));
-            bs.push(Block { rows: 3, e: [r(), r(), r()], cols });
+            bs.push(Block { rows: 3, e: [r(), r(), r()], one_sided: None, cols });
         }
         let weight = |b: &Block| 1.0 / (1.0 + b.e[0].abs());
         let mut sys = NodeSystem::new(4, dim, &xv, &yv, &bs).unwrap();

@@ -31,6 +31,17 @@ impl RobustKernel {
             Self::PseudoHuber => 1.0 / (1.0 + (s / delta).powi(2)).sqrt(),
         }
     }
+    /// ρ and IRLS weight of a whitened range residual `res` = (predicted − measured)/σ. With
+    /// `one_sided = Some(κ)` (an NLOS range: the distance plus a positive bias, exponential a
+    /// priori with mean μ, κ = σ/μ) a range measured longer than predicted by more than κσ
+    /// costs linearly, κ(−res) − κ²/2: the MAP cost once the bias is minimised out. Otherwise,
+    /// and on the short side, the kernel.
+    pub fn range(self, res: f64, delta: f64, one_sided: Option<f64>) -> (f64, f64) {
+        match one_sided {
+            Some(k) if -res > k => (k * (-res) - 0.5 * k * k, k / (-res)),
+            _ => (self.cost(res.abs(), delta), self.weight(res.abs(), delta)),
+        }
+    }
     /// ρ(s), the cost that replaces s²/2.
     pub fn cost(self, s: f64, delta: f64) -> f64 {
         match self {
@@ -50,6 +61,21 @@ impl RobustKernel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_one_sided_range_cost_is_continuous_and_its_weight_its_slope() {
+        let k = RobustKernel::Huber;
+        for res in [-5.0, -1.3, -0.61, -0.2, 0.4, 3.0] {
+            let h = 1e-6;
+            let c = |r: f64| k.range(r, 2.0, Some(0.6)).0;
+            let slope = (c(res + h) - c(res - h)) / (2.0 * h);
+            assert!((slope / res - k.range(res, 2.0, Some(0.6)).1).abs() < 1e-6, "at {res}");
+        }
+        // continuous at the threshold, and gentler than the kernel on the long side only
+        assert!((k.range(-0.6 - 1e-9, 2.0, Some(0.6)).0 - k.range(-0.6 + 1e-9, 2.0, Some(0.6)).0).abs() < 1e-6);
+        assert!(k.range(-3.0, 2.0, Some(0.6)).0 < k.range(-3.0, 2.0, None).0);
+        assert_eq!(k.range(3.0, 2.0, Some(0.6)), k.range(3.0, 2.0, None));
+    }
 
     #[test]
     fn weight_is_derivative_over_s() {

@@ -75,6 +75,18 @@ pub struct SolverConfig {
     pub rigid_subgraphs: bool,
     /// The path for large networks ([`crate::large`]).
     pub large: crate::large::LargeConfig,
+    /// Mean of the positive bias expected on ranges flagged NLOS (`los: false`), as an
+    /// exponential prior (m; 0: off). A range measured longer than the solution by more than
+    /// σ²/μ then costs linearly, not quadratically: the MAP cost with the link's bias
+    /// minimised out ([`RobustKernel::range`]).
+    pub nlos_bias_prior_m: f64,
+}
+
+impl SolverConfig {
+    /// κ = σ/μ of an edge's one-sided range cost, when the NLOS bias prior applies to it.
+    pub fn one_sided(&self, e: &crate::network::Edge) -> Option<f64> {
+        (self.nlos_bias_prior_m > 0.0 && e.los == Some(false)).then(|| e.range_std_m / self.nlos_bias_prior_m)
+    }
 }
 
 impl Default for SolverConfig {
@@ -98,6 +110,7 @@ impl Default for SolverConfig {
             range_start_skip_fraction: 0.9,
             rigid_subgraphs: true,
             large: crate::large::LargeConfig::default(),
+            nlos_bias_prior_m: 0.0,
         }
     }
 }
@@ -1130,9 +1143,9 @@ impl LocalProblem {
             let d = v.norm().max(1e-9);
             let u = v / d;
             let res = (d - e.range_m) / e.range_std_m;
-            cost += kernel.cost(res.abs(), delta);
+            let (c, w) = kernel.range(res, delta, cfg.one_sided(e));
+            cost += c;
             if let Some(acc) = acc.as_deref_mut() {
-                let w = kernel.weight(res.abs(), delta);
                 let jb = u / e.range_std_m;
                 let mut blocks: Vec<JBlock> = Vec::with_capacity(2);
                 for (node, sign) in [(e.b, 1.0), (e.a, -1.0)] {
@@ -1371,7 +1384,7 @@ impl LocalProblem {
                 continue;
             }
             let d = (p - st.x[j]).norm();
-            c += cfg.robust.cost(((d - e.range_m) / e.range_std_m).abs(), cfg.robust_delta);
+            c += cfg.robust.range((d - e.range_m) / e.range_std_m, cfg.robust_delta, cfg.one_sided(e)).0;
             if cfg.range_only {
                 continue;
             }
@@ -1453,7 +1466,7 @@ impl LocalProblem {
                 let d = v.norm().max(1e-9);
                 let u = v / d;
                 let res = (d - e.range_m) / e.range_std_m;
-                let w = cfg.robust.weight(res.abs(), cfg.robust_delta) / e.range_std_m.powi(2);
+                let w = cfg.robust.range(res, cfg.robust_delta, cfg.one_sided(e)).1 / e.range_std_m.powi(2);
                 h += w * u * u.transpose();
                 g += w * u * (d - e.range_m);
             }
@@ -2208,6 +2221,23 @@ mod tests {
         assert!(s.yaw_nodes >= 8, "{s:?}");
         assert!(s.median_yaw_deg < 3.0, "{s:?}");
         assert!(s.median_3d_m < 0.3, "{s:?}");
+    }
+
+    #[test]
+    fn nlos_bias_prior_lowers_the_building_error() {
+        // the NLOS-heavy building (78 % of its links cross a wall or a slab): the biased
+        // ranges, taken at face value, set the optimum; with the exponential bias prior they
+        // only bound the distances from above
+        let sc = simulate(&SimConfig { seed: 3, ..SimConfig::preset("building").unwrap() }).unwrap();
+        let truth = sc.truth_poses();
+        let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
+        let median = |cfg: &SolverConfig| {
+            let sol = solve(&net, cfg, &mut Quiet);
+            crate::eval::evaluate(&truth, &pose_records(&net, &sol, 0.0)).0.median_3d_m
+        };
+        let plain = median(&SolverConfig::default());
+        let prior = median(&SolverConfig { nlos_bias_prior_m: 1.0, ..Default::default() });
+        assert!(prior < 0.85 * plain, "median {prior:.2} m with the bias prior, {plain:.2} m without");
     }
 
     #[test]
