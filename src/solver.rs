@@ -80,12 +80,27 @@ pub struct SolverConfig {
     /// σ²/μ then costs linearly, not quadratically: the MAP cost with the link's bias
     /// minimised out ([`RobustKernel::range`]).
     pub nlos_bias_prior_m: f64,
+    /// ...applied to a network only where at least this share of its edges is flagged NLOS:
+    /// where NLOS is rare, many of the flags are on LOS links, and the prior costs accuracy.
+    pub nlos_bias_prior_min_share: f64,
 }
 
 impl SolverConfig {
     /// κ = σ/μ of an edge's one-sided range cost, when the NLOS bias prior applies to it.
     pub fn one_sided(&self, e: &crate::network::Edge) -> Option<f64> {
         (self.nlos_bias_prior_m > 0.0 && e.los == Some(false)).then(|| e.range_std_m / self.nlos_bias_prior_m)
+    }
+
+    /// This config for `net`: the NLOS bias prior switched off where too few of its edges are
+    /// flagged NLOS (`nlos_bias_prior_min_share`).
+    fn for_network(&self, net: &Network) -> std::borrow::Cow<'_, SolverConfig> {
+        let flagged = net.edges.iter().filter(|e| e.los == Some(false)).count();
+        let share = flagged as f64 / net.edges.len().max(1) as f64;
+        if self.nlos_bias_prior_m > 0.0 && share < self.nlos_bias_prior_min_share {
+            std::borrow::Cow::Owned(SolverConfig { nlos_bias_prior_m: 0.0, ..self.clone() })
+        } else {
+            std::borrow::Cow::Borrowed(self)
+        }
     }
 }
 
@@ -110,7 +125,8 @@ impl Default for SolverConfig {
             range_start_skip_fraction: 0.9,
             rigid_subgraphs: true,
             large: crate::large::LargeConfig::default(),
-            nlos_bias_prior_m: 0.0,
+            nlos_bias_prior_m: 1.0,
+            nlos_bias_prior_min_share: 0.4,
         }
     }
 }
@@ -218,6 +234,7 @@ pub struct PriorPose {
 /// `cfg.rigid_subgraphs` is off); networks of `cfg.large.min_nodes` or more take the
 /// large-network path ([`crate::large`]) unless the solve is range-only.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    let cfg = &*cfg.for_network(net);
     if takes_large_path(net, cfg) {
         return crate::large::solve(net, cfg, obs);
     }
@@ -244,6 +261,7 @@ pub fn solve_warm(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
+    let cfg = &*cfg.for_network(net);
     if takes_large_path(net, cfg) {
         return crate::large::solve_warm(net, cfg, prior, obs);
     }
@@ -259,6 +277,7 @@ pub fn solve_with_candidate(
     prior: &[Option<PriorPose>],
     obs: &mut dyn StageObserver,
 ) -> Solution {
+    let cfg = &*cfg.for_network(net);
     if takes_large_path(net, cfg) {
         // the cold start and the prior, each refined: the lower cost wins
         let cost = |s: &Solution| s.report.components.iter().map(|c| c.final_cost).sum::<f64>();
@@ -2235,9 +2254,26 @@ mod tests {
             let sol = solve(&net, cfg, &mut Quiet);
             crate::eval::evaluate(&truth, &pose_records(&net, &sol, 0.0)).0.median_3d_m
         };
-        let plain = median(&SolverConfig::default());
-        let prior = median(&SolverConfig { nlos_bias_prior_m: 1.0, ..Default::default() });
+        let plain = median(&SolverConfig { nlos_bias_prior_m: 0.0, ..Default::default() });
+        let prior = median(&SolverConfig::default());
         assert!(prior < 0.85 * plain, "median {prior:.2} m with the bias prior, {plain:.2} m without");
+    }
+
+    #[test]
+    fn nlos_bias_prior_applies_only_where_nlos_is_common() {
+        let cfg = SolverConfig::default();
+        let share_of = |preset: &str| {
+            let sc = simulate(&SimConfig::preset(preset).unwrap()).unwrap();
+            let net = Network::from_records(&sc.records, &cfg.measurement);
+            let flagged = net.edges.iter().filter(|e| e.los == Some(false)).count() as f64 / net.edges.len() as f64;
+            (flagged, cfg.for_network(&net).nlos_bias_prior_m)
+        };
+        // the building: most links cross a wall or a slab; campus: 10 % of its links NLOS, and
+        // wrong flags (the radios' 90 %) on about as many LOS links
+        let (building, on) = share_of("building");
+        let (campus, off) = share_of("campus");
+        assert!(building > 0.6 && on == 1.0, "building: {building:.2} flagged, prior {on}");
+        assert!(campus < 0.35 && off == 0.0, "campus: {campus:.2} flagged, prior {off}");
     }
 
     #[test]
