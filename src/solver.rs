@@ -125,7 +125,7 @@ impl Default for SolverConfig {
             range_start_skip_fraction: 0.9,
             rigid_subgraphs: true,
             large: crate::large::LargeConfig::default(),
-            nlos_bias_prior_m: 1.0,
+            nlos_bias_prior_m: 0.0,
             nlos_bias_prior_min_share: 0.4,
         }
     }
@@ -2254,14 +2254,14 @@ mod tests {
             let sol = solve(&net, cfg, &mut Quiet);
             crate::eval::evaluate(&truth, &pose_records(&net, &sol, 0.0)).0.median_3d_m
         };
-        let plain = median(&SolverConfig { nlos_bias_prior_m: 0.0, ..Default::default() });
-        let prior = median(&SolverConfig::default());
+        let plain = median(&SolverConfig::default());
+        let prior = median(&SolverConfig { nlos_bias_prior_m: 1.0, ..Default::default() });
         assert!(prior < 0.85 * plain, "median {prior:.2} m with the bias prior, {plain:.2} m without");
     }
 
     #[test]
     fn nlos_bias_prior_applies_only_where_nlos_is_common() {
-        let cfg = SolverConfig::default();
+        let cfg = SolverConfig { nlos_bias_prior_m: 1.0, ..Default::default() };
         let share_of = |preset: &str| {
             let sc = simulate(&SimConfig::preset(preset).unwrap()).unwrap();
             let net = Network::from_records(&sc.records, &cfg.measurement);
