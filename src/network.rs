@@ -71,6 +71,8 @@ pub struct Edge {
     pub range_std_m: f64,
     /// `Some(false)` when any report flagged the link NLOS.
     pub los: Option<bool>,
+    /// How many of its reports flagged it NLOS (of `reports`).
+    pub nlos_reports: usize,
     /// `a`'s observation of `b`.
     pub bearing_ab: Option<Bearing>,
     /// `b`'s observation of `a`.
@@ -137,6 +139,7 @@ struct EdgeAcc {
     wr_sum: f64,
     reports: usize,
     nlos: bool,
+    nlos_reports: usize,
     los_seen: bool,
     dir: [Option<(Vec3, f64, usize)>; 2],
 }
@@ -370,7 +373,10 @@ impl<'d> NetworkBuilder<'d> {
         e.wr_sum += p.w * p.range_m;
         e.reports += 1;
         match p.los {
-            Some(false) => e.nlos = true,
+            Some(false) => {
+                e.nlos = true;
+                e.nlos_reports += 1;
+            }
             Some(true) => e.los_seen = true,
             None => {}
         }
@@ -444,6 +450,7 @@ impl<'d> NetworkBuilder<'d> {
                 } else {
                     None
                 },
+                nlos_reports: e.nlos_reports,
                 bearing_ab: bearing(0),
                 bearing_ba: bearing(1),
                 reports: e.reports,

@@ -444,9 +444,12 @@ pub fn summarize(name: &str, rows: &[RoundRow]) -> RunSummary {
 /// The selection is capped strictly at degree 2 (two-slot rounds): the rounds' priors hold
 /// what a forest of paths leaves loose.
 pub fn ablation_ladder(base: &SolverConfig) -> Vec<Strategy> {
+    // the NLOS bias prior stays off in the rounds: with the carried priors in every solve it
+    // helped 6 of 10 seeds and hurt 4 (README, "Known gaps (issue 2)")
     let with = |filter_angles: bool, rigid_subgraphs: bool| SolverConfig {
         measurement: MeasurementDefaults { filter_angles, ..base.measurement.clone() },
         rigid_subgraphs,
+        nlos_bias_prior_m: 0.0,
         ..base.clone()
     };
     let strategy = |name: &str, solver: SolverConfig, prior_filter, select| Strategy {

@@ -85,16 +85,22 @@ pub struct SolverConfig {
     pub nlos_bias_prior_min_share: f64,
 }
 
+fn mostly_nlos(e: &crate::network::Edge) -> bool {
+    e.nlos_reports > 0 && 2 * e.nlos_reports >= e.reports
+}
+
 impl SolverConfig {
-    /// κ = σ/μ of an edge's one-sided range cost, when the NLOS bias prior applies to it.
+    /// κ = σ/μ of an edge's one-sided range cost, when the NLOS bias prior applies to it: at
+    /// least half of its reports flagged it NLOS (a window of ten reports of a LOS link often
+    /// holds one wrong flag).
     pub fn one_sided(&self, e: &crate::network::Edge) -> Option<f64> {
-        (self.nlos_bias_prior_m > 0.0 && e.los == Some(false)).then(|| e.range_std_m / self.nlos_bias_prior_m)
+        (self.nlos_bias_prior_m > 0.0 && mostly_nlos(e)).then(|| e.range_std_m / self.nlos_bias_prior_m)
     }
 
     /// This config for `net`: the NLOS bias prior switched off where too few of its edges are
-    /// flagged NLOS (`nlos_bias_prior_min_share`).
+    /// mostly flagged NLOS (`nlos_bias_prior_min_share`).
     fn for_network(&self, net: &Network) -> std::borrow::Cow<'_, SolverConfig> {
-        let flagged = net.edges.iter().filter(|e| e.los == Some(false)).count();
+        let flagged = net.edges.iter().filter(|e| mostly_nlos(e)).count();
         let share = flagged as f64 / net.edges.len().max(1) as f64;
         if self.nlos_bias_prior_m > 0.0 && share < self.nlos_bias_prior_min_share {
             std::borrow::Cow::Owned(SolverConfig { nlos_bias_prior_m: 0.0, ..self.clone() })
@@ -125,7 +131,7 @@ impl Default for SolverConfig {
             range_start_skip_fraction: 0.9,
             rigid_subgraphs: true,
             large: crate::large::LargeConfig::default(),
-            nlos_bias_prior_m: 0.0,
+            nlos_bias_prior_m: 1.0,
             nlos_bias_prior_min_share: 0.4,
         }
     }
@@ -2254,8 +2260,8 @@ mod tests {
             let sol = solve(&net, cfg, &mut Quiet);
             crate::eval::evaluate(&truth, &pose_records(&net, &sol, 0.0)).0.median_3d_m
         };
-        let plain = median(&SolverConfig::default());
-        let prior = median(&SolverConfig { nlos_bias_prior_m: 1.0, ..Default::default() });
+        let plain = median(&SolverConfig { nlos_bias_prior_m: 0.0, ..Default::default() });
+        let prior = median(&SolverConfig::default());
         assert!(prior < 0.85 * plain, "median {prior:.2} m with the bias prior, {plain:.2} m without");
     }
 
