@@ -75,13 +75,14 @@ pub struct SolverConfig {
     pub rigid_subgraphs: bool,
     /// The path for large networks ([`crate::large`]).
     pub large: crate::large::LargeConfig,
-    /// Mean of the positive bias expected on ranges flagged NLOS (`los: false`), as an
-    /// exponential prior (m; 0: off). A range measured longer than the solution by more than
-    /// σ²/μ then costs linearly, not quadratically: the MAP cost with the link's bias
-    /// minimised out ([`RobustKernel::range`]).
+    /// Mean of the positive bias expected on NLOS ranges — edges at least half of whose
+    /// reports are flagged `los: false` — as an exponential prior (m; 0: off). Such a range
+    /// measured longer than the solution by more than σ²/μ then costs linearly, not
+    /// quadratically: the MAP cost with the link's bias minimised out ([`RobustKernel::range`]).
+    /// The offline rounds ([`crate::rounds::ablation_ladder`]) keep it off.
     pub nlos_bias_prior_m: f64,
-    /// ...applied to a network only where at least this share of its edges is flagged NLOS:
-    /// where NLOS is rare, many of the flags are on LOS links, and the prior costs accuracy.
+    /// ...applied to a network only where at least this share of its edges are NLOS so: where
+    /// NLOS is rare, many of the flags are on LOS links, and the prior costs accuracy.
     pub nlos_bias_prior_min_share: f64,
 }
 
