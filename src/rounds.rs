@@ -14,7 +14,7 @@
 //! The prior carried to the next round is updated from the largest rigid subgraph's poses (plus
 //! anchored ones): the other subgraphs live in frames of their own, and mixing frames in a warm
 //! start would misplace them. A node the round did not place keeps its last estimate. With
-//! [`RoundsConfig::prior_term`] the carried estimates also enter the solve, as soft position
+//! [`RoundsConfig::prior_speed_mps`] the carried estimates also enter the solve, as soft position
 //! priors whose spread grows with their age; they pin every subgraph to the carried frame, so
 //! a selection left loose (the default two-slot forests) still places every node.
 
@@ -57,10 +57,9 @@ pub struct RoundsConfig {
     /// slot of the same round (more nodes localized in the main frame, for latency).
     pub repair: bool,
     /// Each node's carried estimate enters the next round's solve as a soft position prior
-    /// (angle strategies; the range-only SMACOF baseline holds anchors, so it only starts warm).
-    pub prior_term: bool,
-    /// The prior's spread grows with the time since the estimate at this speed (m/s; a
-    /// pedestrian's): σ = √(std² + (v·Δt)²).
+    /// whose spread grows with the time since the estimate at this speed (m/s; a
+    /// pedestrian's): σ = √(std² + (v·Δt)²). 0: no prior term, warm starts only. Angle
+    /// strategies only: the range-only SMACOF baseline holds anchors, so it only starts warm.
     pub prior_speed_mps: f64,
 }
 
@@ -73,7 +72,6 @@ impl Default for RoundsConfig {
             prior_margin_deg: 10.0,
             range_fraction: 0.95,
             repair: false,
-            prior_term: true,
             prior_speed_mps: 1.5,
         }
     }
@@ -141,7 +139,7 @@ pub fn run(
         let mut latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
         let mut ranges = world.measure(round as u64, t, &pairs);
         let headings = headings(&statics, &index, &prior, strategy.solver.range_only);
-        let priors = cfg.prior_term && !strategy.solver.range_only && have_prior;
+        let priors = cfg.prior_speed_mps > 0.0 && !strategy.solver.range_only && have_prior;
         let spread: Vec<f64> =
             estimated.iter().map(|&(at, std)| (std * std + (cfg.prior_speed_mps * (t - at)).powi(2)).sqrt()).collect();
         let (mut net, mut to_world, mut local_prior, mut wrong_by_prior) =
@@ -226,7 +224,7 @@ pub fn run(
                 sol.poses.iter().map(|p| (net.ids[p.node].as_str(), p.subgraph)).collect();
             for r in &mut records {
                 let k = subgraph.get(r.id.as_str()).and_then(|g| real.get(g)).copied().unwrap_or(0);
-                r.anchored = k >= 3 || (k >= 2 && !strategy.solver.range_only);
+                r.anchored = crate::solver::in_world_frame(k, !strategy.solver.range_only);
             }
         }
         let (summary, per_node) = evaluate(&truth, &records);
@@ -508,7 +506,7 @@ mod tests {
         let world = MobileWorld::new(&cfg, &MotionConfig::default(), 8.0).expect("world");
         let full = ablation_ladder(&SolverConfig::default()).pop().expect("full system");
         let with = RoundsConfig { rounds: 8, ..RoundsConfig::default() };
-        let without = RoundsConfig { prior_term: false, ..with.clone() };
+        let without = RoundsConfig { prior_speed_mps: 0.0, ..with.clone() };
         let (a, b) = (run(&world, &full, &with, &mut |_| {}), run(&world, &full, &without, &mut |_| {}));
         let share = |rows: &[RoundRow]| rows.iter().map(|r| format!("{}/{}", r.localized, r.nodes)).collect::<Vec<_>>();
         assert!(a.iter().all(|r| r.localized == r.nodes), "with the prior: {:?}", share(&a));

@@ -86,6 +86,12 @@ pub struct SolverConfig {
     pub nlos_bias_prior_min_share: f64,
 }
 
+/// Whether a solved group with `anchors` anchors is in the world frame: three pin it, two do
+/// when angles fix the rotation about their axis.
+pub fn in_world_frame(anchors: usize, with_angles: bool) -> bool {
+    anchors >= 3 || (anchors >= 2 && with_angles)
+}
+
 fn mostly_nlos(e: &crate::network::Edge) -> bool {
     e.nlos_reports > 0 && 2 * e.nlos_reports >= e.reports
 }
@@ -631,12 +637,13 @@ impl LocalProblem {
     fn component_report(&self, cfg: &SolverConfig, id: usize) -> (bool, ComponentReport) {
         let has_angles = !cfg.range_only && self.net.edges.iter().any(Edge::has_angle);
         let anchors = self.net.anchors.len();
+        let anchored = in_world_frame(anchors, has_angles);
         let report = ComponentReport {
             id,
             nodes: self.net.node_count(),
             edges: self.net.edges.len(),
             anchors,
-            anchored: anchors >= 3 || (anchors >= 2 && has_angles),
+            anchored,
             ..Default::default()
         };
         (has_angles, report)

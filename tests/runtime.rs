@@ -123,8 +123,7 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     // nothing of iceoryx2's is left behind, though a leader was killed mid-run (the survivors
     // clean up its dead node); the one global management segment of the default prefix is
     // created by the first run on a machine and kept by iceoryx2 by design
-    let left: Vec<String> =
-        shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
+    let left = shm_files_since(&shm_before);
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
 }
 
@@ -169,8 +168,7 @@ fn ctrl_c_stops_launch_and_everything_it_started() {
     assert_eq!(j["localized"], 6, "{j}");
     let left = swarm_processes(&swarm);
     assert!(left.is_empty(), "processes of {swarm} still running after launch exited: {left:?}");
-    let left: Vec<String> =
-        shm_files().difference(&shm_before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect();
+    let left = shm_files_since(&shm_before);
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
     // an interrupted launch keeps its processes' logs for the user; the test removes them
     let logs = std::env::temp_dir().join(format!("swarmloc-{swarm}"));
@@ -191,6 +189,12 @@ fn swarm_processes(swarm: &str) -> Vec<String> {
         .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
         .filter(|c| c.contains(swarm))
         .collect()
+}
+
+/// iceoryx2's files that were not there `before`, but for the default prefix's one global
+/// management segment, which the first run on a machine creates and iceoryx2 keeps.
+fn shm_files_since(before: &std::collections::BTreeSet<String>) -> Vec<String> {
+    shm_files().difference(before).filter(|f| !f.ends_with(".global_mgmt")).cloned().collect()
 }
 
 /// Every file and directory iceoryx2 keeps: segments in /dev/shm, node and service records
