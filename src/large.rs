@@ -173,6 +173,7 @@ fn solve_from(
         )),
         _ => range_start(net, &comp, &bearings, &leveling).or_else(|| crate::solver::angle_growth(net)),
     };
+    tracing::debug!(ms = ms_since(t_init), "global start");
     obs.step("propagation", 1, 2, None);
     let mut est = grow(net, &clusters, &bearings, &leveling, &comp, ncomp, start);
     let anchored = anchor_gauge(net, &comp, ncomp, &mut est);
@@ -272,6 +273,7 @@ fn range_start(net: &Network, comp: &[usize], bearings: &[Obs], leveling: &[Mat3
     anchors.sort_by_key(|a| a.0);
     anchors.truncate(32);
     let mut virtual_frame = false;
+    let t = std::time::Instant::now();
     let dist: Vec<Vec<f64>> = match virtual_anchors(net, &adj, comp, VIRTUAL_ANCHORS) {
         Some((v, d)) => {
             anchors = v;
@@ -281,6 +283,7 @@ fn range_start(net: &Network, comp: &[usize], bearings: &[Obs], leveling: &[Mat3
         None if anchors.len() >= 3 => anchors.par_iter().map(|&(s, _)| shortest_paths(net, &adj, s)).collect(),
         None => return None,
     };
+    tracing::debug!(ms = ms_since(t), references = anchors.len(), virtual_frame, "reference path distances");
     // per-anchor correction: true / path distance to the other anchors
     let corr: Vec<f64> = (0..anchors.len())
         .map(|a| {
@@ -813,6 +816,7 @@ fn refine(
         }
         let t_it = std::time::Instant::now();
         let (values, g, diag) = system.assemble(&bs, |b| robust(b).1);
+        let mut clock = IterationClock { assemble_ms: ms_since(t_it), ..Default::default() };
         // Levenberg–Marquardt: retry with more damping until the cost goes down; in the tail
         // (the last iteration gained under 1 %) one retry, then the refinement ends rather
         // than buying factorisations (0.8 s each at 10⁵ nodes) for a vanishing gain
@@ -824,11 +828,17 @@ fn refine(
             for (k, &d) in diag.iter().enumerate() {
                 damped[system.diagonal[k]] += lambda * d.max(1e-9) + 1e-12;
             }
-            if system.pattern.factor(damped).is_err() {
+            let t = std::time::Instant::now();
+            let factored = system.pattern.factor(damped);
+            clock.factor_ms += ms_since(t);
+            if factored.is_err() {
                 lambda *= 10.0;
                 continue;
             }
+            let t = std::time::Instant::now();
             let step = system.pattern.solve(&neg_g);
+            clock.solve_ms += ms_since(t);
+            let t = std::time::Instant::now();
             let mut x = est.x.clone();
             let mut yaw = est.yaw.clone();
             for i in 0..n {
@@ -845,6 +855,8 @@ fn refine(
             }
             let nb = blocks(&x, &yaw);
             let c = cost(&nb);
+            clock.evaluate_ms += ms_since(t);
+            clock.tries += 1;
             if c < current {
                 let gain = (current - c) / current.max(1e-300);
                 last_gain = gain;
@@ -855,7 +867,29 @@ fn refine(
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
                 obs.step("refinement iteration", it, max_iterations, Some(current));
-                tracing::debug!(it, cost = current, ms = t_it.elapsed().as_millis() as u64, "refinement iteration");
+                tracing::debug!(
+                    it,
+                    cost = current,
+                    ms = ms_since(t_it),
+                    assemble_ms = clock.assemble_ms,
+                    factor_ms = clock.factor_ms,
+                    solve_ms = clock.solve_ms,
+                    evaluate_ms = clock.evaluate_ms,
+                    tries = clock.tries,
+                    lambda,
+                    "refinement iteration"
+                );
+                if tracing::enabled!(tracing::Level::DEBUG) {
+                    let moved = StepSizes::of(&step, &xv);
+                    tracing::debug!(
+                        it,
+                        p50_m = moved.p50,
+                        p90_m = moved.p90,
+                        max_m = moved.max,
+                        over_1m = moved.over_1m,
+                        "refinement step"
+                    );
+                }
                 if gain < cfg.large.relative_tolerance {
                     return (it, (initial, current));
                 }
@@ -868,6 +902,44 @@ fn refine(
         }
     }
     (it, (initial, current))
+}
+
+/// Where one refinement iteration's time went (debug log: `RUST_LOG=swarmloc::large=debug`).
+#[derive(Default)]
+struct IterationClock {
+    assemble_ms: f64,
+    /// summed over the damping retries, as are the others below
+    factor_ms: f64,
+    solve_ms: f64,
+    /// the trial's residual blocks and cost
+    evaluate_ms: f64,
+    tries: usize,
+}
+
+fn ms_since(t: std::time::Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// How far an accepted step moved the nodes (debug log): slow convergence of a coherent,
+/// map-wide motion (many nodes moving about as far) looks different from a few nodes settling.
+struct StepSizes {
+    p50: f64,
+    p90: f64,
+    max: f64,
+    over_1m: usize,
+}
+
+impl StepSizes {
+    fn of(step: &[f64], xv: &[usize]) -> Self {
+        let mut moved: Vec<f64> = xv
+            .iter()
+            .filter(|&&v| v != usize::MAX)
+            .map(|&v| Vec3::new(step[v], step[v + 1], step[v + 2]).norm())
+            .collect();
+        moved.sort_by(f64::total_cmp);
+        let at = |q: f64| moved.get(((moved.len().saturating_sub(1)) as f64 * q) as usize).copied().unwrap_or(0.0);
+        Self { p50: at(0.5), p90: at(0.9), max: at(1.0), over_1m: moved.iter().filter(|&&m| m > 1.0).count() }
+    }
 }
 
 /// The refinement's normal equations in node blocks: the Hessian accumulates into one dense
@@ -977,7 +1049,9 @@ impl NodeSystem {
                 col_ptr.push(row_idx.len());
             }
         }
+        let t = std::time::Instant::now();
         let pattern = crate::sparse::FixedPattern::new(dim, col_ptr, row_idx)?;
+        tracing::debug!(ms = ms_since(t), "ordering and symbolic factorisation");
         Ok(Self { var_of, pair_of, n, pairs, gather, diagonal, pattern })
     }
 
