@@ -62,11 +62,26 @@ pub struct LargeConfig {
     pub warm_relocation: bool,
     /// The refinement stops when an iteration lowers the cost by less than this fraction.
     pub relative_tolerance: f64,
+    /// Robust kernel threshold (standard deviations) of the bearings of links no report
+    /// flagged NLOS; the others, and every range, keep `robust_delta`, as do these when it is
+    /// not set (the default). Wrong angles are already dropped by the field-of-view filter, so a
+    /// LOS bearing 2–3σ off is mostly noise, and at city scale these few bearings are what
+    /// tells a group of range-only nodes from its mirror image. Measured with 3 (README, "City
+    /// scale: known gaps"): better tails at 10k (p90 −1 to −8 %, LOS RMSE −1 to −23 %), but
+    /// 100k medians 2–3 % worse, so it is not the default.
+    pub los_angle_delta: Option<f64>,
 }
 
 impl Default for LargeConfig {
     fn default() -> Self {
-        Self { min_nodes: 250, iterations: 20, warm_iterations: 20, warm_relocation: true, relative_tolerance: 2e-3 }
+        Self {
+            min_nodes: 250,
+            iterations: 20,
+            warm_iterations: 20,
+            warm_relocation: true,
+            relative_tolerance: 2e-3,
+            los_angle_delta: None,
+        }
     }
 }
 
@@ -78,6 +93,8 @@ struct Obs {
     u_body: Vec3,
     range: f64,
     std_rad: f64,
+    /// The robust kernel's threshold for it (σ): [`LargeConfig::los_angle_delta`] or `robust_delta`.
+    delta: f64,
 }
 
 /// Positions and yaws as the stages leave them.
@@ -143,12 +160,18 @@ fn solve_from(
 ) -> Solution {
     let n = net.node_count();
     let (comp, ncomp) = components(net);
+    // the kernel threshold of a link's bearings (LargeConfig::los_angle_delta)
+    let angle_delta = |e: &crate::network::Edge| match cfg.large.los_angle_delta {
+        Some(d) if e.nlos_reports == 0 => d,
+        _ => cfg.robust_delta,
+    };
     let bearings: Vec<Obs> = net
         .edges
         .iter()
         .flat_map(|e| {
+            let delta = angle_delta(e);
             [(e.a, e.b, e.bearing_ab), (e.b, e.a, e.bearing_ba)].into_iter().filter_map(move |(i, j, b)| {
-                b.map(|b| Obs { i, j, u_body: b.u_body, range: e.range_m, std_rad: b.std_rad })
+                b.map(|b| Obs { i, j, u_body: b.u_body, range: e.range_m, std_rad: b.std_rad, delta })
             })
         })
         .collect();
@@ -678,6 +701,8 @@ struct Block {
     e: [f64; 3],
     /// A range's one-sided NLOS threshold ([`crate::robust::RobustKernel::range`]).
     one_sided: Option<f64>,
+    /// The robust kernel's threshold (σ): `robust_delta` for ranges, [`Obs::delta`] for bearings.
+    delta: f64,
     /// (variable index, column over the rows)
     cols: Vec<(usize, [f64; 3])>,
 }
@@ -741,7 +766,13 @@ fn refine(
                         cols.push((xv[e.a] + k, [-u[k], 0.0, 0.0]));
                     }
                 }
-                Block { rows: 1, e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0], one_sided: cfg.one_sided(e), cols }
+                Block {
+                    rows: 1,
+                    e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0],
+                    one_sided: cfg.one_sided(e),
+                    delta,
+                    cols,
+                }
             })
             .collect();
         out.par_extend(angles.par_iter().map(|b| {
@@ -765,7 +796,7 @@ fn refine(
                 // ∂(−m)/∂ψ = −ẑ × m
                 cols.push((yv[b.i], [m.y * s, -m.x * s, 0.0]));
             }
-            Block { rows: 3, e: [e.x, e.y, e.z], one_sided: None, cols }
+            Block { rows: 3, e: [e.x, e.y, e.z], one_sided: None, delta: b.delta, cols }
         }));
         out
     };
@@ -776,7 +807,7 @@ fn refine(
             kernel.range(b.e[0], delta, b.one_sided)
         } else {
             let s = norm(b);
-            (kernel.cost(s, delta), kernel.weight(s, delta))
+            (kernel.cost(s, b.delta), kernel.weight(s, b.delta))
         }
     };
     // summed in block order (not in Rayon's split order), so a run is reproducible bit for bit
@@ -1108,7 +1139,7 @@ fn relocate(
         own[b.i].push(k);
         seen[b.j].push(k);
     }
-    let kernel = |r: f64| cfg.robust.cost(r, cfg.robust_delta);
+    let kernel = |r: f64, delta: f64| cfg.robust.cost(r, delta);
     // node i's cost at position p (yaw re-fitted from its own bearings); (cost, terms, yaw)
     let local = |x: &[Option<Vec3>], yaw: &[Option<f64>], i: usize, p: Vec3| -> (f64, usize, Option<f64>) {
         let mut c = 0.0;
@@ -1123,7 +1154,7 @@ fn relocate(
             let b = angles[k];
             let (Some(q), Some(y)) = (x[b.i], yaw[b.i]) else { continue };
             let m = b.range * (rot_z(y) * leveling[b.i] * b.u_body);
-            c += kernel(((p - q) - m).norm() / (b.range * b.std_rad).max(1e-3));
+            c += kernel(((p - q) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
             terms += 1;
         }
         let pairs: Vec<BearingPair> = own[i]
@@ -1141,7 +1172,7 @@ fn relocate(
                 let b = angles[k];
                 let Some(q) = x[b.j] else { continue };
                 let m = b.range * (rot_z(y) * leveling[b.i] * b.u_body);
-                c += kernel(((q - p) - m).norm() / (b.range * b.std_rad).max(1e-3));
+                c += kernel(((q - p) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
                 terms += 1;
             }
         }
@@ -1232,7 +1263,7 @@ mod tests {
                 cols.push((xv[b] + k, [r(), 0.0, 0.0]));
                 cols.push((xv[a] + k, [r(), 0.0, 0.0]));
             }
-            bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], one_sided: None, cols });
+            bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], one_sided: None, delta: 2.0, cols });
         }
         for (i, j) in [(0, 1), (2, 0), (3, 1), (3, 2)] {
             let mut cols = Vec::new();
@@ -1245,7 +1276,7 @@ mod tests {
                 }
             }
             cols.push((yv[i], col(&mut r)));
-            bs.push(Block { rows: 3, e: [r(), r(), r()], one_sided: None, cols });
+            bs.push(Block { rows: 3, e: [r(), r(), r()], one_sided: None, delta: 2.0, cols });
         }
         let weight = |b: &Block| 1.0 / (1.0 + b.e[0].abs());
         let mut sys = NodeSystem::new(4, dim, &xv, &yv, &bs).unwrap();
