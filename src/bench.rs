@@ -391,7 +391,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
                 "rounds": rounds.rounds,
                 "mobile": a.mobile,
                 "repair": a.repair,
-                "prior_speed_mps": (rounds.prior_speed_mps > 0.0).then_some(rounds.prior_speed_mps),
+                "prior_speed_mps": rounds.carries_priors().then_some(rounds.prior_speed_mps),
                 "max_degree": selection.max_degree,
                 "strict_degree_cap": selection.strict_degree_cap,
                 "slot_ms": rounds.slot_ms,
@@ -416,11 +416,7 @@ fn bench_ablation(a: &crate::cli::BenchArgs) -> Result<()> {
         "edge selection: degree cap {}{}; carried estimates as priors: {}",
         selection.max_degree,
         if selection.strict_degree_cap { " (strict)" } else { " (exceeded to connect and rigidify)" },
-        if rounds.prior_speed_mps > 0.0 {
-            format!("sigma growing at {} m/s", rounds.prior_speed_mps)
-        } else {
-            "off".into()
-        }
+        if rounds.carries_priors() { format!("sigma growing at {} m/s", rounds.prior_speed_mps) } else { "off".into() }
     );
     println!("\nfull system, per round:");
     let body: Vec<Vec<String>> = full_rows

@@ -746,7 +746,6 @@ fn refine(
         net.edges.iter().filter(|e| est.x[e.a].is_some() && est.x[e.b].is_some()).collect();
     let angles: Vec<&Obs> =
         bearings.iter().filter(|b| est.x[b.i].is_some() && est.x[b.j].is_some() && est.yaw[b.i].is_some()).collect();
-    let delta = cfg.robust_delta;
     let kernel = cfg.robust;
     let angle_scale = cfg.angle_weight.sqrt();
     // residual blocks at the current estimate (whitened, before the kernel)
@@ -770,7 +769,7 @@ fn refine(
                     rows: 1,
                     e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0],
                     one_sided: cfg.one_sided(e),
-                    delta,
+                    delta: cfg.robust_delta,
                     cols,
                 }
             })
@@ -804,7 +803,7 @@ fn refine(
     // (cost, weight) of a block: a range keeps its sign (the one-sided NLOS cost)
     let robust = |b: &Block| {
         if b.rows == 1 {
-            kernel.range(b.e[0], delta, b.one_sided)
+            kernel.range(b.e[0], b.delta, b.one_sided)
         } else {
             let s = norm(b);
             (kernel.cost(s, b.delta), kernel.weight(s, b.delta))
@@ -1139,7 +1138,6 @@ fn relocate(
         own[b.i].push(k);
         seen[b.j].push(k);
     }
-    let kernel = |r: f64, delta: f64| cfg.robust.cost(r, delta);
     // node i's cost at position p (yaw re-fitted from its own bearings); (cost, terms, yaw)
     let local = |x: &[Option<Vec3>], yaw: &[Option<f64>], i: usize, p: Vec3| -> (f64, usize, Option<f64>) {
         let mut c = 0.0;
@@ -1154,7 +1152,7 @@ fn relocate(
             let b = angles[k];
             let (Some(q), Some(y)) = (x[b.i], yaw[b.i]) else { continue };
             let m = b.range * (rot_z(y) * leveling[b.i] * b.u_body);
-            c += kernel(((p - q) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
+            c += cfg.robust.cost(((p - q) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
             terms += 1;
         }
         let pairs: Vec<BearingPair> = own[i]
@@ -1172,7 +1170,7 @@ fn relocate(
                 let b = angles[k];
                 let Some(q) = x[b.j] else { continue };
                 let m = b.range * (rot_z(y) * leveling[b.i] * b.u_body);
-                c += kernel(((q - p) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
+                c += cfg.robust.cost(((q - p) - m).norm() / (b.range * b.std_rad).max(1e-3), b.delta);
                 terms += 1;
             }
         }

@@ -63,6 +63,13 @@ pub struct RoundsConfig {
     pub prior_speed_mps: f64,
 }
 
+impl RoundsConfig {
+    /// Whether carried estimates enter the solves as priors (`prior_speed_mps` > 0).
+    pub fn carries_priors(&self) -> bool {
+        self.prior_speed_mps > 0.0
+    }
+}
+
 impl Default for RoundsConfig {
     fn default() -> Self {
         Self {
@@ -139,7 +146,7 @@ pub fn run(
         let mut latency_ms = crate::schedule::round_latency_ms(&pairs, n, cfg.slot_ms);
         let mut ranges = world.measure(round as u64, t, &pairs);
         let headings = headings(&statics, &index, &prior, strategy.solver.range_only);
-        let priors = cfg.prior_speed_mps > 0.0 && !strategy.solver.range_only && have_prior;
+        let priors = cfg.carries_priors() && !strategy.solver.range_only && have_prior;
         let spread: Vec<f64> =
             estimated.iter().map(|&(at, std)| (std * std + (cfg.prior_speed_mps * (t - at)).powi(2)).sqrt()).collect();
         let (mut net, mut to_world, mut local_prior, mut wrong_by_prior) =
