@@ -755,12 +755,13 @@ fn cmd_crlb(a: CrlbArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "Cramér–Rao bound: position RMSE >= {:.3} m{} over {} nodes ({} parameters); median per-node bound {:.3} m",
+            "Cramér–Rao bound: position RMSE >= {:.3} m{} over {} nodes ({} parameters); median per-node bound {:.3} m{}",
             r.rmse_bound_m,
             r.rmse_bound_stderr_m.map_or(String::new(), |e| format!(" (± {e:.3} m, sparse estimate)")),
             r.nodes,
             r.parameters,
-            r.median_node_bound_m
+            r.median_node_bound_m,
+            r.median_yaw_bound_deg.map_or(String::new(), |y| format!("; median per-node yaw bound {y:.2}°"))
         );
     }
     Ok(())

@@ -25,6 +25,10 @@ pub struct CrlbReport {
     /// Standard error of `rmse_bound_m` when it is a stochastic trace estimate (sparse bound).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rmse_bound_stderr_m: Option<f64>,
+    /// Median per-node bound on the yaw error (degrees) over the nodes with a bearing of
+    /// their own, after the same alignment `eval` applies (dense bound only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub median_yaw_bound_deg: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -84,6 +88,7 @@ pub fn crlb(
     }
     let cov = &eig.eigenvectors * DMatrix::from_diagonal(&inv_d) * eig.eigenvectors.transpose();
     let mut cov_pos = cov.view((0, 0), (npos, npos)).into_owned();
+    let mut yaw_align: Option<DVector<f64>> = None;
     let anchors = net.anchors.len();
     if anchors < 3 {
         // project out rigid motions of the free positions: translations and infinitesimal rotations
@@ -110,10 +115,29 @@ pub fn crlb(
         }
         let gtg = g.transpose() * &g;
         if let Some(inv) = gtg.clone().try_inverse() {
-            let proj = DMatrix::<f64>::identity(npos, npos) - &g * inv * g.transpose();
+            let fit = &inv * g.transpose();
+            let proj = DMatrix::<f64>::identity(npos, npos) - &g * &fit;
             cov_pos = &proj * cov_pos * proj.transpose();
+            // the alignment's rotation about z, fitted on the positions, also turns every yaw
+            let spin: DVector<f64> = fit.row(5).transpose();
+            yaw_align = Some(spin);
         }
     }
+    // yaw perturbations (the third rotation entry: R = Rz(yaw) Ry Rx, so a world-z turn) less
+    // the alignment's turn: var(δψᵢ − ωz), ωz = spinᵀ δpos
+    let yaw_bounds: Vec<f64> = (0..n)
+        .filter(|&i| rot_idx[i] != usize::MAX)
+        .map(|i| {
+            let y = rot_idx[i] + 2;
+            let mut var = cov[(y, y)];
+            if let Some(spin) = &yaw_align {
+                let cross: f64 = (0..npos).map(|p| cov[(y, p)] * spin[p]).sum();
+                let pos = cov.view((0, 0), (npos, npos));
+                var += -2.0 * cross + (spin.transpose() * pos * spin)[(0, 0)];
+            }
+            var.max(0.0).sqrt().to_degrees()
+        })
+        .collect();
     let m = npos / 3;
     let per_node: Vec<f64> = (0..m)
         .map(|k| {
@@ -129,6 +153,7 @@ pub fn crlb(
         rmse_bound_m: (trace / m.max(1) as f64).sqrt(),
         median_node_bound_m: crate::eval::median(&per_node),
         rmse_bound_stderr_m: None,
+        median_yaw_bound_deg: (!yaw_bounds.is_empty()).then(|| crate::eval::median(&yaw_bounds)),
     })
 }
 
@@ -211,6 +236,7 @@ pub fn crlb_sparse(
         median_node_bound_m: crate::eval::median(&per_node),
         // d√T = dT / (2√T), with T = mean / m
         rmse_bound_stderr_m: Some(stderr_trace / m.max(1) as f64 / (2.0 * rmse.max(1e-12))),
+        median_yaw_bound_deg: None,
     })
 }
 
@@ -330,6 +356,62 @@ fn fisher(
 mod tests {
     use super::*;
     use crate::sim::{simulate, SimConfig};
+
+    /// Three nodes with near-exact ranges and attitudes (information ~10⁶, inside the
+    /// pseudo-inverse's 10⁻⁹ range), each bearing on the other two with
+    /// σ: after the alignment only the bearings inform a yaw, two of them, so its bound is
+    /// σ/√2.
+    #[test]
+    fn yaw_bound_of_a_triangle_is_sigma_over_root_two() {
+        use crate::format::{AttitudeRecord, RangeRecord, Record, TruthRecord};
+        let sigma = 3f64.to_radians();
+        let pos = [Vec3::new(0.0, 0.0, 0.0), Vec3::new(10.0, 0.0, 0.0), Vec3::new(5.0, 75f64.sqrt(), 0.0)];
+        // each node looks along the bisector of its two peers: they are at ±30° azimuth
+        let yaw = [30f64.to_radians(), 150f64.to_radians(), (-90f64).to_radians()];
+        let id = |i: usize| format!("n{i}");
+        let mut records = Vec::new();
+        for i in 0..3 {
+            records.push(Record::Attitude(AttitudeRecord {
+                t: 0.0,
+                node: id(i),
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: None,
+            }));
+            for j in (0..3).filter(|&j| j != i) {
+                let d = pos[j] - pos[i];
+                records.push(Record::Range(RangeRecord {
+                    t: 0.0,
+                    from: id(i),
+                    to: id(j),
+                    range_m: d.norm(),
+                    range_std_m: Some(1e-3),
+                    azimuth_rad: Some(crate::geometry::wrap_angle(d.y.atan2(d.x) - yaw[i])),
+                    elevation_rad: Some(0.0),
+                    angle_std_rad: Some(sigma),
+                    los: Some(true),
+                }));
+            }
+        }
+        let net = Network::from_records(&records, &crate::network::MeasurementDefaults::default());
+        let truth: Vec<TruthRecord> = (0..3)
+            .map(|i| TruthRecord {
+                id: id(i),
+                x: pos[i].x,
+                y: pos[i].y,
+                z: pos[i].z,
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: yaw[i],
+                anchor: false,
+            })
+            .collect();
+        let r = crlb(&net, &TruthPose::by_id(&truth), 1e-3, 100).unwrap();
+        let want = sigma.to_degrees() / 2f64.sqrt();
+        let got = r.median_yaw_bound_deg.unwrap();
+        assert!((got - want).abs() < 0.01 * want, "yaw bound {got}° against σ/√2 = {want}°");
+        assert!(r.median_node_bound_m < 1e-2, "positions are exact: {}", r.median_node_bound_m);
+    }
 
     /// The sparse stochastic bound agrees with the dense exact one where both apply.
     #[test]

@@ -73,7 +73,8 @@ pub struct LargeConfig {
     /// After a cold refinement, re-solve the groups of nodes whose cost is far above the
     /// rest's (a group stuck in a wrong basin: folded or twisted as a whole, which no per-node
     /// move or Newton step undoes) on their own, with the nodes around them held as anchors,
-    /// by the small-network solver's multi-start search; kept where the group's cost drops.
+    /// from two starts (grown inward from them, and mirrored through their plane: see
+    /// `solve_group`); kept where the group's cost drops.
     pub repair_basins: bool,
     /// A node is a suspect when its cost exceeds this multiple of the median node's.
     pub repair_cost_factor: f64,
