@@ -82,8 +82,10 @@ pub struct LargeConfig {
     pub repair_max_nodes: usize,
     /// Refinement iterations after a repair moved some group.
     pub repair_iterations: usize,
-    /// Repairs once the refinement has converged (one more always runs where the relocation
-    /// does), each followed by up to `repair_iterations` global iterations...
+    /// Repairs once the refinement has converged or run out of iterations (one more always
+    /// runs where the relocation does), each followed by up to `repair_iterations` global
+    /// iterations; a group neither of these passes' starts improves is also searched by the
+    /// small-network solver's multi-start (its seeds, policies and range start)...
     pub repair_passes: usize,
     /// ...in networks up to this many nodes (beyond, a global iteration costs a second or more).
     pub repair_passes_max_nodes: usize,
@@ -104,7 +106,7 @@ impl Default for LargeConfig {
             repair_cost_factor: 8.0,
             repair_max_nodes: 200,
             repair_iterations: 4,
-            repair_passes: 2,
+            repair_passes: 4,
             repair_passes_max_nodes: 20_000,
             repair_min_suspects: 3,
         }
@@ -966,7 +968,7 @@ fn refine(
     let mut converged = false;
     let (mut max_iterations, mut end_repairs) = (max_iterations, 0);
     // suspects whose group a basin repair tried without gain
-    let mut failed = vec![false; n];
+    let mut failed = vec![0u8; n];
     // the repairs after convergence cost global iterations: only where those are cheap
     let end_passes = if n <= cfg.large.repair_passes_max_nodes { cfg.large.repair_passes } else { 0 };
     while it < max_iterations {
@@ -976,7 +978,8 @@ fn refine(
         if !relocated && (last_gain < 0.05 || it > max_iterations / 2) {
             relocated = true;
             let relocated_nodes = if relocation { relocate(cfg, &ranges, &angles, leveling, est) } else { 0 };
-            let moved_groups = if repair { repair_pass(net, cfg, (bearings, leveling), est, &mut failed) } else { 0 };
+            let moved_groups =
+                if repair { repair_pass(net, cfg, (bearings, leveling), est, &mut failed, false) } else { 0 };
             if relocated_nodes + moved_groups > 0 {
                 bs = blocks(&est.x, &est.yaw);
                 current = cost(&bs);
@@ -1064,9 +1067,13 @@ fn refine(
             }
             lambda *= 10.0;
         }
-        if !accepted || converged {
-            // converged: one more basin repair, and a few iterations after it if it moved some
-            if repair && end_repairs < end_passes && repair_pass(net, cfg, (bearings, leveling), est, &mut failed) > 0 {
+        if !accepted || converged || it == max_iterations {
+            // converged (or out of iterations): one more basin repair, and a few iterations
+            // after it if it moved some
+            if repair
+                && end_repairs < end_passes
+                && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, true) > 0
+            {
                 end_repairs += 1;
                 bs = blocks(&est.x, &est.yaw);
                 current = cost(&bs);
@@ -1393,13 +1400,16 @@ fn bearing_cost(cfg: &SolverConfig, b: &Obs, xi: Vec3, xj: Vec3, yaw: f64, level
 /// as hard anchors with their yaws as known headings, the placed peers around it. Two starts:
 /// the group grown inward from them by the propagation ([`grow`]: their bearings, then three
 /// ranges), and the group as it is, mirrored through their plane (a fold); each is refined with
-/// them held, and the cheaper kept. Returns the new position and yaw of each member placed.
+/// them held, and the cheaper kept. With `multistart`, instead the small-network solver's
+/// multi-start search on the same sub-network. Returns the new position and yaw of each member
+/// placed.
 fn solve_group(
     net: &Network,
     sub_cfg: &SolverConfig,
     leveling: &[Mat3],
     snapshot: &Estimate,
     (adj, members): (&[Vec<usize>], &[usize]),
+    multistart: bool,
 ) -> std::collections::HashMap<usize, (Vec3, Option<f64>)> {
     let inside = |i: usize| members.binary_search(&i).is_ok();
     // the sub-network: the group, and its other peers as anchors with known yaws
@@ -1449,6 +1459,19 @@ fn solve_group(
         g
     };
     let m = sub.ids.len();
+    if multistart {
+        // the full search: fewer SMACOF starts (4) or seed clusters (1) lose groups at 10k
+        let sol = crate::solver::solve(&sub, sub_cfg, &mut crate::solver::Quiet);
+        return sol
+            .poses
+            .iter()
+            .filter(|p| inside(global[p.node]))
+            .map(|p| {
+                let i = global[p.node];
+                (i, (p.position, p.rotation.map(|r| yaw_of(&r, &leveling[i]))))
+            })
+            .collect();
+    }
     let sub_bearings = bearing_obs(&sub, sub_cfg);
     let sub_leveling: Vec<Mat3> = (0..m).map(|l| leveling[global[l]]).collect();
     let (comp, ncomp) = components(&sub);
@@ -1513,10 +1536,11 @@ fn repair_pass(
     cfg: &SolverConfig,
     bl: (&[Obs], &[Mat3]),
     est: &mut Estimate,
-    failed: &mut [bool],
+    failed: &mut [u8],
+    search: bool,
 ) -> usize {
     let t = std::time::Instant::now();
-    let (groups, moved) = repair_basins(net, cfg, bl, est, failed);
+    let (groups, moved) = repair_basins(net, cfg, bl, est, failed, search);
     tracing::debug!(ms = ms_since(t), groups, moved, "basin repair");
     moved
 }
@@ -1525,15 +1549,18 @@ fn repair_pass(
 /// over `repair_cost_factor` times the median node's are grouped over their edges, each group
 /// with its placed peers, and each group with `repair_min_suspects` or more is re-solved on its
 /// own ([`solve_group`]). A group takes the new poses when its cost (every term touching it)
-/// drops by 1 %; groups that overlap are applied one at a time, the largest gain first, and a
-/// group whose suspects were all tried before without gain (`failed`) is not tried again.
-/// Returns the groups tried and the groups moved.
+/// drops by 1 %; groups that overlap are applied one at a time, the largest gain first. A
+/// `search` pass (the passes after convergence, in networks up to `repair_passes_max_nodes`) also tries a
+/// group neither start improves by the small-network solver's multi-start. A group whose
+/// suspects were all tried before without gain (`failed`: 1 by the starts, 2 also by the
+/// search) is not tried again at that level. Returns the groups tried and the groups moved.
 fn repair_basins(
     net: &Network,
     cfg: &SolverConfig,
     (bearings, leveling): (&[Obs], &[Mat3]),
     est: &mut Estimate,
-    failed: &mut [bool],
+    failed: &mut [u8],
+    search: bool,
 ) -> (usize, usize) {
     let n = net.node_count();
     let costs = node_costs(net, cfg, (bearings, leveling), est);
@@ -1595,13 +1622,15 @@ fn repair_basins(
     }
     // a suspect or two alone are mostly noise, not a basin; a group whose suspects were all
     // tried before without gain is not tried again
+    // how far a group was tried without gain: 1 by the two starts, 2 also by the search
+    let level = if search { 2 } else { 1 };
     let tried: Vec<&Vec<usize>> = groups
         .iter()
         .filter(|g| {
             let core = || g.iter().filter(|&&i| suspect[i]);
             g.len() <= cfg.large.repair_max_nodes
                 && core().count() >= cfg.large.repair_min_suspects
-                && !core().all(|&i| failed[i])
+                && !core().all(|&i| failed[i] >= level)
         })
         .collect();
     let mut bearings_of: Vec<Vec<usize>> = vec![Vec::new(); n];
@@ -1640,17 +1669,33 @@ fn repair_basins(
                 }
                 c
             };
-            let new_x = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members));
-            if new_x.len() < members.len() {
-                return None; // the group's own solve left some of it unplaced
-            }
             let before = local_cost(&|i| snapshot.x[i], &|i| snapshot.yaw[i]);
-            let after = local_cost(&|i| new_x.get(&i).map(|q| q.0).or(snapshot.x[i]), &|i| {
-                new_x.get(&i).map_or(snapshot.yaw[i], |q| q.1.or(snapshot.yaw[i]))
-            });
+            // a member the group's own solve left unplaced stays where it is
+            let cost_of = |new_x: &std::collections::HashMap<usize, (Vec3, Option<f64>)>| {
+                if new_x.is_empty() {
+                    return f64::INFINITY;
+                }
+                local_cost(&|i| new_x.get(&i).map(|q| q.0).or(snapshot.x[i]), &|i| {
+                    new_x.get(&i).map_or(snapshot.yaw[i], |q| q.1.or(snapshot.yaw[i]))
+                })
+            };
+            let mut new_x = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members), false);
+            let mut after = cost_of(&new_x);
+            if after >= 0.99 * before && search {
+                let t = std::time::Instant::now();
+                let searched = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members), true);
+                let c = cost_of(&searched);
+                tracing::debug!(nodes = members.len(), ms = ms_since(t), before, cheap = after, searched = c, "basin repair: search");
+                if c < after {
+                    (new_x, after) = (searched, c);
+                }
+            }
+            if !after.is_finite() {
+                return None;
+            }
             let core: Vec<usize> = members.iter().copied().filter(|&i| suspect[i]).collect();
             let excess: f64 = core.iter().map(|&i| costs[i] / median).sum();
-            tracing::debug!(nodes = members.len(), suspects = core.len(), excess, before, after, "basin repair: group");
+            tracing::debug!(nodes = members.len(), suspects = core.len(), excess, before, after, ids = ?core.iter().map(|&i| &net.ids[i]).collect::<Vec<_>>(), "basin repair: group");
             let mut m: Vec<NodeMove> = new_x.into_iter().map(|(i, (x, y))| (i, x, y)).collect();
             m.sort_unstable_by_key(|q| q.0);
             (after < 0.99 * before).then_some((before - after, m))
@@ -1660,7 +1705,7 @@ fn repair_basins(
     moves.sort_by(|a, b| b.0.total_cmp(&a.0));
     for g in &tried {
         for &i in g.iter().filter(|&&i| suspect[i]) {
-            failed[i] = true;
+            failed[i] = failed[i].max(level);
         }
     }
     let mut touched = vec![false; n];
@@ -1672,7 +1717,7 @@ fn repair_basins(
         moved += 1;
         for &(i, x, y) in m {
             touched[i] = true;
-            failed[i] = false;
+            failed[i] = 0;
             est.x[i] = Some(x);
             if y.is_some() {
                 est.yaw[i] = y;
