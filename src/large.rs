@@ -84,9 +84,11 @@ pub struct LargeConfig {
     pub repair_iterations: usize,
     /// Repairs once the refinement has converged or run out of iterations (one more always
     /// runs where the relocation does), each followed by up to `repair_iterations` global
-    /// iterations; a group neither of these passes' starts improves is also searched by the
-    /// small-network solver's multi-start (its seeds, policies and range start)...
+    /// iterations...
     pub repair_passes: usize,
+    /// ...in which a group neither start improves is also searched by the small-network
+    /// solver's multi-start (its seed clusters, policies and SMACOF range start)...
+    pub repair_search: bool,
     /// ...in networks up to this many nodes (beyond, a global iteration costs a second or more).
     pub repair_passes_max_nodes: usize,
     /// Suspects a group needs to be tried.
@@ -107,6 +109,7 @@ impl Default for LargeConfig {
             repair_max_nodes: 200,
             repair_iterations: 4,
             repair_passes: 4,
+            repair_search: true,
             repair_passes_max_nodes: 20_000,
             repair_min_suspects: 3,
         }
@@ -1072,7 +1075,7 @@ fn refine(
             // after it if it moved some
             if repair
                 && end_repairs < end_passes
-                && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, true) > 0
+                && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, cfg.large.repair_search) > 0
             {
                 end_repairs += 1;
                 bs = blocks(&est.x, &est.yaw);

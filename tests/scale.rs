@@ -14,7 +14,7 @@ fn city_run(anchors: usize) -> (swarmloc::eval::EvalSummary, usize) {
 fn city_solve(sim: &swarmloc::sim::SimConfig, mut cfg: SolverConfig) -> (swarmloc::eval::EvalSummary, usize) {
     let sc = swarmloc::sim::simulate(sim).unwrap();
     let truth: Vec<_> = sc.truth_poses();
-    // 2,000 nodes is below the default threshold: take the large-network path explicitly
+    // the large-network path, whatever the default threshold (`[large] min_nodes`) becomes
     cfg.large.min_nodes = 1000;
     let net = Network::from_records(&sc.records, &cfg.measurement);
     let sol = solve(&net, &cfg, &mut Quiet);
@@ -57,4 +57,22 @@ fn basin_repair_unfolds_what_the_refinement_leaves() {
         without.rmse_3d_m
     );
     assert!(with.median_3d_m < without.median_3d_m, "{with:?} {without:?}");
+}
+
+/// The search of the passes after convergence (`[large] repair_search`): on a LOS city where a
+/// group stays folded after both of the repair's starts, the small-network solver's
+/// multi-start on that group unfolds it (release build: RMSE 0.368 m against 1.056 m).
+#[test]
+fn the_search_after_convergence_unfolds_what_the_starts_leave() {
+    let sim = swarmloc::scale::city(2000, 15, 1).unwrap().los_only();
+    let (with, _) = city_solve(&sim, SolverConfig::default());
+    let mut off = SolverConfig::default();
+    off.large.repair_search = false;
+    let (without, _) = city_solve(&sim, off);
+    assert!(
+        with.rmse_3d_m < 0.5 * without.rmse_3d_m,
+        "RMSE {:.3} m with the search, {:.3} m without",
+        with.rmse_3d_m,
+        without.rmse_3d_m
+    );
 }
