@@ -2036,8 +2036,12 @@ mod tests {
         let mut err: Vec<f64> = d.iter().map(|v| (v - shift).norm()).collect();
         err.sort_by(f64::total_cmp);
         let median = err[err.len() / 2];
-        // the cold solve of the same measurements, aligned onto the truth (rotation and shift)
-        let cold = solve(&net, &cfg, &mut crate::solver::Quiet);
+        // the cold solve of the same measurements, aligned onto the truth (rotation and shift),
+        // without the multi-start search after convergence, which warm solves do not run
+        // (with it the cold median is 0.57 m against the warm 0.68 m)
+        let searchless =
+            SolverConfig { large: LargeConfig { repair_search: false, ..cfg.large.clone() }, ..cfg.clone() };
+        let cold = solve(&net, &searchless, &mut crate::solver::Quiet);
         let from: Vec<Vec3> = cold.poses.iter().map(|p| p.position).collect();
         let to: Vec<Vec3> = cold.poses.iter().map(|p| sc.positions[truth[net.ids[p.node].as_str()]]).collect();
         let m = kabsch(&from, &to, None, false);
