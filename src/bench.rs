@@ -38,6 +38,22 @@ pub fn compare_methods(cfg: &SimConfig) -> Result<Vec<MethodRow>> {
     Ok(rows)
 }
 
+/// The Cramér–Rao bound of a preset's measurements (at the truth, the reported σ, no NLOS
+/// bias): dense up to `DEMO_DENSE_PARAMS` parameters, sparse with three or more anchors, else
+/// none (too large to bound densely and without the anchors the sparse bound needs).
+pub fn preset_bound(cfg: &SimConfig) -> Result<Option<crate::crlb::CrlbReport>> {
+    const DEMO_DENSE_PARAMS: usize = 2000;
+    let sc = simulate(cfg)?;
+    let net = Network::from_records(&sc.records, &SolverConfig::default().measurement);
+    let truth = crate::crlb::TruthPose::by_id(&sc.truth_poses());
+    let imu = cfg.imu_std_deg.to_radians();
+    Ok(match crate::crlb::crlb(&net, &truth, imu, DEMO_DENSE_PARAMS) {
+        Ok(r) => Some(r),
+        Err(crate::crlb::CrlbError::TooLarge(..)) => crate::crlb::crlb_sparse(&net, &truth, imu, 64, cfg.seed).ok(),
+        Err(_) => None,
+    })
+}
+
 pub fn run_method(name: &str, records: &[Record], truth: &[TruthRecord], scfg: &SolverConfig) -> MethodRow {
     let t0 = Instant::now();
     let net = Network::from_records(records, &scfg.measurement);

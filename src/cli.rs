@@ -779,6 +779,13 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         a.preset, cfg.nodes, cfg.anchors, a.seed
     );
     print!("{}", crate::bench::method_table(&rows));
+    if let Some(b) = crate::bench::preset_bound(&cfg)? {
+        println!(
+            "Cramér–Rao bound of these measurements (at the truth, reported σ, no NLOS bias): median per-node {:.3} m{}",
+            b.median_node_bound_m,
+            b.median_yaw_bound_deg.map_or(String::new(), |y| format!(", yaw {y:.2}°"))
+        );
+    }
     Ok(())
 }
 

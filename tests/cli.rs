@@ -219,6 +219,36 @@ fn crlb_bounds_the_error_on_a_los_scenario() {
     assert!(rmse < 4.0 * bound, "{rmse} vs bound {bound}");
 }
 
+/// `demo` prints both methods on one log and, beneath, the log's Cramér–Rao bound with its yaw
+/// bound; the Locate3D row sits within a few times the bound, range-only far above it.
+#[test]
+fn demo_prints_both_methods_and_the_bound() {
+    let out = run(bin().args(["demo", "--preset", "room", "--seed", "2"]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let row = |name: &str| -> Vec<String> {
+        let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no {name} row in:\n{text}"));
+        line.split_whitespace().map(String::from).collect()
+    };
+    let (joint, range_only) = (row("locate3d"), row("range-only"));
+    let bound_line = text.lines().find(|l| l.starts_with("Cramér–Rao bound")).expect("a bound line");
+    let number_after = |key: &str| -> f64 {
+        let at = bound_line.find(key).unwrap_or_else(|| panic!("no '{key}' in {bound_line}")) + key.len();
+        bound_line[at..]
+            .trim_start()
+            .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let bound_m = number_after("median per-node");
+    let yaw_deg = number_after("yaw");
+    assert!(bound_m > 0.0 && bound_m < 1.0 && yaw_deg > 0.0 && yaw_deg < 10.0, "{bound_line}");
+    let median = |r: &[String]| r[3].parse::<f64>().unwrap();
+    assert!(median(&joint) < 5.0 * bound_m + 0.1, "locate3d {joint:?} against bound {bound_m} m");
+    assert!(median(&range_only) > median(&joint), "{range_only:?} vs {joint:?}");
+}
+
 #[test]
 fn track_prints_the_three_methods_as_json() {
     let out = run(bin().args(["track", "--preset", "uav-rectangle", "--duration-s", "12", "--json"]));
