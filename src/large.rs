@@ -1553,10 +1553,11 @@ fn repair_pass(
 /// with its placed peers, and each group with `repair_min_suspects` or more is re-solved on its
 /// own ([`solve_group`]). A group takes the new poses when its cost (every term touching it)
 /// drops by 1 %; groups that overlap are applied one at a time, the largest gain first. A
-/// `search` pass (the passes after convergence, in networks up to `repair_passes_max_nodes`) also tries a
-/// group neither start improves by the small-network solver's multi-start. A group whose
-/// suspects were all tried before without gain (`failed`: 1 by the starts, 2 also by the
-/// search) is not tried again at that level. Returns the groups tried and the groups moved.
+/// `search` pass (those after convergence, in networks up to `repair_passes_max_nodes`) also
+/// tries a group neither start improves by the small-network solver's multi-start. A group
+/// whose suspects were all tried before without gain (`failed`: 1 by the starts, 2 also by the
+/// search) is not tried again at that level. A member the group's own solve leaves unplaced
+/// stays where it is. Returns the groups tried and the groups moved.
 fn repair_basins(
     net: &Network,
     cfg: &SolverConfig,
@@ -1624,8 +1625,8 @@ fn repair_basins(
         );
     }
     // a suspect or two alone are mostly noise, not a basin; a group whose suspects were all
-    // tried before without gain is not tried again
-    // how far a group was tried without gain: 1 by the two starts, 2 also by the search
+    // tried before without gain, as far as this pass would try it (1: by the two starts, 2:
+    // also by the search), is not tried again
     let level = if search { 2 } else { 1 };
     let tried: Vec<&Vec<usize>> = groups
         .iter()
@@ -1688,7 +1689,14 @@ fn repair_basins(
                 let t = std::time::Instant::now();
                 let searched = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members), true);
                 let c = cost_of(&searched);
-                tracing::debug!(nodes = members.len(), ms = ms_since(t), before, cheap = after, searched = c, "basin repair: search");
+                tracing::debug!(
+                    nodes = members.len(),
+                    ms = ms_since(t),
+                    before,
+                    cheap = after,
+                    searched = c,
+                    "basin repair: search"
+                );
                 if c < after {
                     (new_x, after) = (searched, c);
                 }
@@ -1698,7 +1706,18 @@ fn repair_basins(
             }
             let core: Vec<usize> = members.iter().copied().filter(|&i| suspect[i]).collect();
             let excess: f64 = core.iter().map(|&i| costs[i] / median).sum();
-            tracing::debug!(nodes = members.len(), suspects = core.len(), excess, before, after, ids = ?core.iter().map(|&i| &net.ids[i]).collect::<Vec<_>>(), "basin repair: group");
+            if tracing::enabled!(tracing::Level::DEBUG) {
+                let ids: Vec<&str> = core.iter().map(|&i| net.ids[i].as_str()).collect();
+                tracing::debug!(
+                    nodes = members.len(),
+                    suspects = core.len(),
+                    excess,
+                    before,
+                    after,
+                    ?ids,
+                    "basin repair: group"
+                );
+            }
             let mut m: Vec<NodeMove> = new_x.into_iter().map(|(i, (x, y))| (i, x, y)).collect();
             m.sort_unstable_by_key(|q| q.0);
             (after < 0.99 * before).then_some((before - after, m))
