@@ -2,16 +2,16 @@
 //! with one, accuracy checked against the simulator's truth (fixed seed). Time and memory are
 //! benchmark figures (`swarmloc bench scale`), not asserted here.
 
-use swarmloc::eval::evaluate;
+use swarmloc::eval::{evaluate, EvalSummary};
 use swarmloc::network::Network;
 use swarmloc::solver::{pose_records, solve, Quiet, SolverConfig};
 
-fn city_run(anchors: usize) -> (swarmloc::eval::EvalSummary, usize) {
+fn city_run(anchors: usize) -> (EvalSummary, usize) {
     let sim = swarmloc::scale::city(2000, anchors, 1).unwrap();
     city_solve(&sim, SolverConfig::default())
 }
 
-fn city_solve(sim: &swarmloc::sim::SimConfig, mut cfg: SolverConfig) -> (swarmloc::eval::EvalSummary, usize) {
+fn city_solve(sim: &swarmloc::sim::SimConfig, mut cfg: SolverConfig) -> (EvalSummary, usize) {
     let sc = swarmloc::sim::simulate(sim).unwrap();
     let truth: Vec<_> = sc.truth_poses();
     // the large-network path, whatever the default threshold (`[large] min_nodes`) becomes
@@ -41,15 +41,22 @@ fn city_2000_nodes_with_one_anchor() {
     assert!(s.p90_3d_m < 5.0, "p90 {:.2} m", s.p90_3d_m);
 }
 
+/// A 2,000-node LOS city (15 anchors, `seed`) solved with the defaults and with `off` applied
+/// to them: (with, without).
+fn with_and_without(seed: u64, off: impl FnOnce(&mut SolverConfig)) -> (EvalSummary, EvalSummary) {
+    let sim = swarmloc::scale::city(2000, 15, seed).unwrap().los_only();
+    let (with, _) = city_solve(&sim, SolverConfig::default());
+    let mut cfg = SolverConfig::default();
+    off(&mut cfg);
+    let (without, _) = city_solve(&sim, cfg);
+    (with, without)
+}
+
 /// The basin repair (`[large] repair_basins`): on a LOS city whose cold refinement leaves
 /// groups of nodes folded, re-placing them from their surroundings cuts the RMSE by two thirds.
 #[test]
 fn basin_repair_unfolds_what_the_refinement_leaves() {
-    let sim = swarmloc::scale::city(2000, 15, 3).unwrap().los_only();
-    let (with, _) = city_solve(&sim, SolverConfig::default());
-    let mut off = SolverConfig::default();
-    off.large.repair_basins = false;
-    let (without, _) = city_solve(&sim, off);
+    let (with, without) = with_and_without(3, |c| c.large.repair_basins = false);
     assert!(
         with.rmse_3d_m < 0.5 * without.rmse_3d_m,
         "RMSE {:.3} m with, {:.3} m without",
@@ -64,11 +71,7 @@ fn basin_repair_unfolds_what_the_refinement_leaves() {
 /// multi-start on that group unfolds it (release build: RMSE 0.368 m against 1.056 m).
 #[test]
 fn the_search_after_convergence_unfolds_what_the_starts_leave() {
-    let sim = swarmloc::scale::city(2000, 15, 1).unwrap().los_only();
-    let (with, _) = city_solve(&sim, SolverConfig::default());
-    let mut off = SolverConfig::default();
-    off.large.repair_search = false;
-    let (without, _) = city_solve(&sim, off);
+    let (with, without) = with_and_without(1, |c| c.large.repair_search = false);
     assert!(
         with.rmse_3d_m < 0.5 * without.rmse_3d_m,
         "RMSE {:.3} m with the search, {:.3} m without",
