@@ -28,30 +28,27 @@ impl MethodRow {
 
 /// Solves a simulated scenario with both methods.
 pub fn compare_methods(cfg: &SimConfig) -> Result<Vec<MethodRow>> {
-    let sc = simulate(cfg)?;
-    let truth: Vec<TruthRecord> = sc.truth_poses();
-    let mut rows = Vec::new();
-    for (name, range_only) in [("locate3d", false), ("range-only", true)] {
-        let scfg = SolverConfig { range_only, ..SolverConfig::default() };
-        rows.push(run_method(name, &sc.records, &truth, &scfg));
-    }
-    Ok(rows)
+    Ok(compare_on(&simulate(cfg)?))
 }
 
-/// The Cramér–Rao bound of a preset's measurements (at the truth, the reported σ, no NLOS
-/// bias): dense up to `DEMO_DENSE_PARAMS` parameters, sparse with three or more anchors, else
-/// none (too large to bound densely and without the anchors the sparse bound needs).
-pub fn preset_bound(cfg: &SimConfig) -> Result<Option<crate::crlb::CrlbReport>> {
-    const DEMO_DENSE_PARAMS: usize = 2000;
-    let sc = simulate(cfg)?;
+/// Both methods on one simulated scenario.
+pub fn compare_on(sc: &crate::sim::Scenario) -> Vec<MethodRow> {
+    let truth: Vec<TruthRecord> = sc.truth_poses();
+    [("locate3d", false), ("range-only", true)]
+        .into_iter()
+        .map(|(name, range_only)| {
+            let scfg = SolverConfig { range_only, ..SolverConfig::default() };
+            run_method(name, &sc.records, &truth, &scfg)
+        })
+        .collect()
+}
+
+/// The Cramér–Rao bound of a scenario's measurements (at the truth, the reported σ, no NLOS
+/// bias): dense up to 2,000 parameters, sparse with three or more anchors, else none.
+pub fn scenario_bound(sc: &crate::sim::Scenario, cfg: &SimConfig) -> Option<crate::crlb::CrlbReport> {
     let net = Network::from_records(&sc.records, &SolverConfig::default().measurement);
     let truth = crate::crlb::TruthPose::by_id(&sc.truth_poses());
-    let imu = cfg.imu_std_deg.to_radians();
-    Ok(match crate::crlb::crlb(&net, &truth, imu, DEMO_DENSE_PARAMS) {
-        Ok(r) => Some(r),
-        Err(crate::crlb::CrlbError::TooLarge(..)) => crate::crlb::crlb_sparse(&net, &truth, imu, 64, cfg.seed).ok(),
-        Err(_) => None,
-    })
+    crate::crlb::crlb_auto(&net, &truth, cfg.imu_std_deg.to_radians(), 2000, (64, cfg.seed)).ok()
 }
 
 pub fn run_method(name: &str, records: &[Record], truth: &[TruthRecord], scfg: &SolverConfig) -> MethodRow {

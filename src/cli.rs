@@ -745,12 +745,7 @@ fn cmd_crlb(a: CrlbArgs) -> Result<()> {
     let truth = read_truth(&a.truth, a.skip_bad)?;
     let map = crate::crlb::TruthPose::by_id(&truth);
     // dense (pseudo-inverse, any gauge) while it fits; sparse with three or more anchors above
-    let r = match crate::crlb::crlb(&net, &map, a.imu_std_deg.to_radians(), 6000) {
-        Err(crate::crlb::CrlbError::TooLarge(..)) => {
-            crate::crlb::crlb_sparse(&net, &map, a.imu_std_deg.to_radians(), 64, 1)?
-        }
-        other => other?,
-    };
+    let r = crate::crlb::crlb_auto(&net, &map, a.imu_std_deg.to_radians(), 6000, (64, 1))?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
@@ -769,7 +764,8 @@ fn cmd_crlb(a: CrlbArgs) -> Result<()> {
 
 fn cmd_demo(a: DemoArgs) -> Result<()> {
     let cfg = SimConfig { seed: a.seed, ..SimConfig::preset(&a.preset)? };
-    let rows = crate::bench::compare_methods(&cfg)?;
+    let sc = crate::sim::simulate(&cfg)?;
+    let rows = crate::bench::compare_on(&sc);
     if a.json {
         println!("{}", serde_json::to_string(&rows)?);
         return Ok(());
@@ -779,7 +775,7 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
         a.preset, cfg.nodes, cfg.anchors, a.seed
     );
     print!("{}", crate::bench::method_table(&rows));
-    if let Some(b) = crate::bench::preset_bound(&cfg)? {
+    if let Some(b) = crate::bench::scenario_bound(&sc, &cfg) {
         println!(
             "Cramér–Rao bound of these measurements (at the truth, reported σ, no NLOS bias): median per-node {:.3} m{}",
             b.median_node_bound_m,

@@ -157,6 +157,21 @@ pub fn crlb(
     })
 }
 
+/// The dense bound while it has at most `max_dense` parameters, else the sparse one (three or
+/// more hard anchors; `probes` and `seed` as [`crlb_sparse`]).
+pub fn crlb_auto(
+    net: &Network,
+    truth: &HashMap<String, TruthPose>,
+    imu_std_rad: f64,
+    max_dense: usize,
+    (probes, seed): (usize, u64),
+) -> Result<CrlbReport, CrlbError> {
+    match crlb(net, truth, imu_std_rad, max_dense) {
+        Err(CrlbError::TooLarge(..)) => crlb_sparse(net, truth, imu_std_rad, probes, seed),
+        other => other,
+    }
+}
+
 /// The bound for large logs with three or more hard anchors (no gauge freedom): the Fisher
 /// information assembled sparsely and factorised once; `tr Σ_pos` estimated from `probes`
 /// Rademacher vectors on the position entries (Hutchinson), per-node bounds from the same
