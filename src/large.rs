@@ -93,6 +93,16 @@ pub struct LargeConfig {
     pub repair_passes_max_nodes: usize,
     /// Suspects a group needs to be tried.
     pub repair_min_suspects: usize,
+    /// In the search passes, a node with a range residual over this many standard deviations
+    /// (on a link no report flagged NLOS) seeds a group of its own, whatever its cost: it, its
+    /// peers, and every node with three edges or more into the group, grown to a fixpoint. This
+    /// finds a rigid cluster turned about the node it hangs on, whose single suspect (the end
+    /// of a misfit range) the groups of suspects never try. 0 turns it off.
+    pub repair_gross_sigma: f64,
+    /// ...at most this many such groups a pass, the largest residuals first, each of at most
+    /// this many nodes.
+    pub repair_gross_groups: usize,
+    pub repair_gross_max_nodes: usize,
 }
 
 impl Default for LargeConfig {
@@ -112,6 +122,9 @@ impl Default for LargeConfig {
             repair_search: true,
             repair_passes_max_nodes: 20_000,
             repair_min_suspects: 3,
+            repair_gross_sigma: 6.0,
+            repair_gross_groups: 32,
+            repair_gross_max_nodes: 60,
         }
     }
 }
@@ -970,7 +983,7 @@ fn refine(
     let mut relocated = false;
     let mut converged = false;
     let (mut max_iterations, mut end_repairs) = (max_iterations, 0);
-    // suspects whose group a basin repair tried without gain
+    // suspects (or gross residuals' seeds) whose group a basin repair tried without gain
     let mut failed = vec![0u8; n];
     // the repairs after convergence cost global iterations: only where those are cheap
     let end_passes = if n <= cfg.large.repair_passes_max_nodes { cfg.large.repair_passes } else { 0 };
@@ -1556,8 +1569,10 @@ fn repair_pass(
 /// `search` pass (those after convergence, in networks up to `repair_passes_max_nodes`) also
 /// tries a group neither start improves by the small-network solver's multi-start. A group
 /// whose suspects were all tried before without gain (`failed`: 1 by the starts, 2 also by the
-/// search) is not tried again at that level. A member the group's own solve leaves unplaced
-/// stays where it is. Returns the groups tried and the groups moved.
+/// search) is not tried again at that level. A search pass then also tries the groups that
+/// gross range residuals seed ([`gross_groups`]; `failed` 3 once searched). A member the
+/// group's own solve leaves unplaced stays where it is. Returns the groups tried and the
+/// groups moved.
 fn repair_basins(
     net: &Network,
     cfg: &SolverConfig,
@@ -1628,15 +1643,24 @@ fn repair_basins(
     // tried before without gain, as far as this pass would try it (1: by the two starts, 2:
     // also by the search), is not tried again
     let level = if search { 2 } else { 1 };
-    let tried: Vec<&Vec<usize>> = groups
-        .iter()
+    // each group to try, with the nodes whose tabu it sets (its suspects, or its seed) and to
+    // which level (3: a gross residual's group, searched)
+    let mut tried: Vec<(Vec<usize>, Vec<usize>, u8)> = groups
+        .into_iter()
         .filter(|g| {
             let core = || g.iter().filter(|&&i| suspect[i]);
             g.len() <= cfg.large.repair_max_nodes
                 && core().count() >= cfg.large.repair_min_suspects
                 && !core().all(|&i| failed[i] >= level)
         })
+        .map(|g| {
+            let keys = g.iter().copied().filter(|&i| suspect[i]).collect();
+            (g, keys, level)
+        })
         .collect();
+    if search && cfg.large.repair_gross_sigma > 0.0 {
+        tried.extend(gross_groups(net, cfg, &adj, est, failed, &tried));
+    }
     let mut bearings_of: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (k, b) in bearings.iter().enumerate() {
         bearings_of[b.i].push(k);
@@ -1647,7 +1671,7 @@ fn repair_basins(
     let snapshot = &*est;
     let mut moves: Vec<(f64, Vec<NodeMove>)> = tried
         .par_iter()
-        .filter_map(|members| {
+        .filter_map(|(members, keys, _)| {
             // the group's cost: every term touching it, at positions `x` and yaws `yaw`
             let local_cost = |x: &dyn Fn(usize) -> Option<Vec3>, yaw: &dyn Fn(usize) -> Option<f64>| {
                 let mut c = 0.0;
@@ -1704,13 +1728,12 @@ fn repair_basins(
             if !after.is_finite() {
                 return None;
             }
-            let core: Vec<usize> = members.iter().copied().filter(|&i| suspect[i]).collect();
-            let excess: f64 = core.iter().map(|&i| costs[i] / median).sum();
+            let excess: f64 = keys.iter().map(|&i| costs[i] / median).sum();
             if tracing::enabled!(tracing::Level::DEBUG) {
-                let ids: Vec<&str> = core.iter().map(|&i| net.ids[i].as_str()).collect();
+                let ids: Vec<&str> = keys.iter().map(|&i| net.ids[i].as_str()).collect();
                 tracing::debug!(
                     nodes = members.len(),
-                    suspects = core.len(),
+                    suspects = keys.len(),
                     excess,
                     before,
                     after,
@@ -1725,9 +1748,9 @@ fn repair_basins(
         .collect();
     // the largest gains first; a group that shares a node with one already moved waits
     moves.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for g in &tried {
-        for &i in g.iter().filter(|&&i| suspect[i]) {
-            failed[i] = failed[i].max(level);
+    for (_, keys, level) in &tried {
+        for &i in keys {
+            failed[i] = failed[i].max(*level);
         }
     }
     let mut touched = vec![false; n];
@@ -1747,6 +1770,88 @@ fn repair_basins(
         }
     }
     (tried.len(), moved)
+}
+
+/// The groups a search pass tries around gross range residuals
+/// ([`LargeConfig::repair_gross_sigma`]): each seed (the largest residuals first, not yet
+/// searched, in no group already tried) with its free placed peers, grown by every node with
+/// three or more edges into the group until none has (a group that reaches
+/// `repair_gross_max_nodes` is dropped). A seed searched so is not seeded again (`failed` 3)
+/// until its group moves.
+fn gross_groups(
+    net: &Network,
+    cfg: &SolverConfig,
+    adj: &[Vec<usize>],
+    est: &Estimate,
+    failed: &[u8],
+    tried: &[(Vec<usize>, Vec<usize>, u8)],
+) -> Vec<(Vec<usize>, Vec<usize>, u8)> {
+    let n = net.node_count();
+    let free = |i: usize| est.x[i].is_some() && !est.hold_x[i];
+    let mut worst = vec![0.0f64; n];
+    for e in net.edges.iter().filter(|e| e.nlos_reports == 0) {
+        if let (Some(xa), Some(xb)) = (est.x[e.a], est.x[e.b]) {
+            let r = ((xb - xa).norm() - e.range_m).abs() / e.range_std_m.max(1e-9);
+            worst[e.a] = worst[e.a].max(r);
+            worst[e.b] = worst[e.b].max(r);
+        }
+    }
+    let mut seeds: Vec<usize> =
+        (0..n).filter(|&i| free(i) && failed[i] < 3 && worst[i] > cfg.large.repair_gross_sigma).collect();
+    seeds.sort_by(|&a, &b| worst[b].total_cmp(&worst[a]).then(a.cmp(&b)));
+    let mut covered = vec![false; n];
+    for (members, _, _) in tried {
+        for &i in members {
+            covered[i] = true;
+        }
+    }
+    let cap = cfg.large.repair_gross_max_nodes.max(2);
+    let mut out = Vec::new();
+    for s in seeds {
+        if out.len() >= cfg.large.repair_gross_groups {
+            break;
+        }
+        if covered[s] {
+            continue;
+        }
+        let mut inside = std::collections::HashSet::from([s]);
+        let mut members = vec![s];
+        for &k in &adj[s] {
+            let j = net.edges[k].other(s);
+            if free(j) && inside.insert(j) {
+                members.push(j);
+            }
+        }
+        while members.len() < cap {
+            let mut into: std::collections::BTreeMap<usize, usize> = std::collections::BTreeMap::new();
+            for &i in &members {
+                for &k in &adj[i] {
+                    let j = net.edges[k].other(i);
+                    if free(j) && !inside.contains(&j) {
+                        *into.entry(j).or_default() += 1;
+                    }
+                }
+            }
+            let join: Vec<usize> = into.into_iter().filter(|&(_, c)| c >= 3).map(|(j, _)| j).collect();
+            if join.is_empty() {
+                break;
+            }
+            for j in join.into_iter().take(cap - members.len()) {
+                inside.insert(j);
+                members.push(j);
+            }
+        }
+        for &i in &members {
+            covered[i] = true;
+        }
+        members.sort_unstable();
+        tracing::debug!(seed = %net.ids[s], residual_sigma = worst[s], nodes = members.len(), "basin repair: gross group");
+        // a group that would not stop growing is no cluster hanging on a few nodes
+        if members.len() < cap {
+            out.push((members, vec![s], 3));
+        }
+    }
+    out
 }
 
 /// Moves every node whose residuals are far beyond their noise to the best of its local

@@ -66,6 +66,21 @@ fn basin_repair_unfolds_what_the_refinement_leaves() {
     assert!(with.median_3d_m < without.median_3d_m, "{with:?} {without:?}");
 }
 
+/// The groups a gross range residual seeds (`[large] repair_gross_sigma`): on a LOS city where
+/// a cluster of nodes that fit among themselves hangs turned on the few nodes it shares with the
+/// rest — one suspect, so no group of suspects holds it — the cluster grown around the misfit
+/// range's end is searched and put back (release build: RMSE 0.674 m against 0.950 m).
+#[test]
+fn a_gross_residual_seeds_the_group_no_suspects_form() {
+    let (with, without) = with_and_without(2, |c| c.large.repair_gross_sigma = 0.0);
+    assert!(
+        with.rmse_3d_m < 0.8 * without.rmse_3d_m,
+        "RMSE {:.3} m with the gross groups, {:.3} m without",
+        with.rmse_3d_m,
+        without.rmse_3d_m
+    );
+}
+
 /// The search of the passes after convergence (`[large] repair_search`): on a LOS city where a
 /// group stays folded after both of the repair's starts, the small-network solver's
 /// multi-start on that group unfolds it (release build: RMSE 0.368 m against 1.056 m).
