@@ -99,9 +99,10 @@ pub struct LargeConfig {
     /// finds a rigid cluster turned about the node it hangs on, whose single suspect (the end
     /// of a misfit range) the groups of suspects never try. 0 turns it off.
     pub repair_gross_sigma: f64,
-    /// ...at most this many such groups a pass, the largest residuals first, each of at most
-    /// this many nodes.
+    /// ...at most this many such groups a pass, the largest residuals first...
     pub repair_gross_groups: usize,
+    /// ...and a group that grows to this many nodes is dropped (its growth found no cluster
+    /// hanging on a few nodes, only the dense rest of the network).
     pub repair_gross_max_nodes: usize,
 }
 

@@ -67,9 +67,9 @@ fn basin_repair_unfolds_what_the_refinement_leaves() {
 }
 
 /// The groups a gross range residual seeds (`[large] repair_gross_sigma`): on a LOS city where
-/// a cluster of nodes that fit among themselves hangs turned on the few nodes it shares with the
-/// rest — one suspect, so no group of suspects holds it — the cluster grown around the misfit
-/// range's end is searched and put back (release build: RMSE 0.674 m against 0.950 m).
+/// nodes stay misplaced around a range misfit by many σ whose end is the only suspect (so no
+/// group of suspects holds them), the group grown around that end is searched and put back
+/// (release build: RMSE 0.674 m against 0.950 m).
 #[test]
 fn a_gross_residual_seeds_the_group_no_suspects_form() {
     let (with, without) = with_and_without(2, |c| c.large.repair_gross_sigma = 0.0);
