@@ -1413,23 +1413,15 @@ fn bearing_cost(cfg: &SolverConfig, b: &Obs, xi: Vec3, xj: Vec3, yaw: f64, level
     cfg.robust.cost(((xj - xi - m) * s).norm(), b.delta)
 }
 
-/// One group of a basin repair, solved on its own: the group (`members`, sorted) and, held
-/// as hard anchors with their yaws as known headings, the placed peers around it. Two starts:
-/// the group grown inward from them by the propagation ([`grow`]: their bearings, then three
-/// ranges), and the group as it is, mirrored through their plane (a fold); each is refined with
-/// them held, and the cheaper kept. With `multistart`, instead the small-network solver's
-/// multi-start search on the same sub-network. Returns the new position and yaw of each member
-/// placed.
-fn solve_group(
+/// The sub-network of a basin repair's group (`members`, sorted): the group, and, as hard
+/// anchors with their yaws as known headings, the placed peers around it. Returns it with each
+/// of its nodes' index in `net`.
+fn group_network(
     net: &Network,
-    sub_cfg: &SolverConfig,
-    leveling: &[Mat3],
     snapshot: &Estimate,
     (adj, members): (&[Vec<usize>], &[usize]),
-    multistart: bool,
-) -> std::collections::HashMap<usize, (Vec3, Option<f64>)> {
+) -> (Network, Vec<usize>) {
     let inside = |i: usize| members.binary_search(&i).is_ok();
-    // the sub-network: the group, and its other peers as anchors with known yaws
     let mut sub = Network::default();
     let mut local = std::collections::HashMap::new();
     let add = |sub: &mut Network, local: &mut std::collections::HashMap<usize, usize>, i: usize| -> usize {
@@ -1475,20 +1467,46 @@ fn solve_group(
         }
         g
     };
+    (sub, global)
+}
+
+/// A basin repair's group solved again by the small-network solver's multi-start on its
+/// sub-network ([`group_network`]): the full search, since fewer SMACOF starts (4) or seed
+/// clusters (1) lose groups at 10k. Returns the new position and yaw of each member placed.
+fn search_group(
+    net: &Network,
+    sub_cfg: &SolverConfig,
+    leveling: &[Mat3],
+    snapshot: &Estimate,
+    (adj, members): (&[Vec<usize>], &[usize]),
+) -> std::collections::HashMap<usize, (Vec3, Option<f64>)> {
+    let (sub, global) = group_network(net, snapshot, (adj, members));
+    let sol = crate::solver::solve(&sub, sub_cfg, &mut crate::solver::Quiet);
+    sol.poses
+        .iter()
+        .filter(|p| members.binary_search(&global[p.node]).is_ok())
+        .map(|p| {
+            let i = global[p.node];
+            (i, (p.position, p.rotation.map(|r| yaw_of(&r, &leveling[i]))))
+        })
+        .collect()
+}
+
+/// One group of a basin repair, solved on its own sub-network ([`group_network`]: the group,
+/// its placed peers held as anchors). Two starts: the group grown inward from them by the
+/// propagation ([`grow`]: their bearings, then three ranges), and the group as it is, mirrored
+/// through their plane (a fold); each is refined with them held, and the cheaper kept. Returns
+/// the new position and yaw of each member placed.
+fn solve_group(
+    net: &Network,
+    sub_cfg: &SolverConfig,
+    leveling: &[Mat3],
+    snapshot: &Estimate,
+    (adj, members): (&[Vec<usize>], &[usize]),
+) -> std::collections::HashMap<usize, (Vec3, Option<f64>)> {
+    let inside = |i: usize| members.binary_search(&i).is_ok();
+    let (sub, global) = group_network(net, snapshot, (adj, members));
     let m = sub.ids.len();
-    if multistart {
-        // the full search: fewer SMACOF starts (4) or seed clusters (1) lose groups at 10k
-        let sol = crate::solver::solve(&sub, sub_cfg, &mut crate::solver::Quiet);
-        return sol
-            .poses
-            .iter()
-            .filter(|p| inside(global[p.node]))
-            .map(|p| {
-                let i = global[p.node];
-                (i, (p.position, p.rotation.map(|r| yaw_of(&r, &leveling[i]))))
-            })
-            .collect();
-    }
     let sub_bearings = bearing_obs(&sub, sub_cfg);
     let sub_leveling: Vec<Mat3> = (0..m).map(|l| leveling[global[l]]).collect();
     let (comp, ncomp) = components(&sub);
@@ -1546,6 +1564,15 @@ fn solve_group(
 
 /// A node's new position and yaw (index, position, yaw).
 type NodeMove = (usize, Vec3, Option<f64>);
+
+/// A group a basin-repair pass tries: its members (sorted), the nodes whose tabu it sets when it
+/// fails (its suspects, or a gross residual's seed), and the level it sets them to (1: tried by
+/// the two starts, 2: also by the search, 3: a gross residual's group, searched).
+struct RepairGroup {
+    members: Vec<usize>,
+    keys: Vec<usize>,
+    level: u8,
+}
 
 /// One [`repair_basins`] pass, logged; returns the groups moved.
 fn repair_pass(
@@ -1644,9 +1671,7 @@ fn repair_basins(
     // tried before without gain, as far as this pass would try it (1: by the two starts, 2:
     // also by the search), is not tried again
     let level = if search { 2 } else { 1 };
-    // each group to try, with the nodes whose tabu it sets (its suspects, or its seed) and to
-    // which level (3: a gross residual's group, searched)
-    let mut tried: Vec<(Vec<usize>, Vec<usize>, u8)> = groups
+    let mut tried: Vec<RepairGroup> = groups
         .into_iter()
         .filter(|g| {
             let core = || g.iter().filter(|&&i| suspect[i]);
@@ -1656,7 +1681,7 @@ fn repair_basins(
         })
         .map(|g| {
             let keys = g.iter().copied().filter(|&i| suspect[i]).collect();
-            (g, keys, level)
+            RepairGroup { members: g, keys, level }
         })
         .collect();
     if search && cfg.large.repair_gross_sigma > 0.0 {
@@ -1672,7 +1697,7 @@ fn repair_basins(
     let snapshot = &*est;
     let mut moves: Vec<(f64, Vec<NodeMove>)> = tried
         .par_iter()
-        .filter_map(|(members, keys, _)| {
+        .filter_map(|RepairGroup { members, keys, .. }| {
             // the group's cost: every term touching it, at positions `x` and yaws `yaw`
             let local_cost = |x: &dyn Fn(usize) -> Option<Vec3>, yaw: &dyn Fn(usize) -> Option<f64>| {
                 let mut c = 0.0;
@@ -1708,11 +1733,11 @@ fn repair_basins(
                     new_x.get(&i).map_or(snapshot.yaw[i], |q| q.1.or(snapshot.yaw[i]))
                 })
             };
-            let mut new_x = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members), false);
+            let mut new_x = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, &members[..]));
             let mut after = cost_of(&new_x);
             if after >= 0.99 * before && search {
                 let t = std::time::Instant::now();
-                let searched = solve_group(net, &sub_cfg, leveling, snapshot, (&adj, members), true);
+                let searched = search_group(net, &sub_cfg, leveling, snapshot, (&adj, &members[..]));
                 let c = cost_of(&searched);
                 tracing::debug!(
                     nodes = members.len(),
@@ -1749,9 +1774,9 @@ fn repair_basins(
         .collect();
     // the largest gains first; a group that shares a node with one already moved waits
     moves.sort_by(|a, b| b.0.total_cmp(&a.0));
-    for (_, keys, level) in &tried {
-        for &i in keys {
-            failed[i] = failed[i].max(*level);
+    for g in &tried {
+        for &i in &g.keys {
+            failed[i] = failed[i].max(g.level);
         }
     }
     let mut touched = vec![false; n];
@@ -1785,8 +1810,8 @@ fn gross_groups(
     adj: &[Vec<usize>],
     est: &Estimate,
     failed: &[u8],
-    tried: &[(Vec<usize>, Vec<usize>, u8)],
-) -> Vec<(Vec<usize>, Vec<usize>, u8)> {
+    tried: &[RepairGroup],
+) -> Vec<RepairGroup> {
     let n = net.node_count();
     let free = |i: usize| est.x[i].is_some() && !est.hold_x[i];
     let mut worst = vec![0.0f64; n];
@@ -1801,8 +1826,8 @@ fn gross_groups(
         (0..n).filter(|&i| free(i) && failed[i] < 3 && worst[i] > cfg.large.repair_gross_sigma).collect();
     seeds.sort_by(|&a, &b| worst[b].total_cmp(&worst[a]).then(a.cmp(&b)));
     let mut covered = vec![false; n];
-    for (members, _, _) in tried {
-        for &i in members {
+    for g in tried {
+        for &i in &g.members {
             covered[i] = true;
         }
     }
@@ -1849,7 +1874,7 @@ fn gross_groups(
         tracing::debug!(seed = %net.ids[s], residual_sigma = worst[s], nodes = members.len(), "basin repair: gross group");
         // a group that would not stop growing is no cluster hanging on a few nodes
         if members.len() < cap {
-            out.push((members, vec![s], 3));
+            out.push(RepairGroup { members, keys: vec![s], level: 3 });
         }
     }
     out

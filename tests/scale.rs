@@ -52,17 +52,22 @@ fn with_and_without(seed: u64, off: impl FnOnce(&mut SolverConfig)) -> (EvalSumm
     (with, without)
 }
 
+/// `with`'s RMSE is under `share` of `without`'s (`what`: the mechanism `without` turns off).
+fn assert_rmse_cut(with: &EvalSummary, without: &EvalSummary, share: f64, what: &str) {
+    assert!(
+        with.rmse_3d_m < share * without.rmse_3d_m,
+        "RMSE {:.3} m with {what}, {:.3} m without",
+        with.rmse_3d_m,
+        without.rmse_3d_m
+    );
+}
+
 /// The basin repair (`[large] repair_basins`): on a LOS city whose cold refinement leaves
 /// groups of nodes folded, re-placing them from their surroundings cuts the RMSE by two thirds.
 #[test]
 fn basin_repair_unfolds_what_the_refinement_leaves() {
     let (with, without) = with_and_without(3, |c| c.large.repair_basins = false);
-    assert!(
-        with.rmse_3d_m < 0.5 * without.rmse_3d_m,
-        "RMSE {:.3} m with, {:.3} m without",
-        with.rmse_3d_m,
-        without.rmse_3d_m
-    );
+    assert_rmse_cut(&with, &without, 0.5, "the repair");
     assert!(with.median_3d_m < without.median_3d_m, "{with:?} {without:?}");
 }
 
@@ -73,12 +78,7 @@ fn basin_repair_unfolds_what_the_refinement_leaves() {
 #[test]
 fn a_gross_residual_seeds_the_group_no_suspects_form() {
     let (with, without) = with_and_without(2, |c| c.large.repair_gross_sigma = 0.0);
-    assert!(
-        with.rmse_3d_m < 0.8 * without.rmse_3d_m,
-        "RMSE {:.3} m with the gross groups, {:.3} m without",
-        with.rmse_3d_m,
-        without.rmse_3d_m
-    );
+    assert_rmse_cut(&with, &without, 0.8, "the gross groups");
 }
 
 /// The search of the passes after convergence (`[large] repair_search`): on a LOS city where a
@@ -87,10 +87,5 @@ fn a_gross_residual_seeds_the_group_no_suspects_form() {
 #[test]
 fn the_search_after_convergence_unfolds_what_the_starts_leave() {
     let (with, without) = with_and_without(1, |c| c.large.repair_search = false);
-    assert!(
-        with.rmse_3d_m < 0.5 * without.rmse_3d_m,
-        "RMSE {:.3} m with the search, {:.3} m without",
-        with.rmse_3d_m,
-        without.rmse_3d_m
-    );
+    assert_rmse_cut(&with, &without, 0.5, "the search");
 }
