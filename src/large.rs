@@ -834,6 +834,108 @@ fn anchor_gauge(net: &Network, comp: &[usize], ncomp: usize, est: &mut Estimate)
     motion.iter().map(Option::is_some).collect()
 }
 
+/// No variable (a held or unoriented node), in a [`Term`].
+const NO_VAR: u32 = u32::MAX;
+
+/// One residual term of a refinement with what its block needs: the ranks of its nodes (see
+/// `refine`), their variables ([`NO_VAR`] where held) and the measurement.
+#[derive(Clone, Copy)]
+enum Term {
+    Range {
+        a: u32,
+        b: u32,
+        xa: u32,
+        xb: u32,
+        range: f64,
+        std: f64,
+        one_sided: Option<f64>,
+    },
+    /// `u_level`: the body-frame direction levelled by the observer's roll and pitch
+    Angle {
+        i: u32,
+        j: u32,
+        xi: u32,
+        xj: u32,
+        yi: u32,
+        u_level: Vec3,
+        range: f64,
+        std_rad: f64,
+        delta: f64,
+    },
+}
+
+impl Term {
+    /// The whitened residual block at positions `x` and yaws `yaw` (both in rank order).
+    fn block(&self, x: &[Vec3], yaw: &[f64], range_delta: f64, angle_scale: f64) -> Block {
+        let mut cols = Cols::new();
+        // a node's three position columns, each scaled by `c(k)`
+        let mut position = |v: u32, c: &dyn Fn(usize) -> [f64; 3]| {
+            if v != NO_VAR {
+                for k in 0..3 {
+                    cols.push((v as usize + k, c(k)));
+                }
+            }
+        };
+        match *self {
+            Term::Range { a, b, xa, xb, range, std, one_sided } => {
+                let d = x[b as usize] - x[a as usize];
+                let dn = d.norm().max(1e-9);
+                let u = d / (dn * std);
+                position(xb, &|k| [u[k], 0.0, 0.0]);
+                position(xa, &|k| [-u[k], 0.0, 0.0]);
+                Block { rows: 1, e: [(dn - range) / std, 0.0, 0.0], one_sided, delta: range_delta, cols }
+            }
+            Term::Angle { i, j, xi, xj, yi, u_level, range, std_rad, delta } => {
+                let s = angle_scale / (range * std_rad).max(1e-3);
+                let d = x[j as usize] - x[i as usize];
+                let m = range * (rot_z(yaw[i as usize]) * u_level);
+                let e = (d - m) * s;
+                let unit = |k: usize, sign: f64| {
+                    let mut c = [0.0; 3];
+                    c[k] = sign * s;
+                    c
+                };
+                position(xj, &|k| unit(k, 1.0));
+                position(xi, &|k| unit(k, -1.0));
+                if yi != NO_VAR {
+                    // ∂(−m)/∂ψ = −ẑ × m
+                    cols.push((yi as usize, [m.y * s, -m.x * s, 0.0]));
+                }
+                Block { rows: 3, e: [e.x, e.y, e.z], one_sided: None, delta, cols }
+            }
+        }
+    }
+}
+
+/// Per node, its place along a Z-order (Morton) curve of its horizontal position in the
+/// bounding box of the placed nodes (unplaced nodes last).
+fn z_order_keys(x: &[Option<Vec3>]) -> Vec<u64> {
+    let (mut lo, mut hi) = (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY));
+    for p in x.iter().flatten() {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let span = (hi - lo).xy().max().max(1e-9);
+    // spreads the 16 bits of v over the even bits of a u32
+    let spread = |v: u32| {
+        let mut v = v & 0xffff;
+        v = (v | (v << 8)) & 0x00ff_00ff;
+        v = (v | (v << 4)) & 0x0f0f_0f0f;
+        v = (v | (v << 2)) & 0x3333_3333;
+        (v | (v << 1)) & 0x5555_5555
+    };
+    x.iter()
+        .map(|p| match p {
+            Some(p) => {
+                let q = |c: f64| (((c / span).clamp(0.0, 1.0)) * 65535.0) as u32;
+                let d = p - lo;
+                u64::from(spread(q(d.x)) | (spread(q(d.y)) << 1))
+            }
+            None => u64::MAX,
+        })
+        .collect()
+}
+
 /// One residual block: weight, residual vector (1 or 3 rows), and per variable its column(s).
 struct Block {
     rows: usize,
@@ -843,7 +945,35 @@ struct Block {
     /// The robust kernel's threshold (σ): `robust_delta` for ranges, [`Obs::delta`] for bearings.
     delta: f64,
     /// (variable index, column over the rows)
-    cols: Vec<(usize, [f64; 3])>,
+    cols: Cols,
+}
+
+/// A residual block's columns, stored inline: a block touches at most two nodes' positions and
+/// one yaw (7 columns), and half a million heap allocations per evaluation — scattered over the
+/// heap, so that the assembly chased a pointer per block — cost more than the arithmetic.
+#[derive(Clone, Copy)]
+struct Cols {
+    len: usize,
+    items: [(usize, [f64; 3]); 7],
+}
+
+impl Cols {
+    fn new() -> Self {
+        Self { len: 0, items: [(0, [0.0; 3]); 7] }
+    }
+
+    fn push(&mut self, c: (usize, [f64; 3])) {
+        self.items[self.len] = c;
+        self.len += 1;
+    }
+}
+
+impl std::ops::Deref for Cols {
+    type Target = [(usize, [f64; 3])];
+
+    fn deref(&self) -> &Self::Target {
+        &self.items[..self.len]
+    }
 }
 
 /// Step 3 (module docs). Returns iterations and (initial, final) cost.
@@ -873,6 +1003,15 @@ fn refine(
     let mut order: Vec<usize> = (0..n).collect();
     if analysis.by_id {
         order.sort_by(|&a, &b| net.ids[a].cmp(&net.ids[b]));
+    } else {
+        // along a Z-order curve of the start: a node's peers are near it in the variables, the
+        // Hessian's blocks and the residual blocks, which keeps the assembly in cache
+        let keys = z_order_keys(&est.x);
+        order.sort_by_key(|&i| (keys[i], i));
+    }
+    let mut node_rank = vec![0usize; n];
+    for (r, &i) in order.iter().enumerate() {
+        node_rank[i] = r;
     }
     for &i in &order {
         if est.x[i].is_some() && !est.hold_x[i] {
@@ -891,58 +1030,53 @@ fn refine(
         net.edges.iter().filter(|e| est.x[e.a].is_some() && est.x[e.b].is_some()).collect();
     let angles: Vec<&Obs> =
         bearings.iter().filter(|b| est.x[b.i].is_some() && est.x[b.j].is_some() && est.yaw[b.i].is_some()).collect();
+    // the residual blocks in the order of their pair of nodes (ranks), a pair's range and
+    // bearings side by side, each with what its block needs (read in order, not looked up)
+    let terms: Vec<Term> = {
+        let var = |v: usize| if v == usize::MAX { NO_VAR } else { v as u32 };
+        let mut keyed: Vec<((usize, usize, usize), Term)> = ranges
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let (a, b) = (node_rank[e.a], node_rank[e.b]);
+                let term = Term::Range {
+                    a: a as u32,
+                    b: b as u32,
+                    xa: var(xv[e.a]),
+                    xb: var(xv[e.b]),
+                    range: e.range_m,
+                    std: e.range_std_m,
+                    one_sided: cfg.one_sided(e),
+                };
+                ((a.min(b), a.max(b), k), term)
+            })
+            .chain(angles.iter().enumerate().map(|(k, o)| {
+                let (i, j) = (node_rank[o.i], node_rank[o.j]);
+                let term = Term::Angle {
+                    i: i as u32,
+                    j: j as u32,
+                    xi: var(xv[o.i]),
+                    xj: var(xv[o.j]),
+                    yi: var(yv[o.i]),
+                    u_level: leveling[o.i] * o.u_body,
+                    range: o.range,
+                    std_rad: o.std_rad,
+                    delta: o.delta,
+                };
+                ((i.min(j), i.max(j), ranges.len() + k), term)
+            }))
+            .collect();
+        keyed.sort_unstable_by_key(|&(key, _)| key);
+        keyed.into_iter().map(|(_, term)| term).collect()
+    };
     let kernel = cfg.robust;
     let angle_scale = cfg.angle_weight.sqrt();
     // residual blocks at the current estimate (whitened, before the kernel)
     let blocks = |x: &[Option<Vec3>], yaw: &[Option<f64>]| -> Vec<Block> {
-        let mut out: Vec<Block> = ranges
-            .par_iter()
-            .map(|e| {
-                let d = x[e.b].unwrap_or_default() - x[e.a].unwrap_or_default();
-                let dn = d.norm().max(1e-9);
-                let u = d / (dn * e.range_std_m);
-                let mut cols = Vec::with_capacity(6);
-                for k in 0..3 {
-                    if xv[e.b] != usize::MAX {
-                        cols.push((xv[e.b] + k, [u[k], 0.0, 0.0]));
-                    }
-                    if xv[e.a] != usize::MAX {
-                        cols.push((xv[e.a] + k, [-u[k], 0.0, 0.0]));
-                    }
-                }
-                Block {
-                    rows: 1,
-                    e: [(dn - e.range_m) / e.range_std_m, 0.0, 0.0],
-                    one_sided: cfg.one_sided(e),
-                    delta: cfg.robust_delta,
-                    cols,
-                }
-            })
-            .collect();
-        out.par_extend(angles.par_iter().map(|b| {
-            let s = angle_scale / (b.range * b.std_rad).max(1e-3);
-            let d = x[b.j].unwrap_or_default() - x[b.i].unwrap_or_default();
-            let ry = yaw[b.i].unwrap_or_default();
-            let m = b.range * (rot_z(ry) * leveling[b.i] * b.u_body);
-            let e = (d - m) * s;
-            let mut cols = Vec::with_capacity(7);
-            for k in 0..3 {
-                let mut c = [0.0; 3];
-                c[k] = s;
-                if xv[b.j] != usize::MAX {
-                    cols.push((xv[b.j] + k, c));
-                }
-                if xv[b.i] != usize::MAX {
-                    cols.push((xv[b.i] + k, [-c[0], -c[1], -c[2]]));
-                }
-            }
-            if yv[b.i] != usize::MAX {
-                // ∂(−m)/∂ψ = −ẑ × m
-                cols.push((yv[b.i], [m.y * s, -m.x * s, 0.0]));
-            }
-            Block { rows: 3, e: [e.x, e.y, e.z], one_sided: None, delta: b.delta, cols }
-        }));
-        out
+        // positions and yaws in rank order, next to each other as the terms read them
+        let xr: Vec<Vec3> = order.iter().map(|&i| x[i].unwrap_or_default()).collect();
+        let yr: Vec<f64> = order.iter().map(|&i| yaw[i].unwrap_or_default()).collect();
+        terms.par_iter().map(|t| t.block(&xr, &yr, cfg.robust_delta, angle_scale)).collect()
     };
     let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
     // (cost, weight) of a block: a range keeps its sign (the one-sided NLOS cost)
@@ -1169,6 +1303,9 @@ struct NodeSystem {
     pattern: crate::sparse::FixedPattern,
     /// the pattern is the previous refinement's (see [`Analysis`])
     reused: bool,
+    /// the node and pair blocks, reused from one assembly to the next (tens of megabytes at
+    /// 10⁵ nodes, which a fresh allocation would fault in page by page each iteration)
+    flat: Vec<f64>,
 }
 
 impl NodeSystem {
@@ -1199,17 +1336,25 @@ impl NodeSystem {
         }
         let mut index: std::collections::HashMap<(usize, usize), usize> = std::collections::HashMap::new();
         let mut neighbours: Vec<Vec<(usize, usize)>> = vec![Vec::new(); n];
+        // a block's pair of nodes repeats the last block's in the refinement's order (blocks
+        // sorted by pair): only a new pair is looked up
+        let mut last: Option<((usize, usize), usize)> = None;
         let pair_of: Vec<usize> = bs
             .iter()
             .map(|b| {
                 let a = b.cols.first().map_or(usize::MAX, |c| var_of[c.0].0);
                 let Some(o) = b.cols.iter().map(|c| var_of[c.0].0).find(|&o| o != a) else { return usize::MAX };
                 let key = if rank[a] < rank[o] { (a, o) } else { (o, a) };
+                if let Some((_, at)) = last.filter(|(k, _)| *k == key) {
+                    return at;
+                }
                 let next = index.len();
-                *index.entry(key).or_insert_with(|| {
+                let at = *index.entry(key).or_insert_with(|| {
                     neighbours[key.0].push((key.1, next));
                     next
-                })
+                });
+                last = Some((key, at));
+                at
             })
             .collect();
         let pairs = index.len();
@@ -1220,8 +1365,8 @@ impl NodeSystem {
             if pair == usize::MAX {
                 continue;
             }
-            for &(vp, _) in &b.cols {
-                for &(vq, _) in &b.cols {
+            for &(vp, _) in b.cols.iter() {
+                for &(vq, _) in b.cols.iter() {
                     let ((np, kp), (nq, kq)) = (var_of[vp], var_of[vq]);
                     if rank[np] < rank[nq] {
                         used[pair] |= 1 << (4 * kp + kq);
@@ -1259,7 +1404,7 @@ impl NodeSystem {
                         diagonal[va] = row_idx.len();
                     }
                     row_idx.push(vb);
-                    gather.push(16 * a + 4 * ka + kb);
+                    gather.push(16 * rank[a] + 4 * ka + kb);
                 }
                 for &(b, pair) in &neighbours[a] {
                     for &(kb, vb) in &slots[b] {
@@ -1330,28 +1475,36 @@ impl NodeSystem {
                 }
             }
         };
-        Ok(Self { var_of, rank, pair_of, n, pairs, gather, dropped, diagonal, pattern, reused })
+        Ok(Self { var_of, rank, pair_of, n, pairs, gather, dropped, diagonal, pattern, reused, flat: Vec::new() })
     }
 
     /// The Gauss–Newton Hessian (pattern order), gradient and diagonal at `bs` with IRLS weights.
-    fn assemble(&self, bs: &[Block], weight: impl Fn(&Block) -> f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    fn assemble(&mut self, bs: &[Block], weight: impl Fn(&Block) -> f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let dim = self.var_of.len();
         // one more slot, always zero: the source of entries only a previous pattern has
-        let mut flat = vec![0.0; 16 * (self.n + self.pairs) + 1];
+        let mut flat = std::mem::take(&mut self.flat);
+        flat.clear();
+        flat.resize(16 * (self.n + self.pairs) + 1, 0.0);
         let mut g = vec![0.0; dim];
         for (b, &pair) in bs.iter().zip(&self.pair_of) {
             let w = weight(b);
+            // each column's node, slot and node rank, looked up once per block (not per entry)
+            let mut slot = [(0usize, 0usize, 0usize); 7];
+            for (p, &(vp, _)) in b.cols.iter().enumerate() {
+                let (np, kp) = self.var_of[vp];
+                slot[p] = (np, kp, self.rank[np]);
+            }
             for (p, &(vp, cp)) in b.cols.iter().enumerate() {
                 g[vp] += w * (0..b.rows).map(|r| cp[r] * b.e[r]).sum::<f64>();
-                let (np, kp) = self.var_of[vp];
-                for &(vq, cq) in &b.cols[..=p] {
+                let (np, kp, rp) = slot[p];
+                for (q, &(_, cq)) in b.cols[..=p].iter().enumerate() {
                     let hv = w * (0..b.rows).map(|r| cp[r] * cq[r]).sum::<f64>();
-                    let (nq, kq) = self.var_of[vq];
+                    let (nq, kq, rq) = slot[q];
                     let at = if np == nq {
-                        16 * np + 4 * kp.min(kq) + kp.max(kq)
+                        16 * rp + 4 * kp.min(kq) + kp.max(kq)
                     } else {
                         // pair block: column slot in the lower node, row slot in the higher
-                        let (kc, kr) = if self.rank[np] < self.rank[nq] { (kp, kq) } else { (kq, kp) };
+                        let (kc, kr) = if rp < rq { (kp, kq) } else { (kq, kp) };
                         16 * (self.n + pair) + 4 * kc + kr
                     };
                     flat[at] += hv;
@@ -1375,6 +1528,7 @@ impl NodeSystem {
             values[col] += dc;
         }
         let diag: Vec<f64> = self.diagonal.iter().map(|&k| values[k]).collect();
+        self.flat = flat;
         (values, g, diag)
     }
 }
@@ -2021,7 +2175,7 @@ mod tests {
         let mut bs = Vec::new();
         // range-like blocks between position nodes, bearing-like blocks with a yaw column
         for (a, b) in [(0, 1), (1, 2), (0, 2)] {
-            let mut cols = Vec::new();
+            let mut cols = Cols::new();
             for k in 0..3 {
                 cols.push((xv[b] + k, [r(), 0.0, 0.0]));
                 cols.push((xv[a] + k, [r(), 0.0, 0.0]));
@@ -2029,7 +2183,7 @@ mod tests {
             bs.push(Block { rows: 1, e: [r(), 0.0, 0.0], one_sided: None, delta: 2.0, cols });
         }
         for (i, j) in [(0, 1), (2, 0), (3, 1), (3, 2)] {
-            let mut cols = Vec::new();
+            let mut cols = Cols::new();
             for k in 0..3 {
                 if xv[j] != usize::MAX {
                     cols.push((xv[j] + k, col(&mut r)));
@@ -2048,9 +2202,9 @@ mod tests {
         let mut gd = vec![0.0; dim];
         for b in &bs {
             let w = weight(b);
-            for &(vp, cp) in &b.cols {
+            for &(vp, cp) in b.cols.iter() {
                 gd[vp] += w * (0..b.rows).map(|r| cp[r] * b.e[r]).sum::<f64>();
-                for &(vq, cq) in &b.cols {
+                for &(vq, cq) in b.cols.iter() {
                     h[vp][vq] += w * (0..b.rows).map(|r| cp[r] * cq[r]).sum::<f64>();
                 }
             }

@@ -95,11 +95,19 @@ impl SymmetricBuilder {
 /// equations of the refinement are.
 pub struct FixedPattern {
     pattern: SymbolicSparseColMat<usize>,
+    /// the same lower triangle in the fill-reducing (AMD) order, which the symbolic analysis
+    /// takes as it is: faer would otherwise permute the whole matrix before every numeric
+    /// factorisation (≈ 0.1 s of 0.7 s at 10⁵ nodes)
+    permuted: SymbolicSparseColMat<usize>,
+    /// per stored entry of `pattern`, its place in `permuted`
+    to_permuted: Vec<usize>,
+    /// per variable, its place in the fill-reducing order
+    rank: Vec<usize>,
     symbolic: faer::sparse::linalg::cholesky::SymbolicCholesky<usize>,
     factor: Vec<f32>,
-    /// the values last factorised (`f64`), for the refinement step's residual
+    /// the values last factorised (`f64`, pattern order), for the refinement step's residual
     values: Vec<f64>,
-    /// the same values in `f32`, reused between factorisations
+    /// the same values in `f32` in the fill-reducing order, reused between factorisations
     single: Vec<f32>,
     work: faer::dyn_stack::MemBuffer,
     n: usize,
@@ -112,9 +120,34 @@ impl FixedPattern {
         if col_ptr.len() != n + 1 || col_ptr.last() != Some(&row_idx.len()) {
             return Err(assembly(format!("pattern of {} columns has {} column pointers", n, col_ptr.len())));
         }
+        if let Some(&r) = row_idx.iter().find(|&&r| r >= n) {
+            return Err(assembly(format!("row {r} in a matrix of order {n}")));
+        }
         let pattern = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        // the AMD ordering (as faer's own analysis would choose it), then the lower triangle
+        // permuted into it once: entry (r, c) goes to (max, min) of their ranks
+        let (mut fwd, mut rank) = (vec![0usize; n], vec![0usize; n]);
+        {
+            let mut mem = faer::dyn_stack::MemBuffer::new(faer::sparse::linalg::amd::order_maybe_unsorted_scratch::<
+                usize,
+            >(n, pattern.row_idx().len()));
+            faer::sparse::linalg::amd::order_maybe_unsorted(
+                &mut fwd,
+                &mut rank,
+                pattern.as_ref(),
+                Default::default(),
+                faer::dyn_stack::MemStack::new(&mut mem),
+            )
+            .map_err(|e| assembly(format!("{e:?}")))?;
+        }
+        let (cp, ri) = (pattern.col_ptr(), pattern.row_idx());
+        // the analysis of an unpermuted (identity-ordered) matrix reads its upper triangle, the
+        // numeric factorisation the lower one
+        let ((lower_ptr, lower_rows), (upper_ptr, upper_rows), to_permuted) = permuted_triangles(cp, ri, &rank);
+        let permuted = SymbolicSparseColMat::new_checked(n, n, lower_ptr, None, lower_rows);
+        let upper = SymbolicSparseColMat::new_checked(n, n, upper_ptr, None, upper_rows);
         let symbolic =
-            factorize_symbolic_cholesky(pattern.as_ref(), Side::Lower, SymmetricOrdering::Amd, Default::default())
+            factorize_symbolic_cholesky(upper.as_ref(), Side::Upper, SymmetricOrdering::Identity, Default::default())
                 .map_err(|e| assembly(format!("{e:?}")))?;
         let par = faer::Par::Seq;
         let work = faer::dyn_stack::MemBuffer::new(
@@ -123,7 +156,8 @@ impl FixedPattern {
                 .or(symbolic.solve_in_place_scratch::<f32>(1, par)),
         );
         let factor = vec![0.0; symbolic.len_val()];
-        Ok(Self { pattern, symbolic, factor, values: Vec::new(), single: Vec::new(), work, n })
+        let single = vec![0.0; to_permuted.len()];
+        Ok(Self { pattern, permuted, to_permuted, rank, symbolic, factor, values: Vec::new(), single, work, n })
     }
     /// The order of the matrix.
     pub fn dim(&self) -> usize {
@@ -151,9 +185,10 @@ impl FixedPattern {
         if values.len() != self.len() {
             return Err(SparseError::Assembly(format!("{} values for {} entries", values.len(), self.len())));
         }
-        self.single.clear();
-        self.single.extend(values.iter().map(|&v| v as f32));
-        let mat = faer::sparse::SparseColMatRef::new(self.pattern.as_ref(), &self.single[..]);
+        for (&v, &at) in values.iter().zip(&self.to_permuted) {
+            self.single[at] = v as f32;
+        }
+        let mat = faer::sparse::SparseColMatRef::new(self.permuted.as_ref(), &self.single[..]);
         self.symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -191,14 +226,17 @@ impl FixedPattern {
         x
     }
     fn solve_single(&mut self, b: &[f64]) -> Vec<f64> {
-        let mut rhs = Mat::<f32>::from_fn(self.n, 1, |i, _| b[i] as f32);
+        let mut rhs = Mat::<f32>::zeros(self.n, 1);
+        for (i, &r) in self.rank.iter().enumerate() {
+            rhs[(r, 0)] = b[i] as f32;
+        }
         faer::sparse::linalg::cholesky::LltRef::new(&self.symbolic, &self.factor).solve_in_place_with_conj(
             faer::Conj::No,
             rhs.as_mut(),
             faer::Par::Seq,
             faer::dyn_stack::MemStack::new(&mut self.work),
         );
-        (0..self.n).map(|i| rhs[(i, 0)] as f64).collect()
+        self.rank.iter().map(|&r| rhs[(r, 0)] as f64).collect()
     }
     /// `H x` from the stored lower triangle of the values last factorised.
     fn multiply(&self, x: &[f64]) -> Vec<f64> {
@@ -215,6 +253,74 @@ impl FixedPattern {
         }
         y
     }
+}
+
+/// A symmetric pattern given by its lower triangle `(col_ptr, row_idx)`, with variable `v`
+/// renumbered `rank[v]`: the lower and the upper triangle of the result (each as column
+/// pointers and row indices, sorted within each column), and per entry of the input its place
+/// in the lower one. Three counting passes, no sort: entries bucketed by their larger index,
+/// read back in that order into columns by the smaller (so rows arrive sorted), and that read
+/// back into the upper triangle the same way.
+type Triangle = (Vec<usize>, Vec<usize>);
+
+fn permuted_triangles(col_ptr: &[usize], row_idx: &[usize], rank: &[usize]) -> (Triangle, Triangle, Vec<usize>) {
+    let n = rank.len();
+    let nnz = row_idx.len();
+    // column pointers from per-column counts
+    let pointers = |count: &dyn Fn(&mut Vec<usize>)| {
+        let mut ptr = vec![0usize; n + 1];
+        count(&mut ptr);
+        for c in 0..n {
+            ptr[c + 1] += ptr[c];
+        }
+        ptr
+    };
+    let ends = |k: usize, c: usize| {
+        let (a, b) = (rank[row_idx[k]], rank[c]);
+        (a.min(b), a.max(b))
+    };
+    // pass 1: by the larger index (an upper triangle, rows unsorted), keeping each entry's input index
+    let by_max = pointers(&|ptr| {
+        for c in 0..n {
+            for k in col_ptr[c]..col_ptr[c + 1] {
+                ptr[ends(k, c).1 + 1] += 1;
+            }
+        }
+    });
+    let mut next = by_max.clone();
+    let mut bucket = vec![(0usize, 0usize); nnz];
+    for c in 0..n {
+        for k in col_ptr[c]..col_ptr[c + 1] {
+            let (lo, hi) = ends(k, c);
+            bucket[next[hi]] = (lo, k);
+            next[hi] += 1;
+        }
+    }
+    // pass 2: into the lower triangle's columns (the smaller index), rows (the larger) ascending
+    let lower_ptr = pointers(&|ptr| {
+        for &(lo, _) in &bucket {
+            ptr[lo + 1] += 1;
+        }
+    });
+    let mut next = lower_ptr.clone();
+    let (mut lower_rows, mut to_lower) = (vec![0usize; nnz], vec![0usize; nnz]);
+    for hi in 0..n {
+        for &(lo, k) in &bucket[by_max[hi]..by_max[hi + 1]] {
+            lower_rows[next[lo]] = hi;
+            to_lower[k] = next[lo];
+            next[lo] += 1;
+        }
+    }
+    // pass 3: the transpose, rows (the smaller index) ascending
+    let mut next = by_max.clone();
+    let mut upper_rows = vec![0usize; nnz];
+    for lo in 0..n {
+        for &hi in &lower_rows[lower_ptr[lo]..lower_ptr[lo + 1]] {
+            upper_rows[next[hi]] = lo;
+            next[hi] += 1;
+        }
+    }
+    ((lower_ptr, lower_rows), (by_max, upper_rows), to_lower)
 }
 
 /// The union of two column-compressed patterns of the same order whose row indices are

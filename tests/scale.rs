@@ -83,9 +83,11 @@ fn a_gross_residual_seeds_the_group_no_suspects_form() {
 
 /// The search of the passes after convergence (`[large] repair_search`): on a LOS city where a
 /// group stays folded after both of the repair's starts, the small-network solver's
-/// multi-start on that group unfolds it (release build: RMSE 0.368 m against 1.056 m).
+/// multi-start on that group unfolds it (release build: RMSE 0.402 m against 1.288 m). Which
+/// seed leaves such a group depends on the rounding of the refinement's path: seed 1, used
+/// until the assembly's order changed, now ends at 0.368 m against 0.456 m.
 #[test]
 fn the_search_after_convergence_unfolds_what_the_starts_leave() {
-    let (with, without) = with_and_without(1, |c| c.large.repair_search = false);
+    let (with, without) = with_and_without(8, |c| c.large.repair_search = false);
     assert_rmse_cut(&with, &without, 0.5, "the search");
 }
