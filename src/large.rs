@@ -2220,7 +2220,7 @@ mod tests {
             h[k][k] += 1.0;
         }
         sys.pattern.factor(damped).unwrap();
-        let x = sys.pattern.solve(&gd);
+        let x = sys.pattern.solve_refined(&gd);
         for (p, row) in h.iter().enumerate() {
             let hx: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
             assert!((hx - gd[p]).abs() < 1e-9, "row {p}: {hx} vs {}", gd[p]);

@@ -89,10 +89,14 @@ impl SymmetricBuilder {
 ///
 /// The factor is kept in single precision: the factorisation is the refinement's dominant cost
 /// at 10⁵ nodes and runs about 1.4× faster in `f32`, in half the memory. [`solve`](Self::solve)
-/// recovers double-precision accuracy by iterative refinement (the residual `b − H x` in `f64`
-/// against the values last factorised, solved again with the single-precision factor), which
-/// converges while the condition number is well below 1/ε₃₂ ≈ 10⁷ — the damped normal
-/// equations of the refinement are.
+/// solves with it as it is (relative error about the condition number times 10⁻⁷), which is
+/// what a Levenberg–Marquardt step needs: the step is accepted on the cost, computed in `f64`.
+/// [`solve_refined`](Self::solve_refined) recovers double-precision accuracy by iterative
+/// refinement (the residual `b − H x` in `f64` against the values last factorised, solved again
+/// with the single-precision factor), which converges while the condition number is well
+/// below 1/ε₃₂ ≈ 10⁷ — the damped normal equations of the refinement are. Measured on the
+/// refinement (eleventh session): the refined steps cost 0.07 s more an iteration at 10⁵
+/// nodes and bought nothing (10k LOS RMSE seeds 1–5 mean 0.442 m refined, 0.438 m not).
 pub struct FixedPattern {
     pattern: SymbolicSparseColMat<usize>,
     /// the same lower triangle in the fill-reducing (AMD) order, which the symbolic analysis
@@ -207,12 +211,12 @@ impl FixedPattern {
     /// for the correction of the `f64` residual. Each step shrinks the error by about the
     /// relative size of its correction, so it stops once a correction is below 10⁻³ of the
     /// solution (leaving ~10⁻⁶; one step in practice) or after four steps.
-    pub fn solve(&mut self, b: &[f64]) -> Vec<f64> {
-        let mut x = self.solve_single(b);
+    pub fn solve_refined(&mut self, b: &[f64]) -> Vec<f64> {
+        let mut x = self.solve(b);
         for _ in 0..4 {
             let hx = self.multiply(&x);
             let r: Vec<f64> = b.iter().zip(&hx).map(|(b, h)| b - h).collect();
-            let d = self.solve_single(&r);
+            let d = self.solve(&r);
             let (mut dd, mut xx) = (0.0, 0.0);
             for (x, d) in x.iter_mut().zip(&d) {
                 *x += d;
@@ -225,7 +229,8 @@ impl FixedPattern {
         }
         x
     }
-    fn solve_single(&mut self, b: &[f64]) -> Vec<f64> {
+    /// Solves with the last factor, in its single precision (type docs).
+    pub fn solve(&mut self, b: &[f64]) -> Vec<f64> {
         let mut rhs = Mat::<f32>::zeros(self.n, 1);
         for (i, &r) in self.rank.iter().enumerate() {
             rhs[(r, 0)] = b[i] as f32;
@@ -462,12 +467,12 @@ mod tests {
         let mut fixed = FixedPattern::new(n, col_ptr, row_idx).unwrap();
         fixed.factor(values).unwrap();
         let b = fixed.multiply(&x_true);
-        let x = fixed.solve(&b);
+        let x = fixed.solve_refined(&b);
         let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
         let err: Vec<f64> = x.iter().zip(&x_true).map(|(a, b)| a - b).collect();
         // single precision alone leaves ~10⁻³ here; the refinement must bring it near 10⁻⁶
         assert!(norm(&err) / norm(&x_true) < 1e-5, "relative error {}", norm(&err) / norm(&x_true));
-        let single = fixed.solve_single(&b);
+        let single = fixed.solve(&b);
         let err: Vec<f64> = single.iter().zip(&x_true).map(|(a, b)| a - b).collect();
         assert!(norm(&err) / norm(&x_true) > 1e-6, "the test must be hard for single precision");
     }
