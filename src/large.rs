@@ -1071,12 +1071,24 @@ fn refine(
     };
     let kernel = cfg.robust;
     let angle_scale = cfg.angle_weight.sqrt();
-    // residual blocks at the current estimate (whitened, before the kernel)
-    let blocks = |x: &[Option<Vec3>], yaw: &[Option<f64>]| -> Vec<Block> {
+    // residual blocks at the current estimate (whitened, before the kernel), written over
+    // `out`'s: at 10⁵ nodes they take ~150 MB, which a fresh vector would fault in page by
+    // page at every evaluation
+    let blocks_into = |out: &mut Vec<Block>, x: &[Option<Vec3>], yaw: &[Option<f64>]| {
         // positions and yaws in rank order, next to each other as the terms read them
         let xr: Vec<Vec3> = order.iter().map(|&i| x[i].unwrap_or_default()).collect();
         let yr: Vec<f64> = order.iter().map(|&i| yaw[i].unwrap_or_default()).collect();
-        terms.par_iter().map(|t| t.block(&xr, &yr, cfg.robust_delta, angle_scale)).collect()
+        let block = |t: &Term| t.block(&xr, &yr, cfg.robust_delta, angle_scale);
+        if out.len() == terms.len() {
+            out.par_iter_mut().zip(terms.par_iter()).for_each(|(b, t)| *b = block(t));
+        } else {
+            *out = terms.par_iter().map(block).collect();
+        }
+    };
+    let blocks = |x: &[Option<Vec3>], yaw: &[Option<f64>]| {
+        let mut out = Vec::new();
+        blocks_into(&mut out, x, yaw);
+        out
     };
     let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
     // (cost, weight) of a block: a range keeps its sign (the one-sided NLOS cost)
@@ -1091,6 +1103,10 @@ fn refine(
     // summed in block order (not in Rayon's split order), so a run is reproducible bit for bit
     let cost = |bs: &[Block]| bs.par_iter().map(|b| robust(b).0).collect::<Vec<f64>>().iter().sum::<f64>();
     let mut bs = blocks(&est.x, &est.yaw);
+    // the trial step's blocks (swapped with `bs` when the step is accepted)
+    let mut trial: Vec<Block> = Vec::new();
+    // the damped normal equations' values (reused)
+    let mut damped: Vec<f64> = Vec::new();
     let mut current = cost(&bs);
     let initial = current;
     let t_sys = std::time::Instant::now();
@@ -1132,13 +1148,13 @@ fn refine(
             let moved_groups =
                 if repair { repair_pass(net, cfg, (bearings, leveling), est, &mut failed, false) } else { 0 };
             if relocated_nodes + moved_groups > 0 {
-                bs = blocks(&est.x, &est.yaw);
+                blocks_into(&mut bs, &est.x, &est.yaw);
                 current = cost(&bs);
                 lambda = 1e-4;
             }
         }
         let t_it = std::time::Instant::now();
-        let (values, g, diag) = system.assemble(&bs, |b| robust(b).1);
+        let (g, diag) = system.assemble(&bs, |b| robust(b).1);
         let mut clock = IterationClock { assemble_ms: ms_since(t_it), ..Default::default() };
         // Levenberg–Marquardt: retry with more damping until the cost goes down; in the tail
         // (the last iteration gained under 1 %) one retry, then the refinement ends rather
@@ -1147,12 +1163,13 @@ fn refine(
         let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
         let retries = if last_gain < 1e-2 { 2 } else { 8 };
         for _ in 0..retries {
-            let mut damped = values.clone();
+            damped.clear();
+            damped.extend_from_slice(&system.values);
             for (k, &d) in diag.iter().enumerate() {
                 damped[system.diagonal[k]] += lambda * d.max(1e-9) + 1e-12;
             }
             let t = std::time::Instant::now();
-            let factored = system.pattern.factor(damped);
+            let factored = system.pattern.factor(&damped);
             clock.factor_ms += ms_since(t);
             if factored.is_err() {
                 lambda *= 10.0;
@@ -1176,8 +1193,8 @@ fn refine(
                     }
                 }
             }
-            let nb = blocks(&x, &yaw);
-            let c = cost(&nb);
+            blocks_into(&mut trial, &x, &yaw);
+            let c = cost(&trial);
             clock.evaluate_ms += ms_since(t);
             clock.tries += 1;
             if c < current {
@@ -1185,7 +1202,7 @@ fn refine(
                 last_gain = gain;
                 est.x = x;
                 est.yaw = yaw;
-                bs = nb;
+                std::mem::swap(&mut bs, &mut trial);
                 current = c;
                 lambda = (lambda * 0.3).max(1e-9);
                 accepted = true;
@@ -1226,7 +1243,7 @@ fn refine(
                 && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, cfg.large.repair_search) > 0
             {
                 end_repairs += 1;
-                bs = blocks(&est.x, &est.yaw);
+                blocks_into(&mut bs, &est.x, &est.yaw);
                 current = cost(&bs);
                 lambda = 1e-4;
                 converged = false;
@@ -1306,6 +1323,8 @@ struct NodeSystem {
     /// the node and pair blocks, reused from one assembly to the next (tens of megabytes at
     /// 10⁵ nodes, which a fresh allocation would fault in page by page each iteration)
     flat: Vec<f64>,
+    /// the Hessian's values (pattern order) of the last assembly
+    values: Vec<f64>,
 }
 
 impl NodeSystem {
@@ -1475,11 +1494,24 @@ impl NodeSystem {
                 }
             }
         };
-        Ok(Self { var_of, rank, pair_of, n, pairs, gather, dropped, diagonal, pattern, reused, flat: Vec::new() })
+        Ok(Self {
+            var_of,
+            rank,
+            pair_of,
+            n,
+            pairs,
+            gather,
+            dropped,
+            diagonal,
+            pattern,
+            reused,
+            flat: Vec::new(),
+            values: Vec::new(),
+        })
     }
 
     /// The Gauss–Newton Hessian (pattern order), gradient and diagonal at `bs` with IRLS weights.
-    fn assemble(&mut self, bs: &[Block], weight: impl Fn(&Block) -> f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    fn assemble(&mut self, bs: &[Block], weight: impl Fn(&Block) -> f64) -> (Vec<f64>, Vec<f64>) {
         let dim = self.var_of.len();
         // one more slot, always zero: the source of entries only a previous pattern has
         let mut flat = std::mem::take(&mut self.flat);
@@ -1511,7 +1543,9 @@ impl NodeSystem {
                 }
             }
         }
-        let mut values: Vec<f64> = self.gather.iter().map(|&k| flat[k]).collect();
+        let mut values = std::mem::take(&mut self.values);
+        values.clear();
+        values.extend(self.gather.iter().map(|&k| flat[k]));
         // split as d_r = |v|·s, d_c = |v|/s (d_r·d_c = v² keeps the matrix above the true one),
         // s = √(h_rr/h_cc): each diagonal grows by the same share, |v|/√(h_rr·h_cc)
         let compensation: Vec<(usize, usize, f64, f64)> = self
@@ -1529,7 +1563,8 @@ impl NodeSystem {
         }
         let diag: Vec<f64> = self.diagonal.iter().map(|&k| values[k]).collect();
         self.flat = flat;
-        (values, g, diag)
+        self.values = values;
+        (g, diag)
     }
 }
 
@@ -2197,7 +2232,8 @@ mod tests {
         }
         let weight = |b: &Block| 1.0 / (1.0 + b.e[0].abs());
         let mut sys = NodeSystem::new(&[0, 1, 2, 3], dim, &xv, &yv, &bs, None).unwrap();
-        let (values, g, diag) = sys.assemble(&bs, weight);
+        let (g, diag) = sys.assemble(&bs, weight);
+        let values = sys.values.clone();
         let mut h = vec![vec![0.0; dim]; dim];
         let mut gd = vec![0.0; dim];
         for b in &bs {
@@ -2219,7 +2255,7 @@ mod tests {
             damped[sys.diagonal[k]] += 1.0;
             h[k][k] += 1.0;
         }
-        sys.pattern.factor(damped).unwrap();
+        sys.pattern.factor(&damped).unwrap();
         let x = sys.pattern.solve_refined(&gd);
         for (p, row) in h.iter().enumerate() {
             let hx: f64 = row.iter().zip(&x).map(|(a, b)| a * b).sum();

@@ -183,8 +183,9 @@ impl FixedPattern {
         self.factor.len()
     }
     /// Factorises the matrix with these values (pattern order), replacing the last factor.
-    /// Takes the values (kept for the refinement's residual, so not copied).
-    pub fn factor(&mut self, values: Vec<f64>) -> Result<(), SparseError> {
+    /// The values are copied (into a buffer reused between factorisations) for the residual of
+    /// [`solve_refined`](Self::solve_refined).
+    pub fn factor(&mut self, values: &[f64]) -> Result<(), SparseError> {
         use faer::linalg::cholesky::llt::factor::LltRegularization;
         if values.len() != self.len() {
             return Err(SparseError::Assembly(format!("{} values for {} entries", values.len(), self.len())));
@@ -204,7 +205,8 @@ impl FixedPattern {
                 Default::default(),
             )
             .map_err(|_| SparseError::NotPositiveDefinite)?;
-        self.values = values;
+        self.values.clear();
+        self.values.extend_from_slice(values);
         Ok(())
     }
     /// Solves with the last factor, refined in double precision (type docs): each step solves
@@ -465,7 +467,7 @@ mod tests {
         let (n, col_ptr, row_idx, values) = grid_system(30);
         let x_true: Vec<f64> = (0..n).map(|k| ((k * 7919) % 101) as f64 / 10.0 - 5.0).collect();
         let mut fixed = FixedPattern::new(n, col_ptr, row_idx).unwrap();
-        fixed.factor(values).unwrap();
+        fixed.factor(&values).unwrap();
         let b = fixed.multiply(&x_true);
         let x = fixed.solve_refined(&b);
         let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -480,8 +482,8 @@ mod tests {
     #[test]
     fn fixed_pattern_reports_an_indefinite_matrix() {
         let mut fixed = FixedPattern::new(2, vec![0, 2, 3], vec![0, 1, 1]).unwrap();
-        assert!(matches!(fixed.factor(vec![1.0, 2.0, 1.0]), Err(SparseError::NotPositiveDefinite)));
-        assert!(fixed.factor(vec![1.0, 2.0]).is_err(), "a wrong number of values is an error");
+        assert!(matches!(fixed.factor(&[1.0, 2.0, 1.0]), Err(SparseError::NotPositiveDefinite)));
+        assert!(fixed.factor(&[1.0, 2.0]).is_err(), "a wrong number of values is an error");
     }
 
     #[test]
