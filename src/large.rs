@@ -494,36 +494,65 @@ type VirtualFrame = (Vec<(usize, Vec3)>, Vec<Vec<f64>>);
 const VIRTUAL_ANCHORS: usize = 24;
 
 /// The range graph in compressed rows (each node's peers and range lengths side by side), for
-/// the start's many shortest-path searches.
+/// the start's many shortest-path searches. Nodes are stored in breadth-first order, so a
+/// node's peers sit near it in memory (the network's own order is arbitrary: at 10⁵ nodes the
+/// searches spent most of their time waiting on memory).
 struct PathGraph {
     offsets: Vec<usize>,
     peers: Vec<u32>,
     lengths: Vec<f64>,
+    /// per node of the network, its place in the stored order
+    place: Vec<u32>,
 }
 
 impl PathGraph {
     fn new(net: &Network, adj: &[Vec<usize>]) -> Self {
-        let mut offsets = Vec::with_capacity(adj.len() + 1);
+        let n = adj.len();
+        // breadth-first order, component after component
+        let mut order = Vec::with_capacity(n);
+        let mut place = vec![u32::MAX; n];
+        for root in 0..n {
+            if place[root] != u32::MAX {
+                continue;
+            }
+            place[root] = order.len() as u32;
+            order.push(root);
+            let mut head = order.len() - 1;
+            while head < order.len() {
+                let u = order[head];
+                head += 1;
+                for &k in &adj[u] {
+                    let v = net.edges[k].other(u);
+                    if place[v] == u32::MAX {
+                        place[v] = order.len() as u32;
+                        order.push(v);
+                    }
+                }
+            }
+        }
+        let mut offsets = Vec::with_capacity(n + 1);
         let total = adj.iter().map(Vec::len).sum();
         let (mut peers, mut lengths) = (Vec::with_capacity(total), Vec::with_capacity(total));
         offsets.push(0);
-        for (u, edges) in adj.iter().enumerate() {
-            for &k in edges {
+        for &u in &order {
+            for &k in &adj[u] {
                 let e = &net.edges[k];
-                peers.push(e.other(u) as u32);
+                peers.push(place[e.other(u)]);
                 lengths.push(e.range_m);
             }
             offsets.push(peers.len());
         }
-        Self { offsets, peers, lengths }
+        Self { offsets, peers, lengths, place }
     }
 
-    /// Every node's distance from `s` along the shortest range path (Dijkstra). Range lengths
-    /// are positive, so the heap orders their bit patterns as integers.
+    /// Every node's distance from `s` along the shortest range path (Dijkstra), indexed like
+    /// the network's nodes. Range lengths are positive, so the heap orders their bit patterns
+    /// as integers.
     fn from(&self, s: usize) -> Vec<f64> {
         use std::cmp::Reverse;
         let mut d = vec![f64::INFINITY; self.offsets.len() - 1];
         let mut heap = std::collections::BinaryHeap::new();
+        let s = self.place[s] as usize;
         d[s] = 0.0;
         heap.push(Reverse((0u64, s as u32)));
         while let Some(Reverse((bits, u))) = heap.pop() {
@@ -540,7 +569,7 @@ impl PathGraph {
                 }
             }
         }
-        d
+        self.place.iter().map(|&p| d[p as usize]).collect()
     }
 }
 
