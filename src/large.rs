@@ -24,7 +24,10 @@
 //!    would take hundreds of iterations to remove — go in one step. The normal equations are
 //!    accumulated in node blocks straight into a lower-triangle pattern fixed for the whole
 //!    refinement (`NodeSystem`), so ordering, symbolic analysis, factor storage and workspace
-//!    are set up once. Roll and pitch come from the IMU (level when unknown); only yaw is
+//!    are set up once. At 10⁵ nodes an iteration is bound by memory, not arithmetic: the nodes
+//!    are numbered along a Z-order curve of the start and the residual terms sorted by their
+//!    pair of nodes, so the assembly works where it just did, and the buffers (residual
+//!    blocks, Hessian values) are reused from one iteration to the next. Roll and pitch come from the IMU (level when unknown); only yaw is
 //!    estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
 //!    whose residuals are far beyond their noise move to their best local candidate
 //!    (multilateration, a peer's bearing of them, their mirror image through their peers'
