@@ -27,8 +27,8 @@
 //!    are set up once. At 10⁵ nodes an iteration is bound by memory, not arithmetic: the nodes
 //!    are numbered along a Z-order curve of the start and the residual terms sorted by their
 //!    pair of nodes, so the assembly works where it just did, and the buffers (residual
-//!    blocks, Hessian values) are reused from one iteration to the next. Roll and pitch come from the IMU (level when unknown); only yaw is
-//!    estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
+//!    blocks, Hessian values) are reused from one iteration to the next. Roll and pitch come
+//!    from the IMU (level when unknown); only yaw is estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
 //!    whose residuals are far beyond their noise move to their best local candidate
 //!    (multilateration, a peer's bearing of them, their mirror image through their peers'
 //!    plane) if that halves their cost.
@@ -1066,6 +1066,8 @@ fn refine(
     // bearings side by side, each with what its block needs (read in order, not looked up)
     let terms: Vec<Term> = {
         let var = |v: usize| if v == usize::MAX { NO_VAR } else { v as u32 };
+        // (lower rank, higher rank, source index): a pair's terms together, ranges first
+        let key = |a: usize, b: usize, k: usize| (a.min(b), a.max(b), k);
         let mut keyed: Vec<((usize, usize, usize), Term)> = ranges
             .iter()
             .enumerate()
@@ -1080,7 +1082,7 @@ fn refine(
                     std: e.range_std_m,
                     one_sided: cfg.one_sided(e),
                 };
-                ((a.min(b), a.max(b), k), term)
+                (key(a, b, k), term)
             })
             .chain(angles.iter().enumerate().map(|(k, o)| {
                 let (i, j) = (node_rank[o.i], node_rank[o.j]);
@@ -1095,7 +1097,7 @@ fn refine(
                     std_rad: o.std_rad,
                     delta: o.delta,
                 };
-                ((i.min(j), i.max(j), ranges.len() + k), term)
+                (key(i, j, ranges.len() + k), term)
             }))
             .collect();
         keyed.sort_unstable_by_key(|&(key, _)| key);
@@ -1117,11 +1119,6 @@ fn refine(
             *out = terms.par_iter().map(block).collect();
         }
     };
-    let blocks = |x: &[Option<Vec3>], yaw: &[Option<f64>]| {
-        let mut out = Vec::new();
-        blocks_into(&mut out, x, yaw);
-        out
-    };
     let norm = |b: &Block| (0..b.rows).map(|r| b.e[r] * b.e[r]).sum::<f64>().sqrt();
     // (cost, weight) of a block: a range keeps its sign (the one-sided NLOS cost)
     let robust = |b: &Block| {
@@ -1134,7 +1131,8 @@ fn refine(
     };
     // summed in block order (not in Rayon's split order), so a run is reproducible bit for bit
     let cost = |bs: &[Block]| bs.par_iter().map(|b| robust(b).0).collect::<Vec<f64>>().iter().sum::<f64>();
-    let mut bs = blocks(&est.x, &est.yaw);
+    let mut bs = Vec::new();
+    blocks_into(&mut bs, &est.x, &est.yaw);
     // the trial step's blocks (swapped with `bs` when the step is accepted)
     let mut trial: Vec<Block> = Vec::new();
     // the damped normal equations' values (reused)

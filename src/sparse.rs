@@ -94,9 +94,9 @@ impl SymmetricBuilder {
 /// [`solve_refined`](Self::solve_refined) recovers double-precision accuracy by iterative
 /// refinement (the residual `b − H x` in `f64` against the values last factorised, solved again
 /// with the single-precision factor), which converges while the condition number is well
-/// below 1/ε₃₂ ≈ 10⁷ — the damped normal equations of the refinement are. Measured on the
-/// refinement (eleventh session): the refined steps cost 0.07 s more an iteration at 10⁵
-/// nodes and bought nothing (10k LOS RMSE seeds 1–5 mean 0.442 m refined, 0.438 m not).
+/// below 1/ε₃₂ ≈ 10⁷ — the damped normal equations of the refinement are. On the
+/// refinement, refined steps cost 0.07 s more an iteration at 10⁵ nodes and bought no
+/// accuracy (README, "City scale").
 pub struct FixedPattern {
     pattern: SymbolicSparseColMat<usize>,
     /// the same lower triangle in the fill-reducing (AMD) order, which the symbolic analysis
@@ -262,14 +262,14 @@ impl FixedPattern {
     }
 }
 
-/// A symmetric pattern given by its lower triangle `(col_ptr, row_idx)`, with variable `v`
-/// renumbered `rank[v]`: the lower and the upper triangle of the result (each as column
-/// pointers and row indices, sorted within each column), and per entry of the input its place
-/// in the lower one. Three counting passes, no sort: entries bucketed by their larger index,
-/// read back in that order into columns by the smaller (so rows arrive sorted), and that read
-/// back into the upper triangle the same way.
+/// One triangle of a pattern: column pointers and row indices (sorted within each column).
 type Triangle = (Vec<usize>, Vec<usize>);
 
+/// A symmetric pattern given by its lower triangle `(col_ptr, row_idx)`, with variable `v`
+/// renumbered `rank[v]`: the lower and the upper triangle of the result, and per entry of the
+/// input its place in the lower one. Three counting passes, no sort: entries bucketed by their
+/// larger index, read back in that order into columns by the smaller (so rows arrive sorted),
+/// and that read back into the upper triangle the same way.
 fn permuted_triangles(col_ptr: &[usize], row_idx: &[usize], rank: &[usize]) -> (Triangle, Triangle, Vec<usize>) {
     let n = rank.len();
     let nnz = row_idx.len();
