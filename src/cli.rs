@@ -640,7 +640,11 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
     let mut rows =
         vec![vec!["parse".to_string(), format!("{parse_ms:.1}")], vec!["build graph".into(), format!("{build_ms:.1}")]];
     for s in Stage::ALL {
-        rows.push(vec![s.name().into(), format!("{:.1}", timer.ms(s))]);
+        let name = match s.within() {
+            Some(outer) => format!("  {} (in {})", s.name(), outer.name()),
+            None => s.name().into(),
+        };
+        rows.push(vec![name, format!("{:.1}", timer.ms(s))]);
     }
     rows.push(vec!["total".into(), format!("{:.1}", t0.elapsed().as_secs_f64() * 1e3)]);
     print!("{}", table(&["stage", "ms"], &rows));

@@ -1168,6 +1168,8 @@ fn refine(
     let mut failed = vec![0u8; n];
     // the repairs after convergence cost global iterations: only where those are cheap
     let end_passes = if n <= cfg.large.repair_passes_max_nodes { cfg.large.repair_passes } else { 0 };
+    // the passes' time is [`Stage::Search`]'s
+    let mut searching = false;
     while it < max_iterations {
         it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
@@ -1268,6 +1270,10 @@ fn refine(
         if !accepted || converged || it == max_iterations {
             // converged (or out of iterations): one more basin repair, and a few iterations
             // after it if it moved some
+            if repair && end_repairs < end_passes && !searching {
+                searching = true;
+                obs.enter(Stage::Search);
+            }
             if repair
                 && end_repairs < end_passes
                 && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, cfg.large.repair_search) > 0
@@ -1282,6 +1288,9 @@ fn refine(
             }
             break;
         }
+    }
+    if searching {
+        obs.leave(Stage::Search);
     }
     analysis.pattern = Some(system.pattern);
     (it, (initial, current))
@@ -2317,6 +2326,38 @@ mod tests {
         for _ in 0..3 {
             assert!(run() == first, "a second solve of the same measurements differs");
         }
+    }
+
+    /// The search after convergence is its own stage inside the refinement, and runs only in
+    /// networks up to `repair_passes_max_nodes` (`bench scale` takes it out of the growth ratio).
+    #[test]
+    fn the_search_after_convergence_is_a_stage_of_the_refinement() {
+        #[derive(Default)]
+        struct Events(Vec<(bool, Stage)>);
+        impl StageObserver for Events {
+            fn enter(&mut self, s: Stage) {
+                self.0.push((true, s));
+            }
+            fn leave(&mut self, s: Stage) {
+                self.0.push((false, s));
+            }
+        }
+        let sc = crate::sim::simulate(&crate::scale::city(400, 6, 5).unwrap()).unwrap();
+        let events = |max_nodes: usize| {
+            let mut cfg = SolverConfig::default();
+            cfg.large.repair_passes_max_nodes = max_nodes;
+            let net = Network::from_records(&sc.records, &cfg.measurement);
+            let mut ev = Events::default();
+            solve(&net, &cfg, &mut ev);
+            ev.0
+        };
+        let ev = events(20_000);
+        let at = |e: (bool, Stage)| ev.iter().position(|&x| x == e).unwrap_or_else(|| panic!("{e:?} in {ev:?}"));
+        assert!(at((true, Stage::Refine)) < at((true, Stage::Search)), "{ev:?}");
+        assert!(at((true, Stage::Search)) < at((false, Stage::Search)), "{ev:?}");
+        assert!(at((false, Stage::Search)) < at((false, Stage::Refine)), "{ev:?}");
+        assert_eq!(ev.iter().filter(|e| e.1 == Stage::Search).count(), 2, "{ev:?}");
+        assert!(!events(100).iter().any(|e| e.1 == Stage::Search), "a 400-node network over the limit searched");
     }
 
     /// A leader's rounds (issue 4): the solves of a sequence reuse the first one's analysis

@@ -41,6 +41,10 @@ pub struct ScaleRun {
     pub largest_rigid_share: f64,
     /// Initialisation and refinement (orientation excluded).
     pub solve_s: f64,
+    /// The part of `solve_s` spent searching after convergence ([`Stage::Search`]: networks up
+    /// to `repair_passes_max_nodes` only, so not at 10⁵ nodes).
+    #[serde(default)]
+    pub search_s: f64,
     pub wall_s: f64,
     pub peak_rss_mib: f64,
     /// Non-anchor nodes localized.
@@ -67,6 +71,7 @@ impl ScaleRun {
             rigid_subgraphs: 0,
             largest_rigid_share: f64::NAN,
             solve_s: f64::NAN,
+            search_s: f64::NAN,
             wall_s: f64::NAN,
             peak_rss_mib: f64::NAN,
             localized: 0,
@@ -142,6 +147,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
         rigid_subgraphs: rig.subgraphs,
         largest_rigid_share: sizes.iter().copied().max().unwrap_or(0) as f64 / n.max(1) as f64,
         solve_s: (timer.ms(Stage::Init) + timer.ms(Stage::Refine) + timer.ms(Stage::Uncertainty)) / 1e3,
+        search_s: timer.ms(Stage::Search) / 1e3,
         wall_s,
         peak_rss_mib: peak_rss_mib(),
         localized: summary.nodes - summary.missing,
@@ -268,11 +274,19 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         eff.median_node_bound_m,
         eff.median_error_m / eff.median_node_bound_m
     );
-    for (n0, n1, t) in growth {
+    for g in growth {
         println!(
-            "wall time {n0} → {n1} nodes (15 anchors, locate3d): ×{t:.2} for ×{:.0} nodes (linear would be ×{:.0})",
-            n1 as f64 / n0 as f64,
-            n1 as f64 / n0 as f64
+            "wall time {} → {} nodes (15 anchors, locate3d): ×{:.2} for ×{:.0} nodes (linear would be ×{:.0}); \
+             ×{:.2} without the search after convergence ({:.2} s → {:.2} s of it), which runs up to {} nodes",
+            g.from,
+            g.to,
+            g.wall_ratio,
+            g.to as f64 / g.from as f64,
+            g.to as f64 / g.from as f64,
+            g.without_search_ratio,
+            g.search_s.0,
+            g.search_s.1,
+            crate::large::LargeConfig::default().repair_passes_max_nodes
         );
     }
     Ok(())
@@ -315,11 +329,32 @@ pub fn efficiency(nodes: usize, seed: u64) -> Result<Efficiency> {
     })
 }
 
-/// Wall-time ratios between consecutive sizes (15 anchors, Locate3D).
-fn growth_ratio(runs: &[ScaleRun]) -> Vec<(usize, usize, f64)> {
+/// How the wall time grows from one size to the next (15 anchors, Locate3D).
+#[derive(Clone, Debug, Serialize)]
+pub struct Growth {
+    pub from: usize,
+    pub to: usize,
+    pub wall_ratio: f64,
+    /// The same with each run's search after convergence taken out: the smaller network may
+    /// search where the larger does not (`repair_passes_max_nodes`), so only this compares the
+    /// same work.
+    pub without_search_ratio: f64,
+    /// The two runs' search time, s.
+    pub search_s: (f64, f64),
+}
+
+fn growth_ratio(runs: &[ScaleRun]) -> Vec<Growth> {
     let main: Vec<&ScaleRun> =
         runs.iter().filter(|r| r.anchors == 15 && r.method == "locate3d" && r.status == "ok").collect();
-    main.windows(2).map(|w| (w[0].nodes, w[1].nodes, w[1].wall_s / w[0].wall_s)).collect()
+    main.windows(2)
+        .map(|w| Growth {
+            from: w[0].nodes,
+            to: w[1].nodes,
+            wall_ratio: w[1].wall_s / w[0].wall_s,
+            without_search_ratio: (w[1].wall_s - w[1].search_s) / (w[0].wall_s - w[0].search_s),
+            search_s: (w[0].search_s, w[1].search_s),
+        })
+        .collect()
 }
 
 fn render(runs: &[ScaleRun]) -> String {
@@ -338,6 +373,7 @@ fn render(runs: &[ScaleRun]) -> String {
                 f(r.selection_s, 2),
                 f(r.rigidity_s, 2),
                 f(r.solve_s, 2),
+                f(r.search_s, 2),
                 f(r.wall_s, 2),
                 f(r.peak_rss_mib, 0),
                 if r.status == "ok" {
@@ -363,6 +399,7 @@ fn render(runs: &[ScaleRun]) -> String {
             "select. s",
             "rigid. s",
             "solve s",
+            "search s",
             "wall s",
             "peak MiB",
             "localized",

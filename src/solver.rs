@@ -151,17 +151,28 @@ pub enum Stage {
     Orientation,
     Init,
     Refine,
+    /// Part of `Refine`: the large path's basin repairs after convergence, with the global
+    /// iterations they trigger (networks up to `repair_passes_max_nodes`).
+    Search,
     Uncertainty,
 }
 
 impl Stage {
-    pub const ALL: [Stage; 4] = [Stage::Orientation, Stage::Init, Stage::Refine, Stage::Uncertainty];
+    pub const ALL: [Stage; 5] = [Stage::Orientation, Stage::Init, Stage::Refine, Stage::Search, Stage::Uncertainty];
     pub fn name(self) -> &'static str {
         match self {
             Stage::Orientation => "orientation",
             Stage::Init => "init",
             Stage::Refine => "refine",
+            Stage::Search => "search",
             Stage::Uncertainty => "uncertainty",
+        }
+    }
+    /// The stage this one is a part of (its time is counted there too).
+    pub fn within(self) -> Option<Stage> {
+        match self {
+            Stage::Search => Some(Stage::Refine),
+            _ => None,
         }
     }
 }
