@@ -107,6 +107,11 @@ pub struct LargeConfig {
     /// ...and a group that grows to this many nodes is dropped (its growth found no cluster
     /// hanging on a few nodes, only the dense rest of the network).
     pub repair_gross_max_nodes: usize,
+    /// Networks up to this many nodes get each node's `std_m`: the marginal covariance of its
+    /// position from the refinement's last Gauss–Newton information matrix (its factor's
+    /// selected inversion: about a factorisation's time, 0.3 s at 10⁴ nodes); larger ones
+    /// report none. 0 turns it off.
+    pub uncertainty_max_nodes: usize,
 }
 
 impl Default for LargeConfig {
@@ -129,6 +134,7 @@ impl Default for LargeConfig {
             repair_gross_sigma: 6.0,
             repair_gross_groups: 32,
             repair_gross_max_nodes: 60,
+            uncertainty_max_nodes: 20_000,
         }
     }
 }
@@ -322,10 +328,13 @@ fn solve_from(
         (cfg.large.iterations, true)
     };
     let repair = cfg.large.repair_basins && !follows_prior;
-    let (iterations, costs) =
+    let (iterations, costs, position_vars) =
         refine(net, cfg, (max_iterations, relocation, repair), (&bearings, &leveling), &mut est, obs, analysis);
 
     obs.leave(Stage::Refine);
+    obs.enter(Stage::Uncertainty);
+    let std_m = position_std(cfg, analysis, &position_vars);
+    obs.leave(Stage::Uncertainty);
 
     // one anchor: translation onto it
     let mut shift = vec![Vec3::zeros(); ncomp];
@@ -383,7 +392,10 @@ fn solve_from(
             position: x + shift[c],
             rotation: est.yaw[i].map(|y| rot_z(y) * leveling[i]),
             roll_pitch: net.attitude.get(&i).copied(),
-            std_m: None,
+            std_m: match net.anchors.get(&i) {
+                Some(a) if est.hold_x[i] => Some(a.std_m),
+                _ => std_m.as_ref().and_then(|s| s[i]),
+            },
             subgraph: c,
             anchored: anchored[c],
         });
@@ -1008,7 +1020,24 @@ impl std::ops::Deref for Cols {
     }
 }
 
-/// Step 3 (module docs). Returns iterations and (initial, final) cost.
+/// Each node's 1σ position uncertainty `√tr Σᵢᵢ` from the factor the refinement left in
+/// `analysis` (`position_vars`: each node's first position variable, `usize::MAX` for none), in
+/// networks up to `uncertainty_max_nodes`.
+fn position_std(cfg: &SolverConfig, analysis: &Analysis, position_vars: &[usize]) -> Option<Vec<Option<f64>>> {
+    if position_vars.is_empty() || position_vars.len() > cfg.large.uncertainty_max_nodes {
+        return None;
+    }
+    let d = analysis.pattern.as_ref()?.inverse_diagonal()?;
+    Some(
+        position_vars
+            .iter()
+            .map(|&v| (v != usize::MAX && v + 2 < d.len()).then(|| (d[v] + d[v + 1] + d[v + 2]).max(0.0).sqrt()))
+            .collect(),
+    )
+}
+
+/// Step 3 (module docs). Returns iterations, (initial, final) cost, and each node's first
+/// position variable in the last factorised system (`usize::MAX` for a node without).
 fn refine(
     net: &Network,
     cfg: &SolverConfig,
@@ -1017,7 +1046,7 @@ fn refine(
     est: &mut Estimate,
     obs: &mut dyn StageObserver,
     analysis: &mut Analysis,
-) -> (usize, (f64, f64)) {
+) -> (usize, (f64, f64), Vec<usize>) {
     let n = net.node_count();
     // variables: 3 per free placed node, 1 per free oriented placed node with own bearings (with
     // or without in a sequence's solves, see [`Analysis`]); a node's variables are contiguous:
@@ -1056,7 +1085,7 @@ fn refine(
         }
     }
     if dim == 0 {
-        return (0, (0.0, 0.0));
+        return (0, (0.0, 0.0), Vec::new());
     }
     let ranges: Vec<&crate::network::Edge> =
         net.edges.iter().filter(|e| est.x[e.a].is_some() && est.x[e.b].is_some()).collect();
@@ -1144,7 +1173,7 @@ fn refine(
         Ok(s) => s,
         Err(e) => {
             tracing::warn!(error = %e, "normal equations could not be analysed: the start is not refined");
-            return (0, (current, current));
+            return (0, (current, current), Vec::new());
         }
     };
     if system.reused {
@@ -1293,7 +1322,7 @@ fn refine(
         obs.leave(Stage::Search);
     }
     analysis.pattern = Some(system.pattern);
-    (it, (initial, current))
+    (it, (initial, current), xv)
 }
 
 /// Where one refinement iteration's time went (debug log: `RUST_LOG=swarmloc::large=debug`).
@@ -1759,7 +1788,7 @@ fn solve_group(
                 e.hold_yaw[l] = true;
             }
         }
-        let (_, (_, c)) = refine(
+        let (_, (_, c), _) = refine(
             &sub,
             sub_cfg,
             (20, true, false),

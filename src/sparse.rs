@@ -245,6 +245,28 @@ impl FixedPattern {
         );
         self.rank.iter().map(|&r| rhs[(r, 0)] as f64).collect()
     }
+    /// The diagonal of the inverse of the matrix last factorised, per variable (pattern
+    /// order): the selected inversion of the factor (Takahashi's recurrences), every entry of
+    /// `H⁻¹` on the factor's pattern computed from the last panel of columns to the first, in
+    /// `f64` from the single-precision factor (relative error about the condition number times
+    /// 10⁻⁷, as the factor's). `None` without a factor, or if its layout is not the one
+    /// assumed (each column's diagonal entry first).
+    pub fn inverse_diagonal(&self) -> Option<Vec<f64>> {
+        if self.values.is_empty() {
+            return None;
+        }
+        let panels = panels(&self.symbolic)?;
+        let z = selected_inverse(&panels, &self.factor, self.n);
+        let mut d = vec![0.0; self.n];
+        for p in &panels {
+            let (c, h) = (p.end - p.begin, p.height());
+            for k in 0..c {
+                d[p.begin + k] = z[p.offset + k * h + k];
+            }
+        }
+        Some(self.rank.iter().map(|&r| d[r]).collect())
+    }
+
     /// `H x` from the stored lower triangle of the values last factorised.
     fn multiply(&self, x: &[f64]) -> Vec<f64> {
         let mut y = vec![0.0; self.n];
@@ -260,6 +282,123 @@ impl FixedPattern {
         }
         y
     }
+}
+
+/// A panel of the factor: columns `begin..end` (a supernode, or one column of a simplicial
+/// factor) with the rows below them `rows` (ascending), stored column-major as a dense
+/// `(end − begin + rows.len()) × (end − begin)` block from `offset`: the diagonal block's rows
+/// first, then `rows`.
+struct Panel<'a> {
+    begin: usize,
+    end: usize,
+    rows: &'a [usize],
+    offset: usize,
+}
+
+impl Panel<'_> {
+    fn height(&self) -> usize {
+        self.end - self.begin + self.rows.len()
+    }
+}
+
+/// The factor's panels, from its symbolic structure.
+fn panels(symbolic: &faer::sparse::linalg::cholesky::SymbolicCholesky<usize>) -> Option<Vec<Panel<'_>>> {
+    use faer::sparse::linalg::cholesky::SymbolicCholeskyRaw;
+    match symbolic.raw() {
+        SymbolicCholeskyRaw::Supernodal(sn) => {
+            let (begin, end) = (sn.supernode_begin(), sn.supernode_end());
+            let (rows, row_ptr, val_ptr, nnz) =
+                (sn.row_idx(), sn.col_ptr_for_row_idx(), sn.col_ptr_for_val(), sn.nnz_per_super());
+            Some(
+                (0..sn.n_supernodes())
+                    .map(|s| Panel {
+                        begin: begin[s],
+                        end: end[s],
+                        rows: &rows[row_ptr[s]..row_ptr[s] + nnz[s]],
+                        offset: val_ptr[s],
+                    })
+                    .collect(),
+            )
+        }
+        SymbolicCholeskyRaw::Simplicial(sc) => {
+            let (col_ptr, rows) = (sc.col_ptr(), sc.row_idx());
+            (0..sc.ncols())
+                .map(|j| {
+                    let col = &rows[col_ptr[j]..col_ptr[j + 1]];
+                    (col.first() == Some(&j)).then(|| Panel {
+                        begin: j,
+                        end: j + 1,
+                        rows: &col[1..],
+                        offset: col_ptr[j],
+                    })
+                })
+                .collect()
+        }
+    }
+}
+
+/// Takahashi's recurrences over the panels, from the last: with `U = L_rs L_ss⁻¹`,
+/// `Z_rs = −Z_rr U` and `Z_ss = (L_ss L_ssᵀ)⁻¹ − Uᵀ Z_rs`, where `Z_rr` (the rows below the
+/// panel, a clique of the filled graph) lies in the panels after it, already inverted. Returns
+/// `Z` in the factor's layout.
+fn selected_inverse(panels: &[Panel<'_>], factor: &[f32], n: usize) -> Vec<f64> {
+    use faer::linalg::matmul::matmul;
+    use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
+    use faer::{Accum, Par};
+    let mut panel_of = vec![0usize; n];
+    for (k, p) in panels.iter().enumerate() {
+        panel_of[p.begin..p.end].fill(k);
+    }
+    let mut z = vec![0.0f64; factor.len()];
+    for p in panels.iter().rev() {
+        let (c, r, h) = (p.end - p.begin, p.rows.len(), p.height());
+        let at = |i: usize, j: usize| f64::from(factor[p.offset + j * h + i]);
+        let l_ss = Mat::<f64>::from_fn(c, c, |i, j| if i >= j { at(i, j) } else { 0.0 });
+        // Uᵀ = L_ss⁻ᵀ L_rsᵀ
+        let mut ut = Mat::<f64>::from_fn(c, r, |i, j| at(c + j, i));
+        solve_upper_triangular_in_place(l_ss.transpose(), ut.as_mut(), Par::Seq);
+        // Z_rr, gathered column by column from the panel that owns each column
+        let mut z_rr = Mat::<f64>::zeros(r, r);
+        for jj in 0..r {
+            let j = p.rows[jj];
+            let t = &panels[panel_of[j]];
+            let (ct, ht) = (t.end - t.begin, t.height());
+            let column = t.offset + (j - t.begin) * ht;
+            let mut q = 0;
+            for ii in jj..r {
+                let i = p.rows[ii];
+                let local = if i < t.end {
+                    i - t.begin
+                } else {
+                    while t.rows[q] < i {
+                        q += 1;
+                    }
+                    ct + q
+                };
+                let v = z[column + local];
+                z_rr[(ii, jj)] = v;
+                z_rr[(jj, ii)] = v;
+            }
+        }
+        // Z_rs = −Z_rr U
+        let mut z_rs = Mat::<f64>::zeros(r, c);
+        matmul(z_rs.as_mut(), Accum::Replace, z_rr.as_ref(), ut.transpose(), -1.0, Par::Seq);
+        // Z_ss = L_ss⁻ᵀ L_ss⁻¹ − Uᵀ Z_rs
+        let mut w = Mat::<f64>::identity(c, c);
+        solve_lower_triangular_in_place(l_ss.as_ref(), w.as_mut(), Par::Seq);
+        let mut z_ss = Mat::<f64>::zeros(c, c);
+        matmul(z_ss.as_mut(), Accum::Replace, w.transpose(), w.as_ref(), 1.0, Par::Seq);
+        matmul(z_ss.as_mut(), Accum::Add, ut.as_ref(), z_rs.as_ref(), -1.0, Par::Seq);
+        for j in 0..c {
+            for i in j..c {
+                z[p.offset + j * h + i] = z_ss[(i, j)];
+            }
+            for i in 0..r {
+                z[p.offset + j * h + c + i] = z_rs[(i, j)];
+            }
+        }
+    }
+    z
 }
 
 /// One triangle of a pattern: column pointers and row indices (sorted within each column).
@@ -462,6 +601,53 @@ mod tests {
         (n, col_ptr, row_idx, values)
     }
 
+    /// Like [`grid_system`] on a `side³` cube (6 neighbours): more fill, a supernodal factor.
+    fn cube_system(side: usize) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>) {
+        let n = side * side * side;
+        let (mut col_ptr, mut row_idx, mut values) = (vec![0], Vec::new(), Vec::new());
+        for c in 0..n {
+            let (i, j, k) = (c / (side * side), (c / side) % side, c % side);
+            let up = [(k + 1 < side, 1), (j + 1 < side, side), (i + 1 < side, side * side)];
+            let degree = [i > 0, i + 1 < side, j > 0, j + 1 < side, k > 0, k + 1 < side].iter().filter(|&&b| b).count();
+            row_idx.push(c);
+            values.push(degree as f64 + 1e-3);
+            for (inside, step) in up {
+                if inside {
+                    row_idx.push(c + step);
+                    values.push(-1.0);
+                }
+            }
+            col_ptr.push(row_idx.len());
+        }
+        (n, col_ptr, row_idx, values)
+    }
+
+    /// `(n, col_ptr, row_idx, values)` with each variable replaced by a dense `k × k` block
+    /// (`v·(I + J/2)`, J all ones), so that the factor has supernodes.
+    fn block_system(
+        (n, col_ptr, row_idx, values): (usize, Vec<usize>, Vec<usize>, Vec<f64>),
+        k: usize,
+    ) -> (usize, Vec<usize>, Vec<usize>, Vec<f64>) {
+        let (mut cp, mut ri, mut vals) = (vec![0], Vec::new(), Vec::new());
+        for c in 0..n {
+            for a in 0..k {
+                for e in col_ptr[c]..col_ptr[c + 1] {
+                    let r = row_idx[e];
+                    for b in 0..k {
+                        if r == c && b < a {
+                            continue;
+                        }
+                        ri.push(r * k + b);
+                        let m = if a == b { 1.0 } else { 0.0 } + 0.5;
+                        vals.push(values[e] * m);
+                    }
+                }
+                cp.push(ri.len());
+            }
+        }
+        (n * k, cp, ri, vals)
+    }
+
     #[test]
     fn fixed_pattern_solves_to_double_precision() {
         let (n, col_ptr, row_idx, values) = grid_system(30);
@@ -477,6 +663,34 @@ mod tests {
         let single = fixed.solve(&b);
         let err: Vec<f64> = single.iter().zip(&x_true).map(|(a, b)| a - b).collect();
         assert!(norm(&err) / norm(&x_true) > 1e-6, "the test must be hard for single precision");
+    }
+
+    #[test]
+    fn the_inverse_diagonal_is_the_dense_inverses() {
+        // a simplicial factor, and a supernodal one (each grid node a dense 4×4 block)
+        for (system, block) in [(grid_system(6), 1), (cube_system(8), 4)] {
+            let side = system.0;
+            let (n, col_ptr, row_idx, values) = block_system(system, block);
+            let mut fixed = FixedPattern::new(n, col_ptr.clone(), row_idx.clone()).unwrap();
+            assert!(fixed.inverse_diagonal().is_none(), "no factor yet");
+            fixed.factor(&values).unwrap();
+            let supernodal =
+                matches!(fixed.symbolic.raw(), faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_));
+            assert_eq!(supernodal, block > 1, "a grid of {side} nodes, {block}×{block} blocks");
+            let d = fixed.inverse_diagonal().unwrap();
+            let mut dense = faer::Mat::<f64>::zeros(n, n);
+            for c in 0..n {
+                for k in col_ptr[c]..col_ptr[c + 1] {
+                    dense[(row_idx[k], c)] = values[k];
+                    dense[(c, row_idx[k])] = values[k];
+                }
+            }
+            let inv = dense.partial_piv_lu().solve(faer::Mat::<f64>::identity(n, n));
+            for i in 0..n {
+                // the f32 factor of a matrix of condition ~10⁴
+                assert!((d[i] - inv[(i, i)]).abs() < 1e-3 * inv[(i, i)], "{side}: {i}: {} vs {}", d[i], inv[(i, i)]);
+            }
+        }
     }
 
     #[test]
