@@ -701,6 +701,7 @@ impl LeaderCore {
             large: crate::large::LargeConfig {
                 warm_iterations: self.cfg.warm_large_iterations,
                 warm_relocation: false,
+                uncertainty_max_nodes: if final_map { s.large.uncertainty_max_nodes } else { 0 },
                 ..s.large.clone()
             },
             ..s.clone()
