@@ -109,7 +109,7 @@ pub struct LargeConfig {
     pub repair_gross_max_nodes: usize,
     /// Networks up to this many nodes get each node's `std_m`: the marginal covariance of its
     /// position from the refinement's last Gauss–Newton information matrix (its factor's
-    /// selected inversion: about a factorisation's time, 0.3 s at 10⁴ nodes); larger ones
+    /// selected inversion: 0.11–0.13 s at 10⁴ nodes, 2.3 s and 340 MB at 10⁵); larger ones
     /// report none. 0 turns it off.
     pub uncertainty_max_nodes: usize,
 }

@@ -45,6 +45,10 @@ pub struct ScaleRun {
     /// to `repair_passes_max_nodes` only, so not at 10⁵ nodes).
     #[serde(default)]
     pub search_s: f64,
+    /// The part of `solve_s` spent on each node's `std_m` (networks up to
+    /// `uncertainty_max_nodes` only, so not at 10⁵ nodes).
+    #[serde(default)]
+    pub uncertainty_s: f64,
     pub wall_s: f64,
     pub peak_rss_mib: f64,
     /// Non-anchor nodes localized.
@@ -72,6 +76,7 @@ impl ScaleRun {
             largest_rigid_share: f64::NAN,
             solve_s: f64::NAN,
             search_s: f64::NAN,
+            uncertainty_s: f64::NAN,
             wall_s: f64::NAN,
             peak_rss_mib: f64::NAN,
             localized: 0,
@@ -148,6 +153,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
         largest_rigid_share: sizes.iter().copied().max().unwrap_or(0) as f64 / n.max(1) as f64,
         solve_s: (timer.ms(Stage::Init) + timer.ms(Stage::Refine) + timer.ms(Stage::Uncertainty)) / 1e3,
         search_s: timer.ms(Stage::Search) / 1e3,
+        uncertainty_s: timer.ms(Stage::Uncertainty) / 1e3,
         wall_s,
         peak_rss_mib: peak_rss_mib(),
         localized: summary.nodes - summary.missing,
@@ -277,16 +283,18 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     for g in growth {
         println!(
             "wall time {} → {} nodes (15 anchors, locate3d): ×{:.2} for ×{:.0} nodes (linear would be ×{:.0}); \
-             ×{:.2} without the search after convergence ({:.2} s → {:.2} s of it), which runs up to {} nodes",
+             ×{:.2} for the same work, without the search after convergence and the uncertainty ({:.2} s → {:.2} s \
+             of them), which run up to {} and {} nodes",
             g.from,
             g.to,
             g.wall_ratio,
             g.to as f64 / g.from as f64,
             g.to as f64 / g.from as f64,
-            g.without_search_ratio,
-            g.search_s.0,
-            g.search_s.1,
-            crate::large::LargeConfig::default().repair_passes_max_nodes
+            g.same_work_ratio,
+            g.size_limited_s.0,
+            g.size_limited_s.1,
+            crate::large::LargeConfig::default().repair_passes_max_nodes,
+            crate::large::LargeConfig::default().uncertainty_max_nodes
         );
     }
     Ok(())
@@ -335,15 +343,16 @@ pub struct Growth {
     pub from: usize,
     pub to: usize,
     pub wall_ratio: f64,
-    /// The same with each run's search after convergence taken out: the smaller network may
-    /// search where the larger does not (`repair_passes_max_nodes`), so only this compares the
-    /// same work.
-    pub without_search_ratio: f64,
-    /// The two runs' search time, s.
-    pub search_s: (f64, f64),
+    /// The same with each run's search after convergence and uncertainty taken out: the
+    /// smaller network may do them where the larger does not (`repair_passes_max_nodes`,
+    /// `uncertainty_max_nodes`), so only this compares the same work.
+    pub same_work_ratio: f64,
+    /// The two runs' time in those two stages, s.
+    pub size_limited_s: (f64, f64),
 }
 
 fn growth_ratio(runs: &[ScaleRun]) -> Vec<Growth> {
+    let limited = |r: &ScaleRun| r.search_s + r.uncertainty_s;
     let main: Vec<&ScaleRun> =
         runs.iter().filter(|r| r.anchors == 15 && r.method == "locate3d" && r.status == "ok").collect();
     main.windows(2)
@@ -351,8 +360,8 @@ fn growth_ratio(runs: &[ScaleRun]) -> Vec<Growth> {
             from: w[0].nodes,
             to: w[1].nodes,
             wall_ratio: w[1].wall_s / w[0].wall_s,
-            without_search_ratio: (w[1].wall_s - w[1].search_s) / (w[0].wall_s - w[0].search_s),
-            search_s: (w[0].search_s, w[1].search_s),
+            same_work_ratio: (w[1].wall_s - limited(w[1])) / (w[0].wall_s - limited(w[0])),
+            size_limited_s: (limited(w[0]), limited(w[1])),
         })
         .collect()
 }
