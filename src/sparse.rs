@@ -111,6 +111,8 @@ pub struct FixedPattern {
     factor: Vec<f32>,
     /// the values last factorised (`f64`, pattern order), for the refinement step's residual
     values: Vec<f64>,
+    /// the last factorisation succeeded (a failed one leaves `factor` partly overwritten)
+    factored: bool,
     /// the same values in `f32` in the fill-reducing order, reused between factorisations
     single: Vec<f32>,
     work: faer::dyn_stack::MemBuffer,
@@ -161,7 +163,19 @@ impl FixedPattern {
         );
         let factor = vec![0.0; symbolic.len_val()];
         let single = vec![0.0; to_permuted.len()];
-        Ok(Self { pattern, permuted, to_permuted, rank, symbolic, factor, values: Vec::new(), single, work, n })
+        Ok(Self {
+            pattern,
+            permuted,
+            to_permuted,
+            rank,
+            symbolic,
+            factor,
+            values: Vec::new(),
+            factored: false,
+            single,
+            work,
+            n,
+        })
     }
     /// The order of the matrix.
     pub fn dim(&self) -> usize {
@@ -194,6 +208,7 @@ impl FixedPattern {
             self.single[at] = v as f32;
         }
         let mat = faer::sparse::SparseColMatRef::new(self.permuted.as_ref(), &self.single[..]);
+        self.factored = false;
         self.symbolic
             .factorize_numeric_llt(
                 &mut self.factor,
@@ -207,6 +222,7 @@ impl FixedPattern {
             .map_err(|_| SparseError::NotPositiveDefinite)?;
         self.values.clear();
         self.values.extend_from_slice(values);
+        self.factored = true;
         Ok(())
     }
     /// Solves with the last factor, refined in double precision (type docs): each step solves
@@ -249,14 +265,15 @@ impl FixedPattern {
     /// order): the selected inversion of the factor (Takahashi's recurrences), every entry of
     /// `H⁻¹` on the factor's pattern computed from the last panel of columns to the first, in
     /// `f64` from the single-precision factor (relative error about the condition number times
-    /// 10⁻⁷, as the factor's). `None` without a factor, or if its layout is not the one
-    /// assumed (each column's diagonal entry first).
+    /// 10⁻⁷, as the factor's). `None` unless the last factorisation succeeded, or if the
+    /// factor's layout is not the one assumed (each column's diagonal entry first, the rows
+    /// below a panel among those of the panels after it).
     pub fn inverse_diagonal(&self) -> Option<Vec<f64>> {
-        if self.values.is_empty() {
+        if !self.factored {
             return None;
         }
         let panels = panels(&self.symbolic)?;
-        let z = selected_inverse(&panels, &self.factor, self.n);
+        let z = selected_inverse(&panels, &self.factor, self.n)?;
         let mut d = vec![0.0; self.n];
         for p in &panels {
             let (c, h) = (p.end - p.begin, p.height());
@@ -340,8 +357,9 @@ fn panels(symbolic: &faer::sparse::linalg::cholesky::SymbolicCholesky<usize>) ->
 /// Takahashi's recurrences over the panels, from the last: with `U = L_rs L_ss⁻¹`,
 /// `Z_rs = −Z_rr U` and `Z_ss = (L_ss L_ssᵀ)⁻¹ − Uᵀ Z_rs`, where `Z_rr` (the rows below the
 /// panel, a clique of the filled graph) lies in the panels after it, already inverted. Returns
-/// `Z` in the factor's layout.
-fn selected_inverse(panels: &[Panel<'_>], factor: &[f32], n: usize) -> Vec<f64> {
+/// `Z` in the factor's layout, or `None` where a row below a panel is missing from the panel
+/// that owns its column.
+fn selected_inverse(panels: &[Panel<'_>], factor: &[f32], n: usize) -> Option<Vec<f64>> {
     use faer::linalg::matmul::matmul;
     use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
     use faer::{Accum, Par};
@@ -370,8 +388,11 @@ fn selected_inverse(panels: &[Panel<'_>], factor: &[f32], n: usize) -> Vec<f64> 
                 let local = if i < t.end {
                     i - t.begin
                 } else {
-                    while t.rows[q] < i {
+                    while *t.rows.get(q)? < i {
                         q += 1;
+                    }
+                    if t.rows[q] != i {
+                        return None;
                     }
                     ct + q
                 };
@@ -398,7 +419,7 @@ fn selected_inverse(panels: &[Panel<'_>], factor: &[f32], n: usize) -> Vec<f64> 
             }
         }
     }
-    z
+    Some(z)
 }
 
 /// One triangle of a pattern: column pointers and row indices (sorted within each column).
@@ -673,6 +694,10 @@ mod tests {
             let (n, col_ptr, row_idx, values) = block_system(system, block);
             let mut fixed = FixedPattern::new(n, col_ptr.clone(), row_idx.clone()).unwrap();
             assert!(fixed.inverse_diagonal().is_none(), "no factor yet");
+            let mut indefinite = values.clone();
+            indefinite[0] = -1.0;
+            assert!(fixed.factor(&indefinite).is_err());
+            assert!(fixed.inverse_diagonal().is_none(), "a failed factorisation leaves no inverse");
             fixed.factor(&values).unwrap();
             let supernodal =
                 matches!(fixed.symbolic.raw(), faer::sparse::linalg::cholesky::SymbolicCholeskyRaw::Supernodal(_));
