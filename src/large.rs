@@ -28,10 +28,13 @@
 //!    are numbered along a Z-order curve of the start and the residual terms sorted by their
 //!    pair of nodes, so the assembly works where it just did, and the buffers (residual
 //!    blocks, Hessian values) are reused from one iteration to the next. Roll and pitch come
-//!    from the IMU (level when unknown); only yaw is estimated here. Once an iteration gains less than 5 % (halfway at the latest), nodes
-//!    whose residuals are far beyond their noise move to their best local candidate
-//!    (multilateration, a peer's bearing of them, their mirror image through their peers'
-//!    plane) if that halves their cost.
+//!    from the IMU (level when unknown); only yaw is estimated here. Once an iteration gains
+//!    less than 5 % (halfway at the latest), nodes whose residuals are far beyond their noise
+//!    move to their best local candidate (multilateration, a peer's bearing of them, their
+//!    mirror image through their peers' plane) if that halves their cost.
+//! 5. **Uncertainty** (networks up to `uncertainty_max_nodes`): each node's `std_m = √tr Σᵢᵢ`,
+//!    the exact marginal of the last Gauss–Newton information, read off its factor by selected
+//!    inversion ([`crate::sparse::FixedPattern::inverse_diagonal`]).
 //!
 //! Gauge: the hard anchors where a component has two or more placed; otherwise its first placed
 //! node (position and yaw), translated onto the single anchor if there is one (SPEC: one anchor

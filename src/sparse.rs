@@ -1,5 +1,7 @@
 //! Sparse symmetric positive-definite systems `H x = b`, assembled from triplets and solved by
 //! faer's supernodal sparse Cholesky (AMD ordering). Only the lower triangle is stored.
+//! [`FixedPattern::inverse_diagonal`] reads the diagonal of `H⁻¹` off the factor (selected
+//! inversion), for the large path's per-node uncertainty.
 
 use faer::linalg::solvers::Solve;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
