@@ -701,6 +701,8 @@ pub fn eval_json(s: &EvalSummary) -> serde_json::Value {
         "nodes": s.nodes, "missing": s.missing, "median_3d_m": num(s.median_3d_m), "p90_3d_m": num(s.p90_3d_m),
         "max_3d_m": num(s.max_3d_m), "median_2d_m": num(s.median_2d_m), "median_yaw_deg": num(s.median_yaw_deg),
         "rmse_3d_m": num(s.rmse_3d_m), "yaw_nodes": s.yaw_nodes, "subgraphs": s.subgraphs,
+        "std_nodes": s.std_nodes, "median_error_over_std": num(s.median_error_over_std),
+        "within_2_std": if s.std_nodes > 0 { num(s.within_2_std) } else { serde_json::Value::Null },
     })
 }
 
@@ -738,6 +740,14 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
         if s.median_yaw_deg.is_finite() { format!("{:.2}", s.median_yaw_deg) } else { "-".into() },
     ]];
     print!("{}", table(&["localized", "median 3D m", "p90 3D m", "max 3D m", "median 2D m", "median yaw deg"], &rows));
+    if s.std_nodes > 0 {
+        println!(
+            "std_m: {} of the scored nodes report one; median error / std_m {:.2} (about 0.9 if calibrated), {:.0} % within 2 std_m",
+            s.std_nodes,
+            s.median_error_over_std,
+            100.0 * s.within_2_std
+        );
+    }
     Ok(())
 }
 

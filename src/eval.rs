@@ -23,6 +23,12 @@ pub struct EvalSummary {
     pub median_yaw_deg: f64,
     pub yaw_nodes: usize,
     pub subgraphs: usize,
+    /// Scored nodes whose pose carries a `std_m` (> 0), and for them how the error compares
+    /// with it: the median of error / `std_m` (≈ 0.9 for a calibrated 3D Gaussian, NaN without
+    /// any) and the share within 2 `std_m`.
+    pub std_nodes: usize,
+    pub median_error_over_std: f64,
+    pub within_2_std: f64,
 }
 
 /// Per-node errors after alignment.
@@ -32,6 +38,8 @@ pub struct NodeError {
     pub error_3d_m: f64,
     pub error_2d_m: f64,
     pub yaw_error_deg: Option<f64>,
+    /// The pose's own uncertainty, when it reports one.
+    pub std_m: Option<f64>,
 }
 
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -82,7 +90,13 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
                 }
                 _ => None,
             };
-            errors.push(NodeError { id: p.id.clone(), error_3d_m: d.norm(), error_2d_m: d.xy().norm(), yaw_error_deg });
+            errors.push(NodeError {
+                id: p.id.clone(),
+                error_3d_m: d.norm(),
+                error_2d_m: d.xy().norm(),
+                yaw_error_deg,
+                std_m: p.std_m.filter(|s| *s > 0.0 && s.is_finite()),
+            });
         }
     }
     let nodes = truth.iter().filter(|r| !r.anchor).count();
@@ -90,6 +104,8 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
     e3.sort_by(f64::total_cmp);
     let e2: Vec<f64> = errors.iter().map(|e| e.error_2d_m).collect();
     let yaw: Vec<f64> = errors.iter().filter_map(|e| e.yaw_error_deg).collect();
+    let mut over_std: Vec<f64> = errors.iter().filter_map(|e| e.std_m.map(|s| e.error_3d_m / s)).collect();
+    over_std.sort_by(f64::total_cmp);
     let summary = EvalSummary {
         nodes,
         missing: nodes.saturating_sub(errors.len()),
@@ -101,6 +117,9 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
         median_yaw_deg: median(&yaw),
         yaw_nodes: yaw.len(),
         subgraphs: by_sub.len(),
+        std_nodes: over_std.len(),
+        median_error_over_std: percentile(&over_std, 0.5),
+        within_2_std: over_std.iter().filter(|&&r| r < 2.0).count() as f64 / over_std.len().max(1) as f64,
     };
     (summary, errors)
 }
@@ -108,6 +127,59 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_errors_are_compared_with_the_poses_own_std() {
+        let truth: Vec<TruthRecord> = (0..4)
+            .map(|i| TruthRecord {
+                id: format!("n{i}"),
+                x: 10.0 * i as f64,
+                y: 0.0,
+                z: 0.0,
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
+                anchor: i < 3,
+            })
+            .chain((0..4).map(|i| TruthRecord {
+                id: format!("m{i}"),
+                x: 5.0,
+                y: 10.0 * i as f64,
+                z: 0.0,
+                roll_rad: 0.0,
+                pitch_rad: 0.0,
+                yaw_rad: 0.0,
+                anchor: false,
+            }))
+            .collect();
+        // anchored: scored as placed; m0..m3 off by 1 m in x with std_m 1, 2, 0.25 and none
+        let std = [Some(1.0), Some(2.0), Some(0.25), None];
+        let poses: Vec<PoseRecord> = truth
+            .iter()
+            .map(|t| {
+                let k = t.id[1..].parse::<usize>().unwrap();
+                let (dx, std_m) = if t.anchor { (0.0, Some(0.0)) } else { (1.0, std[k]) };
+                PoseRecord {
+                    t: 0.0,
+                    id: t.id.clone(),
+                    x: t.x + dx,
+                    y: t.y,
+                    z: t.z,
+                    roll_rad: None,
+                    pitch_rad: None,
+                    yaw_rad: None,
+                    std_m,
+                    subgraph: "0".into(),
+                    anchored: true,
+                }
+            })
+            .collect();
+        let (s, per) = evaluate(&truth, &poses);
+        assert_eq!((s.nodes, s.missing, s.std_nodes), (5, 0, 3), "{s:?}");
+        assert_eq!(s.median_error_over_std, 1.0, "{s:?}");
+        assert!((s.within_2_std - 2.0 / 3.0).abs() < 1e-12, "{s:?}");
+        assert_eq!(per.iter().filter(|e| e.std_m.is_some()).count(), 3);
+    }
 
     #[test]
     fn alignment_removes_rigid_motion_but_not_scale() {

@@ -8,45 +8,29 @@ use swarmloc::solver::{pose_records, solve, Quiet, SolverConfig};
 
 fn city_run(anchors: usize) -> (EvalSummary, usize) {
     let sim = swarmloc::scale::city(2000, anchors, 1).unwrap();
-    let (summary, unplaced, _) = city_solve(&sim, SolverConfig::default());
-    (summary, unplaced)
+    city_solve(&sim, SolverConfig::default())
 }
 
-/// The solve's summary, its unplaced nodes, and per localized node that is not an anchor its
-/// (error, `std_m`) where it reports one.
-fn city_solve(sim: &swarmloc::sim::SimConfig, mut cfg: SolverConfig) -> (EvalSummary, usize, Vec<(f64, Option<f64>)>) {
+fn city_solve(sim: &swarmloc::sim::SimConfig, mut cfg: SolverConfig) -> (EvalSummary, usize) {
     let sc = swarmloc::sim::simulate(sim).unwrap();
     let truth: Vec<_> = sc.truth_poses();
     // the large-network path, whatever the default threshold (`[large] min_nodes`) becomes
     cfg.large.min_nodes = 1000;
     let net = Network::from_records(&sc.records, &cfg.measurement);
     let sol = solve(&net, &cfg, &mut Quiet);
-    let poses = pose_records(&net, &sol, 0.0);
-    let (summary, errors) = evaluate(&truth, &poses);
-    let std: std::collections::HashMap<&str, Option<f64>> = poses.iter().map(|p| (p.id.as_str(), p.std_m)).collect();
-    let anchors: std::collections::HashSet<&str> = truth.iter().filter(|t| t.anchor).map(|t| t.id.as_str()).collect();
-    let calibration = errors
-        .iter()
-        .filter(|e| !anchors.contains(e.id.as_str()))
-        .map(|e| (e.error_3d_m, std.get(e.id.as_str()).copied().flatten()))
-        .collect();
-    (summary, sol.report.unplaced.len(), calibration)
+    let (summary, _) = evaluate(&truth, &pose_records(&net, &sol, 0.0));
+    (summary, sol.report.unplaced.len())
 }
 
 #[test]
 fn city_2000_nodes_with_15_anchors() {
-    let sim = swarmloc::scale::city(2000, 15, 1).unwrap();
-    let (s, unplaced, calibration) = city_solve(&sim, SolverConfig::default());
+    let (s, unplaced) = city_run(15);
     // every node reports its uncertainty (`[large] uncertainty_max_nodes`), and it is the
-    // error's scale: the median of error / std_m near 1 (0.6–2: a NLOS city's bias is not in
+    // error's scale: the median of error / std_m near 0.9 (0.6–2: a NLOS city's bias is not in
     // the model, README: the solver's step 5), and 2 std_m cover most nodes
-    assert!(calibration.iter().all(|c| c.1.is_some_and(|s| s > 0.0)), "a node without std_m");
-    let mut ratio: Vec<f64> = calibration.iter().map(|&(e, s)| e / s.unwrap_or(f64::NAN)).collect();
-    ratio.sort_by(f64::total_cmp);
-    let median = ratio[ratio.len() / 2];
-    assert!((0.6..2.0).contains(&median), "median error / std_m {median:.2}");
-    let within = ratio.iter().filter(|&&r| r < 2.0).count() as f64 / ratio.len() as f64;
-    assert!(within > 0.75, "{:.0} % within 2 std_m", 100.0 * within);
+    assert_eq!(s.std_nodes, s.nodes - s.missing, "a node without std_m: {s:?}");
+    assert!((0.6..2.0).contains(&s.median_error_over_std), "{s:?}");
+    assert!(s.within_2_std > 0.75, "{s:?}");
     assert!(unplaced <= 20, "{unplaced} unplaced");
     assert!(s.missing <= 20, "{s:?}");
     assert!(s.median_3d_m < 1.5, "median {:.2} m", s.median_3d_m);
@@ -67,10 +51,10 @@ fn city_2000_nodes_with_one_anchor() {
 /// to them: (with, without).
 fn with_and_without(seed: u64, off: impl FnOnce(&mut SolverConfig)) -> (EvalSummary, EvalSummary) {
     let sim = swarmloc::scale::city(2000, 15, seed).unwrap().los_only();
-    let (with, ..) = city_solve(&sim, SolverConfig::default());
+    let (with, _) = city_solve(&sim, SolverConfig::default());
     let mut cfg = SolverConfig::default();
     off(&mut cfg);
-    let (without, ..) = city_solve(&sim, cfg);
+    let (without, _) = city_solve(&sim, cfg);
     (with, without)
 }
 
