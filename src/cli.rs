@@ -702,7 +702,7 @@ pub fn eval_json(s: &EvalSummary) -> serde_json::Value {
         "max_3d_m": num(s.max_3d_m), "median_2d_m": num(s.median_2d_m), "median_yaw_deg": num(s.median_yaw_deg),
         "rmse_3d_m": num(s.rmse_3d_m), "yaw_nodes": s.yaw_nodes, "subgraphs": s.subgraphs,
         "std_nodes": s.std_nodes, "median_error_over_std": num(s.median_error_over_std),
-        "within_2_std": if s.std_nodes > 0 { num(s.within_2_std) } else { serde_json::Value::Null },
+        "within_2_std": num(s.within_2_std),
     })
 }
 
@@ -716,7 +716,6 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
     }
     if a.per_node {
         per.sort_by(|x, y| y.error_3d_m.total_cmp(&x.error_3d_m));
-        let std: HashMap<&str, Option<f64>> = poses.iter().map(|p| (p.id.as_str(), p.std_m)).collect();
         let rows: Vec<Vec<String>> = per
             .iter()
             .map(|e| {
@@ -725,7 +724,7 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
                     fmt_m(e.error_3d_m),
                     fmt_m(e.error_2d_m),
                     e.yaw_error_deg.map_or("-".into(), |y| format!("{y:.2}")),
-                    std.get(e.id.as_str()).copied().flatten().map_or("-".into(), fmt_m),
+                    e.std_m.map_or("-".into(), fmt_m),
                 ]
             })
             .collect();

@@ -24,8 +24,8 @@ pub struct EvalSummary {
     pub yaw_nodes: usize,
     pub subgraphs: usize,
     /// Scored nodes whose pose carries a `std_m` (> 0), and for them how the error compares
-    /// with it: the median of error / `std_m` (≈ 0.9 for a calibrated 3D Gaussian, NaN without
-    /// any) and the share within 2 `std_m`.
+    /// with it: the median of error / `std_m` (≈ 0.9 for a calibrated 3D Gaussian) and the
+    /// share within 2 `std_m` (both NaN without any).
     pub std_nodes: usize,
     pub median_error_over_std: f64,
     pub within_2_std: f64,
@@ -95,7 +95,7 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
                 error_3d_m: d.norm(),
                 error_2d_m: d.xy().norm(),
                 yaw_error_deg,
-                std_m: p.std_m.filter(|s| *s > 0.0 && s.is_finite()),
+                std_m: p.std_m,
             });
         }
     }
@@ -104,7 +104,8 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
     e3.sort_by(f64::total_cmp);
     let e2: Vec<f64> = errors.iter().map(|e| e.error_2d_m).collect();
     let yaw: Vec<f64> = errors.iter().filter_map(|e| e.yaw_error_deg).collect();
-    let mut over_std: Vec<f64> = errors.iter().filter_map(|e| e.std_m.map(|s| e.error_3d_m / s)).collect();
+    let mut over_std: Vec<f64> =
+        errors.iter().filter_map(|e| e.std_m.filter(|s| *s > 0.0 && s.is_finite()).map(|s| e.error_3d_m / s)).collect();
     over_std.sort_by(f64::total_cmp);
     let summary = EvalSummary {
         nodes,
@@ -119,7 +120,11 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
         subgraphs: by_sub.len(),
         std_nodes: over_std.len(),
         median_error_over_std: percentile(&over_std, 0.5),
-        within_2_std: over_std.iter().filter(|&&r| r < 2.0).count() as f64 / over_std.len().max(1) as f64,
+        within_2_std: if over_std.is_empty() {
+            f64::NAN
+        } else {
+            over_std.iter().filter(|&&r| r < 2.0).count() as f64 / over_std.len() as f64
+        },
     };
     (summary, errors)
 }

@@ -1302,14 +1302,12 @@ fn refine(
         if !accepted || converged || it == max_iterations {
             // converged (or out of iterations): one more basin repair, and a few iterations
             // after it if it moved some
-            if repair && end_repairs < end_passes && !searching {
+            let pass_left = repair && end_repairs < end_passes;
+            if pass_left && !searching {
                 searching = true;
                 obs.enter(Stage::Search);
             }
-            if repair
-                && end_repairs < end_passes
-                && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, cfg.large.repair_search) > 0
-            {
+            if pass_left && repair_pass(net, cfg, (bearings, leveling), est, &mut failed, cfg.large.repair_search) > 0 {
                 end_repairs += 1;
                 blocks_into(&mut bs, &est.x, &est.yaw);
                 current = cost(&bs);

@@ -280,6 +280,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         eff.median_node_bound_m,
         eff.median_error_m / eff.median_node_bound_m
     );
+    let limits = crate::large::LargeConfig::default();
     for g in growth {
         println!(
             "wall time {} → {} nodes (15 anchors, locate3d): ×{:.2} for ×{:.0} nodes (linear would be ×{:.0}); \
@@ -293,8 +294,8 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
             g.same_work_ratio,
             g.size_limited_s.0,
             g.size_limited_s.1,
-            crate::large::LargeConfig::default().repair_passes_max_nodes,
-            crate::large::LargeConfig::default().uncertainty_max_nodes
+            limits.repair_passes_max_nodes,
+            limits.uncertainty_max_nodes
         );
     }
     Ok(())
