@@ -344,6 +344,10 @@ pub struct BenchArgs {
     /// `bench scale-run`: the range-only baseline.
     #[arg(long)]
     pub range_only: bool,
+    /// `bench scale` / `bench scale-run`: solver TOML for every run, the efficiency check's
+    /// included (see configs/solver.toml; default: the built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Exit code 2 for bad input, 1 for anything else.

@@ -105,12 +105,11 @@ fn peak_rss_mib() -> f64 {
 }
 
 /// Runs the pipeline once in this process.
-pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
+pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
     let t0 = Instant::now();
     let sc = simulate(sim)?;
     let sim_s = t0.elapsed().as_secs_f64();
     let truth: Vec<TruthRecord> = sc.truth_poses();
-    let cfg = SolverConfig { range_only, ..SolverConfig::default() };
     let wall = Instant::now();
     let t = Instant::now();
     let net = Network::from_records(&sc.records, &cfg.measurement);
@@ -131,7 +130,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
         }
     }
     let mut timer = crate::cli::StageTimer::new();
-    let sol = solve(&net, &cfg, &mut timer);
+    let sol = solve(&net, cfg, &mut timer);
     let wall_s = wall.elapsed().as_secs_f64();
     let poses = pose_records(&net, &sol, 0.0);
     let (summary, _) = evaluate(&truth, &poses);
@@ -139,7 +138,7 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
     Ok(ScaleRun {
         nodes: sim.nodes,
         anchors: sim.anchors,
-        method: if range_only { "range-only" } else { "locate3d" }.into(),
+        method: if cfg.range_only { "range-only" } else { "locate3d" }.into(),
         status: "ok".into(),
         edges: net.edges.len(),
         angle_edges: net.edges.iter().filter(|e| e.has_angle()).count(),
@@ -166,7 +165,8 @@ pub fn run_once(sim: &SimConfig, range_only: bool) -> Result<ScaleRun> {
 pub fn run_child(a: &crate::cli::BenchArgs) -> Result<()> {
     let nodes = a.nodes.context("bench scale-run needs --nodes")?;
     let anchors = a.anchors.context("bench scale-run needs --anchors")?;
-    let r = run_once(&city(nodes, anchors, a.seed)?, a.range_only)?;
+    let cfg = crate::cli::solver_config(a.config.as_deref(), a.range_only, None)?;
+    let r = run_once(&city(nodes, anchors, a.seed)?, &cfg)?;
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }
@@ -176,7 +176,7 @@ fn run_in_child(
     exe: &std::path::Path,
     nodes: usize,
     anchors: usize,
-    seed: u64,
+    (seed, config): (u64, Option<&std::path::Path>),
     range_only: bool,
     cap: Duration,
 ) -> ScaleRun {
@@ -188,6 +188,9 @@ fn run_in_child(
         .stderr(Stdio::inherit());
     if range_only {
         cmd.arg("--range-only");
+    }
+    if let Some(p) = config {
+        cmd.arg("--config").arg(p);
     }
     let mut child = match cmd.spawn() {
         Ok(c) => c,
@@ -231,6 +234,9 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         bail!("--sizes: every size must be at least 20 nodes");
     }
     let cap = Duration::from_secs_f64(a.cap_s);
+    // read here first, so a bad file is reported once, before any run
+    let cfg = crate::cli::solver_config(a.config.as_deref(), false, None)?;
+    let child = (a.seed, a.config.as_deref());
     // resolved once: a rebuild during the run must not leave later runs without a binary
     let exe = std::env::current_exe().context("locating the swarmloc binary for the child runs")?;
     let mut runs: Vec<ScaleRun> = Vec::new();
@@ -238,7 +244,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     for &nodes in &sizes {
         for anchors in [15usize, 1] {
             eprintln!("bench scale: {nodes} nodes, {anchors} anchor(s), locate3d …");
-            runs.push(run_in_child(&exe, nodes, anchors, a.seed, false, cap));
+            runs.push(run_in_child(&exe, nodes, anchors, child, false, cap));
         }
         // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
         // last size's time, scaled linearly, already exceeds the cap
@@ -252,7 +258,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
             ),
             _ => {
                 eprintln!("bench scale: {nodes} nodes, 15 anchors, range-only (cap {:.0} s) …", a.cap_s);
-                run_in_child(&exe, nodes, 15, a.seed, true, cap)
+                run_in_child(&exe, nodes, 15, child, true, cap)
             }
         };
         range_only_last = Some((nodes, if r.status == "ok" { r.wall_s } else { f64::INFINITY }));
@@ -260,11 +266,16 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     }
     let growth = growth_ratio(&runs);
     eprintln!("bench scale: efficiency on a {EFFICIENCY_NODES}-node LOS city (sparse Cramér–Rao bound) …");
-    let eff = efficiency(EFFICIENCY_NODES, a.seed)?;
+    let eff = efficiency(EFFICIENCY_NODES, a.seed, &cfg)?;
     if a.json {
         println!(
             "{}",
-            serde_json::to_string(&serde_json::json!({ "runs": runs, "time_growth": growth, "efficiency": eff }))?
+            serde_json::to_string(&serde_json::json!({
+                "runs": runs,
+                "time_growth": growth,
+                "efficiency": eff,
+                "solver_config": a.config,
+            }))?
         );
         return Ok(());
     }
@@ -280,7 +291,10 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         eff.median_node_bound_m,
         eff.median_error_m / eff.median_node_bound_m
     );
-    let limits = crate::large::LargeConfig::default();
+    if let Some(p) = &a.config {
+        println!("solver config: {}", p.display());
+    }
+    let limits = &cfg.large;
     for g in growth {
         println!(
             "wall time {} → {} nodes (15 anchors, locate3d): ×{:.2} for ×{:.0} nodes (linear would be ×{:.0}); \
@@ -317,13 +331,12 @@ pub struct Efficiency {
 }
 
 /// Solves a LOS-only city (Gaussian noise, no NLOS) and bounds it with [`crate::crlb::crlb_sparse`].
-pub fn efficiency(nodes: usize, seed: u64) -> Result<Efficiency> {
+pub fn efficiency(nodes: usize, seed: u64, cfg: &SolverConfig) -> Result<Efficiency> {
     let sim = city(nodes, 15, seed)?.los_only();
     let sc = simulate(&sim)?;
     let truth: Vec<TruthRecord> = sc.truth_poses();
-    let cfg = SolverConfig::default();
     let net = Network::from_records(&sc.records, &cfg.measurement);
-    let sol = solve(&net, &cfg, &mut crate::solver::Quiet);
+    let sol = solve(&net, cfg, &mut crate::solver::Quiet);
     let (summary, _) = evaluate(&truth, &pose_records(&net, &sol, 0.0));
     let map = crate::crlb::TruthPose::by_id(&truth);
     let bound = crate::crlb::crlb_sparse(&net, &map, sim.imu_std_deg.to_radians(), 64, seed)?;

@@ -398,3 +398,34 @@ fn track_online_streams_one_pose_per_range() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("none between a tag and a known anchor"));
 }
+
+#[test]
+fn bench_scale_runs_with_a_solver_config_of_its_own() {
+    let d = tmpdir("scale-config");
+    let scale_run = |config: Option<&Path>| {
+        let mut cmd = bin();
+        cmd.args(["bench", "scale-run", "--nodes", "300", "--anchors", "15"]);
+        if let Some(c) = config {
+            cmd.arg("--config").arg(c);
+        }
+        let out = run(&mut cmd);
+        let line = String::from_utf8_lossy(&out.stdout).lines().last().unwrap_or_default().to_string();
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        v["median_error_m"].as_f64().unwrap()
+    };
+    // without refinement the start's error stays: the config reaches the solve
+    let start_only = d.join("start-only.toml");
+    std::fs::write(&start_only, "[large]\niterations = 0\n").unwrap();
+    let refined = scale_run(None);
+    let unrefined = scale_run(Some(&start_only));
+    assert!(refined < 1.0, "default: median {refined} m");
+    assert!(unrefined > 3.0 * refined, "iterations = 0: median {unrefined} m against {refined} m");
+    // a bad file is named, before any run
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, "[large]\niterattions = 3\n").unwrap();
+    let out = bin().args(["bench", "scale", "--sizes", "300", "--config"]).arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("iterattions"), "{err}");
+    assert!(!err.contains("bench scale: 300 nodes"), "a run started: {err}");
+}
