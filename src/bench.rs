@@ -18,6 +18,9 @@ pub struct MethodRow {
     pub solve_ms: f64,
     #[serde(flatten)]
     pub eval: crate::eval::EvalSummary,
+    /// Every node's error (for the map of `demo --plot`; not in the JSON).
+    #[serde(skip)]
+    pub errors: Vec<crate::eval::NodeError>,
 }
 
 impl MethodRow {
@@ -57,8 +60,8 @@ pub fn run_method(name: &str, records: &[Record], truth: &[TruthRecord], scfg: &
     let sol = solve(&net, scfg, &mut Quiet);
     let solve_ms = t0.elapsed().as_secs_f64() * 1e3;
     let poses = pose_records(&net, &sol, 0.0);
-    let (s, _) = evaluate(truth, &poses);
-    MethodRow { method: name.into(), edges: net.edges.len(), solve_ms, eval: s }
+    let (s, errors) = evaluate(truth, &poses);
+    MethodRow { method: name.into(), edges: net.edges.len(), solve_ms, eval: s, errors }
 }
 
 pub fn method_table(rows: &[MethodRow]) -> String {

@@ -252,6 +252,11 @@ pub struct EvalArgs {
     pub json: bool,
     #[arg(long)]
     pub skip_bad: bool,
+    /// Also draw the map of the errors (SVG): a top view from each node's true position to its
+    /// estimate, coloured by rank, anchors and unlocalized nodes marked; a side view below when
+    /// the scene has height.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -279,6 +284,10 @@ pub struct DemoArgs {
     pub seed: u64,
     #[arg(long)]
     pub json: bool,
+    /// Also draw each method's map of the errors (SVG, as `eval --plot`): Locate3D's to this
+    /// file, range-only's beside it with `-range-only` before the extension.
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -714,9 +723,18 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
     let truth = read_truth(&a.truth, a.skip_bad)?;
     let poses = read_poses(&a.poses, a.skip_bad)?;
     let (s, mut per) = evaluate(&truth, &poses);
+    // the map last: a place it cannot be written loses none of the figures
+    let plot = |per: &[crate::eval::NodeError]| match &a.plot {
+        Some(path) => {
+            let title =
+                a.poses.file_name().map_or_else(|| a.poses.display().to_string(), |f| f.to_string_lossy().into());
+            write_plot(path, &title, &truth, per, &s)
+        }
+        None => Ok(()),
+    };
     if a.json {
         println!("{}", eval_json(&s));
-        return Ok(());
+        return plot(&per);
     }
     if a.per_node {
         per.sort_by(|x, y| y.error_3d_m.total_cmp(&x.error_3d_m));
@@ -751,6 +769,31 @@ fn cmd_eval(a: EvalArgs) -> Result<()> {
             100.0 * s.within_2_std
         );
     }
+    plot(&per)
+}
+
+/// `dir/name.ext` → `dir/name-suffix.ext`.
+fn sibling(path: &Path, suffix: &str) -> PathBuf {
+    let stem = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+    let name = match path.extension() {
+        Some(ext) => format!("{stem}-{suffix}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{suffix}"),
+    };
+    path.with_file_name(name)
+}
+
+/// Writes [`crate::plot::error_map`] to `path` and says where on stderr.
+pub fn write_plot(
+    path: &Path,
+    title: &str,
+    truth: &[crate::format::TruthRecord],
+    errors: &[crate::eval::NodeError],
+    summary: &EvalSummary,
+) -> Result<()> {
+    let svg =
+        crate::plot::error_map(title, truth, errors, summary).map_err(|e| anyhow::anyhow!("drawing the map: {e}"))?;
+    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))?;
+    eprintln!("map of the errors -> {}", path.display());
     Ok(())
 }
 
@@ -783,9 +826,21 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
     let cfg = SimConfig { seed: a.seed, ..SimConfig::preset(&a.preset)? };
     let sc = crate::sim::simulate(&cfg)?;
     let rows = crate::bench::compare_on(&sc);
+    // the maps last: a place they cannot be written loses none of the figures
+    let plot = || -> Result<()> {
+        if let Some(path) = &a.plot {
+            let truth = sc.truth_poses();
+            for r in &rows {
+                let file = if r.method == "locate3d" { path.clone() } else { sibling(path, &r.method) };
+                let title = format!("{} on '{}' seed {}", r.method, a.preset, a.seed);
+                write_plot(&file, &title, &truth, &r.errors, &r.eval)?;
+            }
+        }
+        Ok(())
+    };
     if a.json {
         println!("{}", serde_json::to_string(&rows)?);
-        return Ok(());
+        return plot();
     }
     println!(
         "swarmloc demo: '{}' preset, {} nodes, {} anchors, seed {} — Locate3D joint range+angle vs range-only SMACOF on the same measurements",
@@ -799,7 +854,7 @@ fn cmd_demo(a: DemoArgs) -> Result<()> {
             b.median_yaw_bound_deg.map_or(String::new(), |y| format!(", yaw {y:.2}°"))
         );
     }
-    Ok(())
+    plot()
 }
 
 /// A selfloc input file, read once: a TSV, or an interchange log (JSON Lines).

@@ -40,6 +40,9 @@ pub struct NodeError {
     pub yaw_error_deg: Option<f64>,
     /// The pose's own uncertainty, when it reports one.
     pub std_m: Option<f64>,
+    /// The true position, and the estimate after the alignment.
+    pub truth: Vec3,
+    pub estimate: Vec3,
 }
 
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -96,6 +99,8 @@ pub fn evaluate(truth: &[TruthRecord], poses: &[PoseRecord]) -> (EvalSummary, Ve
                 error_2d_m: d.xy().norm(),
                 yaw_error_deg,
                 std_m: p.std_m,
+                truth: tpos(tr),
+                estimate: est,
             });
         }
     }

@@ -72,6 +72,9 @@ pub struct LaunchArgs {
     /// went well; with `RUST_LOG=swarmloc=debug` they hold each solve's timings
     #[arg(long)]
     pub keep_logs: bool,
+    /// Draw the last map the aggregator shared against the truth (SVG, as `eval --plot`)
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
 }
 
 fn truth_of(world: &World) -> Vec<TruthRecord> {
@@ -368,6 +371,14 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     // the same measurements, solved offline
     let g = observed.lock().unwrap_or_else(|e| e.into_inner());
     let (localized, last) = summary(&truth, last_table.as_ref());
+    if let (Some(path), Some(t)) = (&a.plot, last_table.as_ref()) {
+        let (s, errors) = evaluate(&truth, &table_records(t));
+        let title = format!("the last shared map of '{}'", a.scenario.preset);
+        if let Err(e) = crate::cli::write_plot(path, &title, &truth, &errors, &s) {
+            // the run's results still print
+            eprintln!("launch: {e:#}");
+        }
+    }
     // the run's figures: the median over the once-a-second samples of the map (the last map
     // alone can be a transient)
     let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);

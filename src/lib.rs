@@ -21,6 +21,7 @@ pub mod mds;
 pub mod mst;
 pub mod network;
 pub mod orientation;
+pub mod plot;
 pub mod process;
 pub mod report;
 pub mod rigidity;

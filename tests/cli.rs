@@ -71,6 +71,23 @@ fn room_is_localized_accurately_with_both_methods() {
     assert_eq!(e["missing"], 0);
     assert!(e["median_3d_m"].as_f64().unwrap() < 0.3, "{e}");
     assert!(e["median_yaw_deg"].as_f64().unwrap() < 5.0, "{e}");
+    // the map of the errors, and a bad place for it named
+    let map = d.join("map.svg");
+    run(bin().args(["eval", "--truth"]).arg(&t).arg("--poses").arg(d.join("poses.jsonl")).arg("--plot").arg(&map));
+    let svg = std::fs::read_to_string(&map).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("poses.jsonl: 6 nodes"), "{}", &svg[..svg.len().min(400)]);
+    let out = bin()
+        .args(["eval", "--truth"])
+        .arg(&t)
+        .arg("--poses")
+        .arg(d.join("poses.jsonl"))
+        .arg("--plot")
+        .arg(d.join("no-such-dir").join("map.svg"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-dir"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("median 3D m"), "the table is printed all the same");
     let r = solve_eval(&d, &m, &t, &["--range-only"]);
     assert!(r["median_3d_m"].as_f64().unwrap() < 0.5, "{r}");
 }
@@ -223,7 +240,8 @@ fn crlb_bounds_the_error_on_a_los_scenario() {
 /// bound; the Locate3D row sits within a few times the bound, range-only far above it.
 #[test]
 fn demo_prints_both_methods_and_the_bound() {
-    let out = run(bin().args(["demo", "--preset", "room", "--seed", "2"]));
+    let d = tmpdir("demo");
+    let out = run(bin().args(["demo", "--preset", "room", "--seed", "2", "--plot"]).arg(d.join("room.svg")));
     let text = String::from_utf8_lossy(&out.stdout);
     let row = |name: &str| -> Vec<String> {
         let line = text.lines().find(|l| l.starts_with(name)).unwrap_or_else(|| panic!("no {name} row in:\n{text}"));
@@ -247,6 +265,13 @@ fn demo_prints_both_methods_and_the_bound() {
     let median = |r: &[String]| r[3].parse::<f64>().unwrap();
     assert!(median(&joint) < 5.0 * bound_m + 0.1, "locate3d {joint:?} against bound {bound_m} m");
     assert!(median(&range_only) > median(&joint), "{range_only:?} vs {joint:?}");
+    // each method's map, its caption with the table's median
+    for (file, r) in [("room.svg", &joint), ("room-range-only.svg", &range_only)] {
+        let svg = std::fs::read_to_string(d.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{file} is not an SVG document");
+        let caption = format!("median {:.2} m", median(r));
+        assert!(svg.contains(&caption), "{file} lacks '{caption}'");
+    }
 }
 
 #[test]
