@@ -40,9 +40,14 @@ pub fn error_map(
         lo = lo.inf(&t(r));
         hi = hi.sup(&t(r));
     }
-    // the truth's extent, padded: an estimate beyond it is drawn on the border
+    // the truth's extent and the estimates not grossly off it, padded: an estimate beyond is
+    // drawn on the border
     let span = (hi - lo).xy().norm().max(1.0);
-    let pad = Vec3::new(0.05 * span, 0.05 * span, 0.05 * span);
+    for e in errors.iter().filter(|e| e.error_3d_m < 0.25 * span) {
+        lo = lo.inf(&e.estimate);
+        hi = hi.sup(&e.estimate);
+    }
+    let pad = Vec3::new(0.05 * span, 0.05 * span, 0.05 * (hi.z - lo.z) + 0.5);
     let (lo, hi) = (lo - pad, hi + pad);
     let every = errors.len().div_ceil(MAX_DRAWN).max(1);
     let drawn: Vec<&NodeError> = errors.iter().step_by(every).collect();
@@ -58,7 +63,8 @@ pub fn error_map(
     let (dx, dy, dz) = (hi.x - lo.x, hi.y - lo.y, hi.z - lo.z);
     let plot_w = f64::from(WIDTH - 90);
     let top_h = (plot_w * dy / dx).clamp(300.0, 900.0) as u32 + 90;
-    let side = dz > 2.0 * pad.z + 1.0;
+    // height worth a view of its own: more than a metre (floors, buildings, terrain)
+    let side = dz - 2.0 * pad.z > 1.0;
     let side_h = if side { (plot_w * dz / dx).clamp(120.0, 300.0) as u32 + 70 } else { 0 };
     let mut svg = String::new();
     {
