@@ -371,14 +371,15 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     // the same measurements, solved offline
     let g = observed.lock().unwrap_or_else(|e| e.into_inner());
     let (localized, last) = summary(&truth, last_table.as_ref());
-    if let (Some(path), Some(t)) = (&a.plot, last_table.as_ref()) {
-        let (s, errors) = evaluate(&truth, &table_records(t));
-        let title = format!("the last shared map of '{}'", a.scenario.preset);
-        if let Err(e) = crate::cli::write_plot(path, &title, &truth, &errors, &s) {
-            // the run's results still print
-            eprintln!("launch: {e:#}");
+    // the map now (the table is at hand), its error after the run's figures print
+    let plotted = match (&a.plot, last_table.as_ref()) {
+        (Some(path), Some(t)) => {
+            let (s, errors) = evaluate(&truth, &table_records(t));
+            let title = format!("the last shared map of '{}'", a.scenario.preset);
+            crate::cli::write_plot(path, &title, &truth, &errors, &s)
         }
-    }
+        _ => Ok(()),
+    };
     // the run's figures: the median over the once-a-second samples of the map (the last map
     // alone can be a transient)
     let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);
@@ -504,7 +505,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     if tables == 0 {
         bail!("no pose table was read in {:.0} s (see the process logs)", a.duration.as_secs_f64());
     }
-    Ok(())
+    plotted
 }
 
 /// What a leader's counters say of its solving.
