@@ -49,10 +49,11 @@ pub fn error_map(
     }
     let pad = Vec3::new(0.05 * span, 0.05 * span, 0.05 * (hi.z - lo.z) + 0.5);
     let (lo, hi) = (lo - pad, hi + pad);
-    let every = errors.len().div_ceil(MAX_DRAWN).max(1);
+    let every = truth.len().div_ceil(MAX_DRAWN).max(1);
     let drawn: Vec<&NodeError> = errors.iter().step_by(every).collect();
     let scored: HashSet<&str> = errors.iter().map(|e| e.id.as_str()).collect();
-    let unlocalized: Vec<Vec3> = truth.iter().filter(|r| !r.anchor && !scored.contains(r.id.as_str())).map(t).collect();
+    let missing = truth.iter().filter(|r| !r.anchor && !scored.contains(r.id.as_str()));
+    let unlocalized: Vec<Vec3> = missing.step_by(every).map(t).collect();
     let anchors: Vec<Vec3> = truth.iter().filter(|r| r.anchor).map(t).collect();
     let off_map = errors
         .iter()
@@ -79,7 +80,7 @@ pub fn error_map(
             caption.push_str(&format!(", {} not localized", summary.missing));
         }
         if every > 1 {
-            caption.push_str(&format!(" (every {every}th node drawn)"));
+            caption.push_str(&format!(" (1 node in {every} drawn)"));
         }
         if off_map > 0 {
             caption.push_str(&format!(", {off_map} off the map (on its border)"));
@@ -247,5 +248,36 @@ mod tests {
         let hex = |c: RGBColor| format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
         assert!(svg.contains(&hex(WORST)) && svg.contains(&hex(WITHIN_MEDIAN)));
         assert!(error_map("empty", &[], &[], &s).is_err());
+    }
+
+    #[test]
+    fn a_large_map_draws_a_share_of_the_nodes_and_says_so() {
+        let t: Vec<TruthRecord> =
+            (0..30_000).map(|k| truth(&format!("n{k}"), (k % 200) as f64, (k / 200) as f64, 0.0, false)).collect();
+        // a third localized: the crosses are thinned as the estimates are
+        let p: Vec<PoseRecord> = t
+            .iter()
+            .step_by(3)
+            .map(|r| PoseRecord {
+                t: 0.0,
+                id: r.id.clone(),
+                x: r.x + 0.1,
+                y: r.y,
+                z: r.z,
+                roll_rad: None,
+                pitch_rad: None,
+                yaw_rad: None,
+                std_m: None,
+                subgraph: "0".into(),
+                anchored: false,
+            })
+            .collect();
+        let (s, e) = evaluate(&t, &p);
+        let svg = error_map("large", &t, &e, &s).unwrap();
+        assert!(svg.contains("(1 node in 2 drawn)"), "{}", &svg[..svg.len().min(600)]);
+        assert!(svg.contains("20000 not localized"));
+        // estimates and crosses both thinned: 5,000 of each (a cross is two lines)
+        let dots = svg.matches("<circle").count();
+        assert!(dots < 2 * 5_000 + 10, "{dots} circles");
     }
 }
