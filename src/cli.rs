@@ -792,7 +792,7 @@ pub fn write_plot(
 ) -> Result<()> {
     let svg =
         crate::plot::error_map(title, truth, errors, summary).map_err(|e| anyhow::anyhow!("drawing the map: {e}"))?;
-    std::fs::write(path, svg).with_context(|| format!("writing {}", path.display()))?;
+    write_atomic(path, &svg)?;
     eprintln!("map of the errors -> {}", path.display());
     Ok(())
 }

@@ -370,13 +370,12 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     drop(procs);
     // the same measurements, solved offline
     let g = observed.lock().unwrap_or_else(|e| e.into_inner());
-    let (localized, last) = summary(&truth, last_table.as_ref());
+    let (localized, last, last_errors) = summary(&truth, last_table.as_ref());
     // the map now (the table is at hand), its error after the run's figures print
-    let plotted = match (&a.plot, last_table.as_ref()) {
-        (Some(path), Some(t)) => {
-            let (s, errors) = evaluate(&truth, &table_records(t));
+    let plotted = match (&a.plot, last_table.is_some()) {
+        (Some(path), true) => {
             let title = format!("the last shared map of '{}'", a.scenario.preset);
-            crate::cli::write_plot(path, &title, &truth, &errors, &s)
+            crate::cli::write_plot(path, &title, &truth, &last_errors, &last)
         }
         _ => Ok(()),
     };
@@ -566,13 +565,21 @@ fn table_records(t: &shm::LocalTable) -> Vec<PoseRecord> {
 }
 
 /// Nodes in the table and their errors.
-fn summary(truth: &[TruthRecord], t: Option<&shm::LocalTable>) -> (usize, crate::eval::EvalSummary) {
+/// Nodes in the table, their errors' summary, and each one's error.
+fn summary(
+    truth: &[TruthRecord],
+    t: Option<&shm::LocalTable>,
+) -> (usize, crate::eval::EvalSummary, Vec<crate::eval::NodeError>) {
     match t {
         Some(t) => {
             let recs = table_records(t);
-            (recs.len(), evaluate(truth, &recs).0)
+            let (s, errors) = evaluate(truth, &recs);
+            (recs.len(), s, errors)
         }
-        None => (0, crate::eval::EvalSummary { median_3d_m: f64::NAN, p90_3d_m: f64::NAN, ..Default::default() }),
+        None => {
+            let s = crate::eval::EvalSummary { median_3d_m: f64::NAN, p90_3d_m: f64::NAN, ..Default::default() };
+            (0, s, Vec::new())
+        }
     }
 }
 

@@ -50,7 +50,9 @@ pub fn error_map(
     let pad = Vec3::new(0.05 * span, 0.05 * span, 0.05 * (hi.z - lo.z) + 0.5);
     let (lo, hi) = (lo - pad, hi + pad);
     let every = truth.len().div_ceil(MAX_DRAWN).max(1);
-    let drawn: Vec<&NodeError> = errors.iter().step_by(every).collect();
+    // the smallest errors first, so the worst are drawn last, on top
+    let mut drawn: Vec<&NodeError> = errors.iter().step_by(every).collect();
+    drawn.sort_by(|a, b| a.error_3d_m.total_cmp(&b.error_3d_m));
     let scored: HashSet<&str> = errors.iter().map(|e| e.id.as_str()).collect();
     let missing = truth.iter().filter(|r| !r.anchor && !scored.contains(r.id.as_str()));
     let unlocalized: Vec<Vec3> = missing.step_by(every).map(t).collect();
@@ -86,9 +88,9 @@ pub fn error_map(
             caption.push_str(&format!(", {off_map} off the map (on its border)"));
         }
         let view = View { summary, drawn: &drawn, anchors: &anchors, unlocalized: &unlocalized };
-        view.draw(&top, &caption, "x (m)", "y (m)", (lo.x..hi.x, lo.y..hi.y), |p| (p.x, p.y), true)?;
+        view.draw(&top, &caption, "y (m)", (lo.x..hi.x, lo.y..hi.y), |p| (p.x, p.y), true)?;
         if side {
-            view.draw(&bottom, "side view", "x (m)", "z (m)", (lo.x..hi.x, lo.z..hi.z), |p| (p.x, p.z), false)?;
+            view.draw(&bottom, "side view", "z (m)", (lo.x..hi.x, lo.z..hi.z), |p| (p.x, p.z), false)?;
         }
         root.present().map_err(|e| e.to_string())?;
     }
@@ -98,18 +100,18 @@ pub fn error_map(
 /// What one panel draws.
 struct View<'a> {
     summary: &'a EvalSummary,
+    /// by error, smallest first
     drawn: &'a [&'a NodeError],
     anchors: &'a [Vec3],
     unlocalized: &'a [Vec3],
 }
 
 impl View<'_> {
-    #[allow(clippy::too_many_arguments)]
+    /// One panel over x and the coordinate `project` pairs with it (`y_desc`).
     fn draw(
         &self,
         area: &DrawingArea<SVGBackend<'_>, Shift>,
         caption: &str,
-        x_desc: &str,
         y_desc: &str,
         (xr, yr): (std::ops::Range<f64>, std::ops::Range<f64>),
         project: impl Fn(&Vec3) -> (f64, f64),
@@ -129,7 +131,7 @@ impl View<'_> {
             .y_label_area_size(55)
             .build_cartesian_2d(xr, yr)
             .map_err(err)?;
-        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).light_line_style(WHITE).draw().map_err(err)?;
+        chart.configure_mesh().x_desc("x (m)").y_desc(y_desc).light_line_style(WHITE).draw().map_err(err)?;
         let (median, p90) = (self.summary.median_3d_m, self.summary.p90_3d_m);
         let class = |e: f64| {
             if e <= median {
@@ -140,9 +142,8 @@ impl View<'_> {
                 WORST
             }
         };
-        // the truth first, the errors over it, the worst last (on top)
-        let mut by_error: Vec<&NodeError> = self.drawn.to_vec();
-        by_error.sort_by(|a, b| a.error_3d_m.total_cmp(&b.error_3d_m));
+        // the truth first, the errors over it
+        let by_error = self.drawn;
         let series = chart
             .draw_series(by_error.iter().map(|e| Circle::new(clip(&e.truth), 2, TRUTH.stroke_width(1))))
             .map_err(err)?;
