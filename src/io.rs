@@ -7,8 +7,10 @@ use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum LogError {
-    #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    /// (`error`, not `source`: the message already holds it, and a source would be printed
+    /// again by every report that walks the chain)
+    #[error("{path}: {error}")]
+    Io { path: String, error: std::io::Error },
     /// Bad lines without `--skip-bad`: the first few, and how many in all.
     #[error("{}{}", .first.iter().map(|e| e.to_string()).collect::<Vec<_>>().join("\n"), if *.total > .first.len() { format!("\n… and {} more bad lines (use --skip-bad to skip them)", .total - .first.len()) } else { String::from("\n(use --skip-bad to skip bad lines)") })]
     BadInput { first: Vec<RecordError>, total: usize },
@@ -23,7 +25,7 @@ pub struct LoadedLog {
 }
 
 pub fn read_log(path: &Path, skip_bad: bool) -> Result<LoadedLog, LogError> {
-    let bytes = std::fs::read(path).map_err(|source| LogError::Io { path: path.display().to_string(), source })?;
+    let bytes = std::fs::read(path).map_err(|error| LogError::Io { path: path.display().to_string(), error })?;
     parse_log(&path.display().to_string(), &bytes, skip_bad)
 }
 
@@ -44,7 +46,7 @@ pub fn parse_log(name: &str, bytes: &[u8], skip_bad: bool) -> Result<LoadedLog, 
 }
 
 pub fn write_atomic(path: &Path, contents: &str) -> Result<(), LogError> {
-    let err = |source| LogError::Io { path: path.display().to_string(), source };
+    let err = |error| LogError::Io { path: path.display().to_string(), error };
     let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("out")));
     std::fs::write(&tmp, contents).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(err)

@@ -219,7 +219,9 @@ fn unknown_preset_and_missing_file_are_clear_errors() {
     let out =
         bin().args(["solve", "--input"]).arg(d.join("absent.jsonl")).arg("--output").arg(d.join("p")).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("absent.jsonl"));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("absent.jsonl"));
+    assert_eq!(err.matches("(os error 2)").count(), 1, "the cause once: {err}");
 }
 
 #[test]
