@@ -16,6 +16,9 @@
 //!    oriented, or three placed ranges; orientations by Wahba, spread over reciprocal clusters.
 //!    The map is then moved onto the hard anchors (yaw and translation, two or more). A node
 //!    nothing reaches is reported underdetermined, never put at the origin.
+//!    Then the **heights** from the bearings' elevations (`level_heights`): a bearing's
+//!    vertical part does not depend on its observer's yaw, so one scalar sparse least squares
+//!    gives every node its height before any yaw is known.
 //! 4. **Refinement**: Levenberg–Marquardt over positions and yaws on the displacement form of
 //!    the Locate3D objective, `Σ (‖dᵢⱼ‖ − r̂)²/σᵣ² + Σ ‖dᵢⱼ − r̂ Rᵢ uᵢⱼ‖²/(r̂σ_θ)²` (the angle term
 //!    is `r̂²·½‖û − Ru‖²`-scaled, equal to Locate3D's `1 − cos θ` at `‖d‖ = r̂`), with the robust
@@ -29,9 +32,11 @@
 //!    pair of nodes, so the assembly works where it just did, and the buffers (residual
 //!    blocks, Hessian values) are reused from one iteration to the next. Roll and pitch come
 //!    from the IMU (level when unknown); only yaw is estimated here. Once an iteration gains
-//!    less than 5 % (halfway at the latest), nodes whose residuals are far beyond their noise
-//!    move to their best local candidate (multilateration, a peer's bearing of them, their
-//!    mirror image through their peers' plane) if that halves their cost.
+//!    less than 5 % and its median node moved less than `relocation_step_m` (halfway at the
+//!    latest), nodes whose residuals are far beyond their noise move to their best local
+//!    candidate (multilateration, a peer's bearing of them, their mirror image through their
+//!    peers' plane) if that halves their cost. It stops when an iteration gains less than
+//!    `relative_tolerance` and its median node moved less than `step_tolerance_m`.
 //! 5. **Uncertainty** (networks up to `uncertainty_max_nodes`): each node's `std_m = √tr Σᵢᵢ`,
 //!    the exact marginal of the last Gauss–Newton information, read off its factor by selected
 //!    inversion ([`crate::sparse::FixedPattern::inverse_diagonal`]).
@@ -66,8 +71,21 @@ pub struct LargeConfig {
     /// Whether such a warm refinement also moves nodes stuck in a wrong basin to their best
     /// local candidate, as a cold one does (a runtime whose basin checks do that turns it off).
     pub warm_relocation: bool,
-    /// The refinement stops when an iteration lowers the cost by less than this fraction.
+    /// The refinement stops when an iteration lowers the cost by less than this fraction...
     pub relative_tolerance: f64,
+    /// ...and (cold solves) its median node moved less than this (m). The cost alone stops too early: a
+    /// long-wavelength distortion (the map bent across hundreds of metres) costs little, so
+    /// removing it lowers the cost by a fraction of a percent an iteration while every node
+    /// still moves tens of centimetres (100k city, seed 2: stopped with the median step at
+    /// 0.32 m and rising, median error 0.81 m against 0.56 m once it had settled).
+    pub step_tolerance_m: f64,
+    /// The relocation (and first basin repair) of a cold solve waits until an iteration's median step is below
+    /// this (m) as well as its gain below 5 % (or halfway): before the map has settled, a node
+    /// far from its peers' fit is no sign of a wrong basin.
+    pub relocation_step_m: f64,
+    /// Cold solves: heights from the bearings' elevations before the refinement (see
+    /// `level_heights`), instead of the start's one height for all.
+    pub heights_from_elevations: bool,
     /// Robust kernel threshold (standard deviations) of the bearings of links no report
     /// flagged NLOS; the others, and every range, keep `robust_delta`, as do these when it is
     /// not set (the default). Wrong angles are already dropped by the field-of-view filter, so a
@@ -125,6 +143,9 @@ impl Default for LargeConfig {
             warm_iterations: 20,
             warm_relocation: true,
             relative_tolerance: 2e-3,
+            step_tolerance_m: 0.05,
+            relocation_step_m: 1.0,
+            heights_from_elevations: true,
             los_angle_delta: None,
             repair_basins: true,
             repair_cost_factor: 8.0,
@@ -321,6 +342,11 @@ fn solve_from(
     obs.step("propagation", 1, 2, None);
     let mut est = grow(net, &clusters, &bearings, &leveling, &comp, ncomp, start);
     let anchored = anchor_gauge(net, &comp, ncomp, &mut est);
+    if !follows_prior && cfg.large.heights_from_elevations {
+        let t = std::time::Instant::now();
+        level_heights(net, cfg, (&bearings, &leveling), &mut est);
+        tracing::debug!(ms = ms_since(t), "heights from the elevations");
+    }
     tracing::debug!(ms = t_init.elapsed().as_millis() as u64, "start and propagation");
     obs.leave(Stage::Init);
 
@@ -331,8 +357,15 @@ fn solve_from(
         (cfg.large.iterations, true)
     };
     let repair = cfg.large.repair_basins && !follows_prior;
-    let (iterations, costs, position_vars) =
-        refine(net, cfg, (max_iterations, relocation, repair), (&bearings, &leveling), &mut est, obs, analysis);
+    let (iterations, costs, position_vars) = refine(
+        net,
+        cfg,
+        (max_iterations, relocation, repair, !follows_prior),
+        (&bearings, &leveling),
+        &mut est,
+        obs,
+        analysis,
+    );
 
     obs.leave(Stage::Refine);
     obs.enter(Stage::Uncertainty);
@@ -792,6 +825,124 @@ fn grow(
     est
 }
 
+/// Heights from the bearings' elevations, before the refinement. A bearing's vertical part
+/// depends on its observer's roll and pitch (the IMU's, or level) but not on its yaw, so
+/// `zⱼ − zᵢ = r̂ (Lᵢ u)_z` is linear in the heights whatever the yaws: one scalar sparse least
+/// squares over the network fixes the heights the range start could only guess (the mean of its
+/// references'). Every range also says `|zⱼ − zᵢ| ≤ r̂`, kept as a weak pull together (σ = r̂),
+/// which gives a node without bearings its peers' height. Held nodes (hard anchors, a
+/// component's gauge node) keep theirs. Two passes: plain least squares, then the bearings
+/// reweighted by the robust kernel at its heights (an NLOS bearing's elevation can be far off).
+/// At 10⁵ nodes: ≈ 0.45 s (one ordering and symbolic analysis, two `f32` factorisations), and
+/// the heights are within 0.66 m of the truth (median; p90 1.7 m) where the start's are 7 m off.
+/// The refinement then starts ≈ 2× lower in cost and settles in a better basin (README, "City
+/// scale").
+fn level_heights(net: &Network, cfg: &SolverConfig, (bearings, leveling): (&[Obs], &[Mat3]), est: &mut Estimate) {
+    let n = net.node_count();
+    let mut var = vec![usize::MAX; n];
+    let mut dim = 0;
+    for i in 0..n {
+        if est.x[i].is_some() && !est.hold_x[i] {
+            var[i] = dim;
+            dim += 1;
+        }
+    }
+    if dim == 0 {
+        return;
+    }
+    // (node a, node b, measured z_b − z_a, σ, whether a bearing's)
+    let mut terms: Vec<(usize, usize, f64, f64, bool)> = Vec::with_capacity(bearings.len() + net.edges.len());
+    for b in bearings {
+        if est.x[b.i].is_some() && est.x[b.j].is_some() {
+            let dz = b.range * (leveling[b.i] * b.u_body).z;
+            terms.push((b.i, b.j, dz, (b.range * b.std_rad).max(1e-3), true));
+        }
+    }
+    for e in &net.edges {
+        if est.x[e.a].is_some() && est.x[e.b].is_some() {
+            terms.push((e.a, e.b, 0.0, e.range_m.max(0.1), false));
+        }
+    }
+    // the lower triangle's pattern, (column, row) in column order: each variable's diagonal
+    // and every pair some term joins; per term, its entries' places in it
+    let mut entries: Vec<(usize, usize)> = (0..dim).map(|v| (v, v)).collect();
+    for &(a, b, ..) in &terms {
+        if var[a] != usize::MAX && var[b] != usize::MAX && var[a] != var[b] {
+            entries.push((var[a].min(var[b]), var[a].max(var[b])));
+        }
+    }
+    entries.sort_unstable();
+    entries.dedup();
+    let mut col_ptr = vec![0usize; dim + 1];
+    for &(c, _) in &entries {
+        col_ptr[c + 1] += 1;
+    }
+    for c in 0..dim {
+        col_ptr[c + 1] += col_ptr[c];
+    }
+    let row_idx: Vec<usize> = entries.iter().map(|&(_, r)| r).collect();
+    let slot = |va: usize, vb: usize| {
+        if va == usize::MAX || vb == usize::MAX || va == vb {
+            usize::MAX
+        } else {
+            entries.binary_search(&(va.min(vb), va.max(vb))).unwrap_or(usize::MAX)
+        }
+    };
+    let slots: Vec<usize> = terms.iter().map(|&(a, b, ..)| slot(var[a], var[b])).collect();
+    let Ok(mut pattern) = crate::sparse::FixedPattern::new(dim, col_ptr.clone(), row_idx) else {
+        return;
+    };
+    let mut z: Vec<f64> = est.x.iter().map(|x| x.map_or(0.0, |x| x.z)).collect();
+    for pass in 0..2 {
+        let t = std::time::Instant::now();
+        let mut values = vec![0.0; entries.len()];
+        let mut rhs = vec![0.0; dim];
+        for (&(a, b, dz, sigma, bearing), &ab) in terms.iter().zip(&slots) {
+            // the first pass unweighted: the start's heights are no measure of a bearing
+            let res = (z[b] - z[a] - dz) / sigma;
+            let w = if bearing && pass > 0 { cfg.robust.weight(res.abs(), cfg.robust_delta) } else { 1.0 }
+                / (sigma * sigma);
+            // the residual z_b − z_a − dz: a held end's height goes to the right-hand side
+            let (va, vb) = (var[a], var[b]);
+            let held = |v: usize, i: usize| if v == usize::MAX { z[i] } else { 0.0 };
+            if va != usize::MAX {
+                values[col_ptr[va]] += w;
+                rhs[va] += w * (held(vb, b) - dz);
+            }
+            if vb != usize::MAX {
+                values[col_ptr[vb]] += w;
+                rhs[vb] += w * (held(va, a) + dz);
+            }
+            if ab != usize::MAX {
+                values[ab] -= w;
+            }
+        }
+        // a vanishing pull to the start's heights: a node the terms leave floating stays put
+        for i in 0..n {
+            if var[i] != usize::MAX {
+                values[col_ptr[var[i]]] += 1e-9;
+                rhs[var[i]] += 1e-9 * z[i];
+            }
+        }
+        if pattern.factor(&values).is_err() {
+            tracing::warn!("heights from the elevations: the system is singular; the start's heights are kept");
+            return;
+        }
+        let sol = pattern.solve_refined(&rhs);
+        tracing::debug!(ms = ms_since(t), "heights pass");
+        for i in 0..n {
+            if var[i] != usize::MAX && sol[var[i]].is_finite() {
+                z[i] = sol[var[i]];
+            }
+        }
+    }
+    for i in 0..n {
+        if let (Some(x), true) = (est.x[i].as_mut(), var[i] != usize::MAX) {
+            x.z = z[i];
+        }
+    }
+}
+
 /// Node `i`'s world yaw from its own bearings of placed peers (`None` without any).
 fn wahba_yaw(bearings: &[Obs], own: &[usize], leveling: &[Mat3], est: &Estimate, i: usize) -> Option<f64> {
     let xi = est.x[i]?;
@@ -1044,7 +1195,7 @@ fn position_std(cfg: &SolverConfig, analysis: &Analysis, position_vars: &[usize]
 fn refine(
     net: &Network,
     cfg: &SolverConfig,
-    (max_iterations, relocation, repair): (usize, bool, bool),
+    (max_iterations, relocation, repair, cold): (usize, bool, bool, bool),
     (bearings, leveling): (&[Obs], &[Mat3]),
     est: &mut Estimate,
     obs: &mut dyn StageObserver,
@@ -1192,6 +1343,12 @@ fn refine(
     );
     let mut lambda = 1e-4;
     let mut last_gain = 1.0;
+    let mut last_median_step = f64::INFINITY;
+    // a cold start's map settles slowly (module docs, step 4); a warm one starts settled, and
+    // there the median step only follows the gauge's flat modes (a map held by one node turns
+    // about it), so it stops on the cost alone
+    let (step_tolerance, relocation_step) =
+        if cold { (cfg.large.step_tolerance_m, cfg.large.relocation_step_m) } else { (f64::INFINITY, f64::INFINITY) };
     let mut it = 0;
     let mut relocated = false;
     let mut converged = false;
@@ -1206,7 +1363,7 @@ fn refine(
         it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
         // position, a bad multilateration) move to their best local candidate, then on
-        if !relocated && (last_gain < 0.05 || it > max_iterations / 2) {
+        if !relocated && ((last_gain < 0.05 && last_median_step < relocation_step) || it > max_iterations / 2) {
             relocated = true;
             let relocated_nodes = if relocation { relocate(cfg, &ranges, &angles, leveling, est) } else { 0 };
             let moved_groups =
@@ -1283,18 +1440,20 @@ fn refine(
                     lambda,
                     "refinement iteration"
                 );
-                if tracing::enabled!(tracing::Level::DEBUG) {
-                    let moved = StepSizes::of(&step, &xv);
-                    tracing::debug!(
-                        it,
-                        p50_m = moved.p50,
-                        p90_m = moved.p90,
-                        max_m = moved.max,
-                        over_1m = moved.over_1m,
-                        "refinement step"
-                    );
-                }
-                converged = gain < cfg.large.relative_tolerance;
+                let moved = StepSizes::of(&step, &xv);
+                tracing::debug!(
+                    it,
+                    p50_m = moved.p50,
+                    p90_m = moved.p90,
+                    max_m = moved.max,
+                    over_1m = moved.over_1m,
+                    "refinement step"
+                );
+                // converged once the cost barely falls *and* the map has stopped moving: a
+                // long-wavelength distortion (a bend across the map) lowers the cost little
+                // per iteration while every node still moves tens of centimetres
+                last_median_step = moved.p50;
+                converged = gain < cfg.large.relative_tolerance && moved.p50 < step_tolerance;
                 break;
             }
             lambda *= 10.0;
@@ -1342,8 +1501,9 @@ fn ms_since(t: std::time::Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
 
-/// How far an accepted step moved the nodes (debug log): slow convergence of a coherent,
-/// map-wide motion (many nodes moving about as far) looks different from a few nodes settling.
+/// How far an accepted step moved the nodes (the stopping rule's median, and the debug log):
+/// slow convergence of a coherent, map-wide motion (many nodes moving about as far) looks
+/// different from a few nodes settling.
 struct StepSizes {
     p50: f64,
     p90: f64,
@@ -1792,7 +1952,8 @@ fn solve_group(
         let (_, (_, c), _) = refine(
             &sub,
             sub_cfg,
-            (20, true, false),
+            // a group within held peers has no map-wide mode to settle: the cost decides
+            (20, true, false, false),
             (&sub_bearings, &sub_leveling),
             &mut e,
             &mut crate::solver::Quiet,
@@ -2332,6 +2493,65 @@ mod tests {
         }
     }
 
+    /// The heights from the elevations, on a city's noisy bearings (3°, NLOS, IMU roll and
+    /// pitch with 1° noise) with the true horizontal positions and every height at the start's
+    /// one guess: they come within a metre of the truth, the hard anchors keep theirs, and a
+    /// network without any usable bearing keeps the start's.
+    #[test]
+    fn heights_come_from_the_bearings_elevations() {
+        let sc = crate::sim::simulate(&crate::scale::city(1000, 6, 4).unwrap()).unwrap();
+        let cfg = SolverConfig::default();
+        let net = Network::from_records(&sc.records, &cfg.measurement);
+        let truth: std::collections::HashMap<&str, Vec3> =
+            sc.ids.iter().map(String::as_str).zip(sc.positions.iter().copied()).collect();
+        let n = net.node_count();
+        let start = |net: &Network| {
+            let mut est = Estimate {
+                x: (0..n).map(|i| truth.get(net.ids[i].as_str()).map(|p| Vec3::new(p.x, p.y, 15.0))).collect(),
+                yaw: vec![None; n],
+                hold_x: vec![false; n],
+                hold_yaw: vec![false; n],
+            };
+            for (&i, a) in &net.anchors {
+                est.x[i] = Some(a.position);
+                est.hold_x[i] = true;
+            }
+            est
+        };
+        let error = |est: &Estimate| {
+            let mut e: Vec<f64> =
+                (0..n).filter_map(|i| Some((est.x[i]?.z - truth.get(net.ids[i].as_str())?.z).abs())).collect();
+            e.sort_by(f64::total_cmp);
+            (e[e.len() / 2], e[e.len() * 9 / 10])
+        };
+        let leveling: Vec<Mat3> = (0..n).map(|i| net.leveling(i)).collect();
+        let bearings = bearing_obs(&net, &cfg);
+        assert!(bearings.len() > n, "{} bearings", bearings.len());
+        let mut est = start(&net);
+        let before = error(&est);
+        level_heights(&net, &cfg, (&bearings, &leveling), &mut est);
+        let after = error(&est);
+        assert!(before.0 > 5.0, "the start's heights are a guess: {before:?}");
+        assert!(after.0 < 1.0 && after.1 < 2.5, "heights off by {after:?} (median, p90), from {before:?}");
+        for (&i, a) in &net.anchors {
+            assert_eq!(est.x[i], Some(a.position), "anchor {} moved", net.ids[i]);
+        }
+        // without bearings the ranges only pull peers together: each height becomes a weighted
+        // mean of its peers', so none leaves the span of the held ones and the start's guess
+        let mut flat = start(&net);
+        level_heights(&net, &cfg, (&[], &leveling), &mut flat);
+        let held = net.anchors.values().map(|a| a.position.z).chain([15.0]);
+        let (lo, hi) = held.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), z| (lo.min(z), hi.max(z)));
+        let span = flat
+            .x
+            .iter()
+            .flatten()
+            .map(|x| x.z)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
+        assert!(span.0 >= lo - 1e-6 && span.1 <= hi + 1e-6, "heights {span:?} outside the held span {lo}..{hi}");
+        assert!(span.1 - span.0 > 1.0, "the anchors pull their peers: {span:?}");
+    }
+
     /// The same measurements, built into two networks (whose hash maps iterate in different
     /// orders), solve to the same bits: nothing sums in map or thread-scheduling order.
     #[test]
@@ -2469,26 +2689,31 @@ mod tests {
         let sol = solve_warm(&net, &cfg, &prior, &mut crate::solver::Quiet);
         assert!(sol.poses.len() + 10 >= net.node_count(), "placed {} of {}", sol.poses.len(), net.node_count());
         // the gauge is one node of the prior (position and yaw): the map may be shifted by that
-        // node's prior error (≤ 1.5 m) but not rotated; after the shift, the measurements' accuracy
-        let d: Vec<Vec3> =
-            sol.poses.iter().map(|p| p.position - sc.positions[truth[net.ids[p.node].as_str()]]).collect();
-        let shift = d.iter().sum::<Vec3>() / d.len() as f64;
+        // node's prior error (≤ 1.5 m) and turned a little about it, but stays in the prior's
+        // frame; aligned onto the truth, it has the measurements' accuracy
+        let placed: Vec<Vec3> = sol.poses.iter().map(|p| p.position).collect();
+        let true_of: Vec<Vec3> = sol.poses.iter().map(|p| sc.positions[truth[net.ids[p.node].as_str()]]).collect();
+        let shift = placed.iter().zip(&true_of).map(|(p, t)| p - t).sum::<Vec3>() / placed.len() as f64;
         assert!(shift.norm() < 1.5, "shifted by {:.2} m", shift.norm());
-        let mut err: Vec<f64> = d.iter().map(|v| (v - shift).norm()).collect();
-        err.sort_by(f64::total_cmp);
-        let median = err[err.len() / 2];
-        // the cold solve of the same measurements, aligned onto the truth (rotation and shift),
-        // without the multi-start search after convergence, which warm solves do not run
-        // (with it the cold median is 0.57 m against the warm 0.68 m)
+        let aligned = |from: &[Vec3], to: &[Vec3]| {
+            let m = kabsch(from, to, None, false);
+            let mut err: Vec<f64> = from.iter().zip(to).map(|(f, t)| (m.apply(f) - t).norm()).collect();
+            err.sort_by(f64::total_cmp);
+            let turn = ((m.rotation.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees();
+            (err[err.len() / 2], turn)
+        };
+        let (median, turn) = aligned(&placed, &true_of);
+        // (held by one node's yaw, seen through its few 3° bearings, it turns by about a degree;
+        // a map that lost the prior's frame would be turned at random)
+        assert!(turn < 3.0, "the warm map turned by {turn:.2}° from the prior's frame");
+        // the cold solve of the same measurements, without the multi-start search after
+        // convergence, which warm solves do not run
         let searchless =
             SolverConfig { large: LargeConfig { repair_search: false, ..cfg.large.clone() }, ..cfg.clone() };
         let cold = solve(&net, &searchless, &mut crate::solver::Quiet);
         let from: Vec<Vec3> = cold.poses.iter().map(|p| p.position).collect();
         let to: Vec<Vec3> = cold.poses.iter().map(|p| sc.positions[truth[net.ids[p.node].as_str()]]).collect();
-        let m = kabsch(&from, &to, None, false);
-        let mut cold_err: Vec<f64> = from.iter().zip(&to).map(|(f, t)| (m.apply(f) - t).norm()).collect();
-        cold_err.sort_by(f64::total_cmp);
-        let cold_median = cold_err[cold_err.len() / 2];
+        let (cold_median, _) = aligned(&from, &to);
         assert!(median < 1.1 * cold_median + 0.05, "warm median {median:.2} m vs cold {cold_median:.2} m");
     }
 }
