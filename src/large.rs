@@ -2495,8 +2495,8 @@ mod tests {
 
     /// The heights from the elevations, on a city's noisy bearings (3°, NLOS, IMU roll and
     /// pitch with 1° noise) with the true horizontal positions and every height at the start's
-    /// one guess: they come within a metre of the truth, the hard anchors keep theirs, and a
-    /// network without any usable bearing keeps the start's.
+    /// one guess: they come within a metre of the truth and the hard anchors keep theirs;
+    /// without any usable bearing, the ranges' pull keeps every height within the held ones.
     #[test]
     fn heights_come_from_the_bearings_elevations() {
         let sc = crate::sim::simulate(&crate::scale::city(1000, 6, 4).unwrap()).unwrap();
@@ -2542,14 +2542,12 @@ mod tests {
         level_heights(&net, &cfg, (&[], &leveling), &mut flat);
         let held = net.anchors.values().map(|a| a.position.z).chain([15.0]);
         let (lo, hi) = held.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), z| (lo.min(z), hi.max(z)));
-        let span = flat
-            .x
-            .iter()
-            .flatten()
-            .map(|x| x.z)
+        let span = (0..n)
+            .filter(|&i| !flat.hold_x[i])
+            .filter_map(|i| flat.x[i].map(|x| x.z))
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         assert!(span.0 >= lo - 1e-6 && span.1 <= hi + 1e-6, "heights {span:?} outside the held span {lo}..{hi}");
-        assert!(span.1 - span.0 > 1.0, "the anchors pull their peers: {span:?}");
+        assert!(span.1 - span.0 > 1.0, "the anchors pull their peers off the guess: {span:?}");
     }
 
     /// The same measurements, built into two networks (whose hash maps iterate in different
@@ -2661,8 +2659,9 @@ mod tests {
         );
     }
 
-    /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: errors are
-    /// measured without alignment) and takes the prior's 1 m noise down to the measurements'.
+    /// A warm solve from a perturbed prior stays in the prior's frame (no anchors: its shift
+    /// and turn against the truth are small) and takes the prior's 1 m noise down to the
+    /// measurements' (aligned, at least as good as a cold solve's).
     #[test]
     fn warm_start_keeps_the_prior_frame_and_refines() {
         let sc = crate::sim::simulate(&crate::scale::city(400, 0, 3).unwrap()).unwrap();
