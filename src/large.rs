@@ -1343,12 +1343,11 @@ fn refine(
     );
     let mut lambda = 1e-4;
     let mut last_gain = 1.0;
+    // a cold start's map settles slowly (module docs, step 4): its (step tolerance, relocation
+    // step); a warm one starts settled, and there the median step only follows the gauge's
+    // flat modes (a map held by one node turns about it), so it stops on the cost alone
+    let settle = cold.then_some((cfg.large.step_tolerance_m, cfg.large.relocation_step_m));
     let mut last_median_step = f64::INFINITY;
-    // a cold start's map settles slowly (module docs, step 4); a warm one starts settled, and
-    // there the median step only follows the gauge's flat modes (a map held by one node turns
-    // about it), so it stops on the cost alone
-    let (step_tolerance, relocation_step) =
-        if cold { (cfg.large.step_tolerance_m, cfg.large.relocation_step_m) } else { (f64::INFINITY, f64::INFINITY) };
     let mut it = 0;
     let mut relocated = false;
     let mut converged = false;
@@ -1363,7 +1362,8 @@ fn refine(
         it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
         // position, a bad multilateration) move to their best local candidate, then on
-        if !relocated && ((last_gain < 0.05 && last_median_step < relocation_step) || it > max_iterations / 2) {
+        let settled_for_relocation = settle.is_none_or(|(_, relocation_step)| last_median_step < relocation_step);
+        if !relocated && ((last_gain < 0.05 && settled_for_relocation) || it > max_iterations / 2) {
             relocated = true;
             let relocated_nodes = if relocation { relocate(cfg, &ranges, &angles, leveling, est) } else { 0 };
             let moved_groups =
@@ -1440,20 +1440,24 @@ fn refine(
                     lambda,
                     "refinement iteration"
                 );
-                let moved = StepSizes::of(&step, &xv);
-                tracing::debug!(
-                    it,
-                    p50_m = moved.p50,
-                    p90_m = moved.p90,
-                    max_m = moved.max,
-                    over_1m = moved.over_1m,
-                    "refinement step"
-                );
-                // converged once the cost barely falls *and* the map has stopped moving: a
-                // long-wavelength distortion (a bend across the map) lowers the cost little
+                // (the step sizes take a sort of the nodes: only where they are used)
+                if settle.is_some() || tracing::enabled!(tracing::Level::DEBUG) {
+                    let moved = StepSizes::of(&step, &xv);
+                    tracing::debug!(
+                        it,
+                        p50_m = moved.p50,
+                        p90_m = moved.p90,
+                        max_m = moved.max,
+                        over_1m = moved.over_1m,
+                        "refinement step"
+                    );
+                    last_median_step = moved.p50;
+                }
+                // converged once the cost barely falls *and* (cold) the map has stopped moving:
+                // a long-wavelength distortion (a bend across the map) lowers the cost little
                 // per iteration while every node still moves tens of centimetres
-                last_median_step = moved.p50;
-                converged = gain < cfg.large.relative_tolerance && moved.p50 < step_tolerance;
+                converged = gain < cfg.large.relative_tolerance
+                    && settle.is_none_or(|(step_tolerance, _)| last_median_step < step_tolerance);
                 break;
             }
             lambda *= 10.0;

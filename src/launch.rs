@@ -564,7 +564,6 @@ fn table_records(t: &shm::LocalTable) -> Vec<PoseRecord> {
         .collect()
 }
 
-/// Nodes in the table and their errors.
 /// Nodes in the table, their errors' summary, and each one's error.
 fn summary(
     truth: &[TruthRecord],

@@ -176,7 +176,8 @@ fn run_in_child(
     exe: &std::path::Path,
     nodes: usize,
     anchors: usize,
-    (seed, config): (u64, Option<&std::path::Path>),
+    seed: u64,
+    config: Option<&std::path::Path>,
     range_only: bool,
     cap: Duration,
 ) -> ScaleRun {
@@ -236,7 +237,6 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     let cap = Duration::from_secs_f64(a.cap_s);
     // read here first, so a bad file is reported once, before any run
     let cfg = crate::cli::solver_config(a.config.as_deref(), false, None)?;
-    let child = (a.seed, a.config.as_deref());
     // resolved once: a rebuild during the run must not leave later runs without a binary
     let exe = std::env::current_exe().context("locating the swarmloc binary for the child runs")?;
     let mut runs: Vec<ScaleRun> = Vec::new();
@@ -244,7 +244,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     for &nodes in &sizes {
         for anchors in [15usize, 1] {
             eprintln!("bench scale: {nodes} nodes, {anchors} anchor(s), locate3d …");
-            runs.push(run_in_child(&exe, nodes, anchors, child, false, cap));
+            runs.push(run_in_child(&exe, nodes, anchors, a.seed, a.config.as_deref(), false, cap));
         }
         // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
         // last size's time, scaled linearly, already exceeds the cap
@@ -258,7 +258,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
             ),
             _ => {
                 eprintln!("bench scale: {nodes} nodes, 15 anchors, range-only (cap {:.0} s) …", a.cap_s);
-                run_in_child(&exe, nodes, 15, child, true, cap)
+                run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), true, cap)
             }
         };
         range_only_last = Some((nodes, if r.status == "ok" { r.wall_s } else { f64::INFINITY }));
