@@ -588,6 +588,8 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
     let recs: Vec<Record> = poses.into_iter().map(Record::Pose).collect();
     write_atomic(&a.output, &to_jsonl(&recs))?;
     let localized = sol.poses.len();
+    // the largest subgraph's refinement stands for the run's in `--json`
+    let largest = sol.report.components.iter().max_by_key(|c| c.nodes);
     if a.json {
         let stages: serde_json::Map<String, serde_json::Value> =
             Stage::ALL.iter().map(|s| (format!("{}_ms", s.name()), serde_json::json!(timer.ms(*s)))).collect();
@@ -597,6 +599,7 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
                 "nodes": net.node_count(), "localized": localized, "edges": net.edges.len(),
                 "bearings_used": sol.report.bearings_used, "angles_outside_fov": net.stats.angles_outside_fov,
                 "subgraphs": sol.report.components.len(), "unplaced": sol.report.unplaced.len(),
+                "refinement": largest.and_then(|c| c.refinement), "lm_iterations": largest.map(|c| c.lm_iterations),
                 "parse_ms": parse_ms, "build_ms": build_ms, "stages": stages,
                 "total_ms": t0.elapsed().as_secs_f64() * 1e3,
             })
@@ -620,13 +623,14 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
     let hidden = shown.len().saturating_sub(20);
     for c in shown.into_iter().take(20) {
         println!(
-            "  subgraph g{}: {} nodes, {} edges, {} anchors ({}), LM {} iterations, cost {:.1} -> {:.1}",
+            "  subgraph g{}: {} nodes, {} edges, {} anchors ({}), LM {} iterations{}, cost {:.1} -> {:.1}",
             c.id,
             c.nodes,
             c.edges,
             c.anchors,
             if c.anchored { "world frame" } else { "relative frame" },
             c.lm_iterations,
+            c.refinement.map(|e| format!(" ({e})")).unwrap_or_default(),
             c.initial_cost,
             c.final_cost
         );

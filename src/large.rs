@@ -49,7 +49,8 @@ use crate::geometry::{kabsch, rot_z, Mat3, Vec3};
 use crate::network::Network;
 use crate::orientation::{wahba, yaw_clusters, BearingPair, YawClusters};
 use crate::solver::{
-    ComponentReport, NodePose, PriorPose, Solution, SolverConfig, Stage, StageObserver, StartPoses, UnplacedReason,
+    ComponentReport, NodePose, PriorPose, RefinementEnd, Solution, SolverConfig, Stage, StageObserver, StartPoses,
+    UnplacedReason,
 };
 use petgraph::unionfind::UnionFind;
 use rayon::prelude::*;
@@ -357,7 +358,7 @@ fn solve_from(
         (cfg.large.iterations, true)
     };
     let repair = cfg.large.repair_basins && !follows_prior;
-    let (iterations, costs, position_vars) = refine(
+    let (iterations, costs, position_vars, end) = refine(
         net,
         cfg,
         (max_iterations, relocation, repair, !follows_prior),
@@ -440,6 +441,7 @@ fn solve_from(
         main.clusters = clusters.size.len();
         main.reciprocal_outliers = clusters.outlier_edges;
         main.lm_iterations = iterations;
+        main.refinement = end;
         main.initial_cost = costs.0;
         main.final_cost = costs.1;
     }
@@ -1200,7 +1202,7 @@ fn refine(
     est: &mut Estimate,
     obs: &mut dyn StageObserver,
     analysis: &mut Analysis,
-) -> (usize, (f64, f64), Vec<usize>) {
+) -> (usize, (f64, f64), Vec<usize>, Option<RefinementEnd>) {
     let n = net.node_count();
     // variables: 3 per free placed node, 1 per free oriented placed node with own bearings (with
     // or without in a sequence's solves, see [`Analysis`]); a node's variables are contiguous:
@@ -1239,7 +1241,7 @@ fn refine(
         }
     }
     if dim == 0 {
-        return (0, (0.0, 0.0), Vec::new());
+        return (0, (0.0, 0.0), Vec::new(), None);
     }
     let ranges: Vec<&crate::network::Edge> =
         net.edges.iter().filter(|e| est.x[e.a].is_some() && est.x[e.b].is_some()).collect();
@@ -1327,7 +1329,7 @@ fn refine(
         Ok(s) => s,
         Err(e) => {
             tracing::warn!(error = %e, "normal equations could not be analysed: the start is not refined");
-            return (0, (current, current), Vec::new());
+            return (0, (current, current), Vec::new(), None);
         }
     };
     if system.reused {
@@ -1358,6 +1360,7 @@ fn refine(
     let end_passes = if n <= cfg.large.repair_passes_max_nodes { cfg.large.repair_passes } else { 0 };
     // the passes' time is [`Stage::Search`]'s
     let mut searching = false;
+    let mut end = RefinementEnd::Stalled;
     while it < max_iterations {
         it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
@@ -1441,7 +1444,7 @@ fn refine(
                     "refinement iteration"
                 );
                 // (the step sizes take a sort of the nodes: only where they are used)
-                if settle.is_some() || tracing::enabled!(tracing::Level::DEBUG) {
+                if settle.is_some() || it == max_iterations || tracing::enabled!(tracing::Level::DEBUG) {
                     let moved = StepSizes::of(&step, &xv);
                     tracing::debug!(
                         it,
@@ -1463,6 +1466,13 @@ fn refine(
             lambda *= 10.0;
         }
         if !accepted || converged || it == max_iterations {
+            end = if !accepted {
+                RefinementEnd::Stalled
+            } else if converged {
+                RefinementEnd::Converged
+            } else {
+                RefinementEnd::IterationCap { iterations: it, median_step_m: last_median_step }
+            };
             // converged (or out of iterations): one more basin repair, and a few iterations
             // after it if it moved some
             let pass_left = repair && end_repairs < end_passes;
@@ -1486,7 +1496,7 @@ fn refine(
         obs.leave(Stage::Search);
     }
     analysis.pattern = Some(system.pattern);
-    (it, (initial, current), xv)
+    (it, (initial, current), xv, Some(end))
 }
 
 /// Where one refinement iteration's time went (debug log: `RUST_LOG=swarmloc::large=debug`).
@@ -1953,7 +1963,7 @@ fn solve_group(
                 e.hold_yaw[l] = true;
             }
         }
-        let (_, (_, c), _) = refine(
+        let (_, (_, c), ..) = refine(
             &sub,
             sub_cfg,
             // a group within held peers has no map-wide mode to settle: the cost decides
@@ -2552,6 +2562,29 @@ mod tests {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         assert!(span.0 >= lo - 1e-6 && span.1 <= hi + 1e-6, "heights {span:?} outside the held span {lo}..{hi}");
         assert!(span.1 - span.0 > 1.0, "the anchors pull their peers off the guess: {span:?}");
+    }
+
+    /// The largest subgraph's report says how its refinement ended: converged with the
+    /// defaults, at the cap (with the last step's median motion) when two iterations are all it
+    /// gets and no repair extends them.
+    #[test]
+    fn the_report_says_whether_the_refinement_converged() {
+        let sc = crate::sim::simulate(&crate::scale::city(400, 6, 5).unwrap()).unwrap();
+        let end = |cfg: &SolverConfig| {
+            let net = Network::from_records(&sc.records, &cfg.measurement);
+            let sol = solve(&net, cfg, &mut crate::solver::Quiet);
+            sol.report.components.iter().max_by_key(|c| c.nodes).and_then(|c| c.refinement)
+        };
+        assert_eq!(end(&SolverConfig::default()), Some(RefinementEnd::Converged));
+        let mut capped = SolverConfig::default();
+        capped.large.iterations = 2;
+        capped.large.repair_basins = false;
+        match end(&capped) {
+            Some(RefinementEnd::IterationCap { iterations: 2, median_step_m }) => {
+                assert!(median_step_m > 0.0 && median_step_m.is_finite(), "{median_step_m}")
+            }
+            other => panic!("two iterations allowed, ended {other:?}"),
+        }
     }
 
     /// The same measurements, built into two networks (whose hash maps iterate in different

@@ -14,7 +14,7 @@ use crate::network::Network;
 use crate::report::table;
 use crate::rigidity::{decompose, rigid_edges};
 use crate::sim::{simulate, SimConfig};
-use crate::solver::{pose_records, solve, SolverConfig, Stage};
+use crate::solver::{pose_records, solve, RefinementEnd, SolverConfig, Stage};
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::process::{Command, Stdio};
@@ -55,6 +55,12 @@ pub struct ScaleRun {
     pub localized: usize,
     pub median_error_m: f64,
     pub p90_error_m: f64,
+    /// The largest subgraph's refinement: its Levenberg–Marquardt iterations and how it ended
+    /// (`converged`, `stalled`, `iteration_cap`; empty where none ran).
+    #[serde(default)]
+    pub lm_iterations: usize,
+    #[serde(default)]
+    pub refinement: String,
 }
 
 impl ScaleRun {
@@ -82,6 +88,8 @@ impl ScaleRun {
             localized: 0,
             median_error_m: f64::NAN,
             p90_error_m: f64::NAN,
+            lm_iterations: 0,
+            refinement: String::new(),
         }
     }
 }
@@ -135,6 +143,7 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
     let poses = pose_records(&net, &sol, 0.0);
     let (summary, _) = evaluate(&truth, &poses);
     let n = net.node_count();
+    let largest = sol.report.components.iter().max_by_key(|c| c.nodes);
     Ok(ScaleRun {
         nodes: sim.nodes,
         anchors: sim.anchors,
@@ -158,6 +167,13 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
         localized: summary.nodes - summary.missing,
         median_error_m: summary.median_3d_m,
         p90_error_m: summary.p90_3d_m,
+        lm_iterations: largest.map_or(0, |c| c.lm_iterations),
+        refinement: match largest.and_then(|c| c.refinement) {
+            None => String::new(),
+            Some(RefinementEnd::Converged) => "converged".into(),
+            Some(RefinementEnd::Stalled) => "stalled".into(),
+            Some(RefinementEnd::IterationCap { .. }) => "iteration_cap".into(),
+        },
     })
 }
 
@@ -406,6 +422,12 @@ fn render(runs: &[ScaleRun]) -> String {
                 },
                 f(r.median_error_m, 2),
                 f(r.p90_error_m, 2),
+                match (r.status.as_str(), r.refinement.as_str()) {
+                    ("ok", "") => "-".into(),
+                    ("ok", "iteration_cap") => format!("{} (cap)", r.lm_iterations),
+                    ("ok", _) => r.lm_iterations.to_string(),
+                    _ => "-".into(),
+                },
                 if r.status == "ok" { String::new() } else { r.status.clone() },
             ]
         })
@@ -428,6 +450,7 @@ fn render(runs: &[ScaleRun]) -> String {
             "localized",
             "median m",
             "p90 m",
+            "LM it.",
             "note",
         ],
         &body,

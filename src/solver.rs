@@ -204,6 +204,47 @@ pub struct NodePose {
     pub anchored: bool,
 }
 
+/// How a component's last refinement ended (`solve`'s summary and `--json`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[serde(tag = "end", rename_all = "snake_case")]
+pub enum RefinementEnd {
+    /// An iteration's gain fell below the relative tolerance (and, where the rule asks, its
+    /// nodes' motion below the step tolerance).
+    Converged,
+    /// No damped step lowered the cost any more.
+    Stalled,
+    /// The iteration cap came first while the map was still improving: more iterations would
+    /// move it further. `median_step_m`: how far the last step moved the median node.
+    IterationCap { iterations: usize, median_step_m: f64 },
+}
+
+impl RefinementEnd {
+    /// The median node motion of a step (`pos`: each node's first position variable in `step`,
+    /// `usize::MAX` for none).
+    pub(crate) fn median_step(step: &[f64], pos: &[usize]) -> f64 {
+        let mut moved: Vec<f64> = pos
+            .iter()
+            .filter(|&&v| v != usize::MAX)
+            .map(|&v| Vec3::new(step[v], step[v + 1], step[v + 2]).norm())
+            .collect();
+        moved.sort_by(f64::total_cmp);
+        moved.get(moved.len().saturating_sub(1) / 2).copied().unwrap_or(0.0)
+    }
+}
+
+impl std::fmt::Display for RefinementEnd {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Converged => write!(f, "converged"),
+            Self::Stalled => write!(f, "stalled (no step lowered the cost)"),
+            Self::IterationCap { iterations, median_step_m } => write!(
+                f,
+                "stopped at the cap of {iterations} iterations, not converged (the last step moved the median node {median_step_m:.3} m)"
+            ),
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum UnplacedReason {
@@ -227,6 +268,8 @@ pub struct ComponentReport {
     pub placed_by_angles: usize,
     pub placed_by_ranges: usize,
     pub lm_iterations: usize,
+    /// How the last refinement ended (`None`: none ran).
+    pub refinement: Option<RefinementEnd>,
     pub initial_cost: f64,
     pub final_cost: f64,
     pub reciprocal_outliers: usize,
@@ -614,6 +657,8 @@ impl LocalProblem {
             };
             if better {
                 best = Some((cost, st, hold, weak, by_ranges));
+                // (with several starts, the best one's full refinement below reports its own)
+                report.refinement = rep.refinement;
             }
         }
         if several {
@@ -1332,15 +1377,21 @@ impl LocalProblem {
     }
 
     /// Marquardt-damped Gauss–Newton on positions and rotations jointly.
-    /// Returns (initial cost, final cost, iterations).
-    fn levenberg_marquardt(&self, st: &mut State, hold: &[bool], cfg: &SolverConfig) -> (f64, f64, usize) {
+    /// Returns (initial cost, final cost, iterations, how it ended).
+    fn levenberg_marquardt(
+        &self,
+        st: &mut State,
+        hold: &[bool],
+        cfg: &SolverConfig,
+    ) -> (f64, f64, usize, Option<RefinementEnd>) {
         let lay = self.layout(st, hold);
         let nv = lay.nv;
         let mut cost = self.assemble(st, &lay, cfg, None);
         let initial = cost;
         if nv == 0 {
-            return (cost, cost, 0);
+            return (cost, cost, 0, None);
         }
+        let mut end = RefinementEnd::Stalled;
         let mut lambda = 1e-3;
         let mut iters = 0;
         let mut symbolic = None;
@@ -1371,6 +1422,16 @@ impl LocalProblem {
                     // determined direction the cost is flat while positions still drift
                     let max_step = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     improved = rel > cfg.relative_tolerance || max_step > cfg.step_tolerance_m;
+                    end = if !improved {
+                        RefinementEnd::Converged
+                    } else if iters == cfg.max_iterations {
+                        RefinementEnd::IterationCap {
+                            iterations: iters,
+                            median_step_m: RefinementEnd::median_step(&step, &lay.pos),
+                        }
+                    } else {
+                        end
+                    };
                     break;
                 }
                 st.x = old_x;
@@ -1381,7 +1442,7 @@ impl LocalProblem {
                 break;
             }
         }
-        (initial, cost, iters)
+        (initial, cost, iters, Some(end))
     }
 
     /// Joint LM rounds (filling in unknown rotations before each), then relocation sweeps.
@@ -1408,6 +1469,7 @@ impl LocalProblem {
             }
             final_cost = lm.1;
             report.lm_iterations += lm.2;
+            report.refinement = lm.3.or(report.refinement);
         }
         for _sweep in 0..cfg.relocation_sweeps {
             let moved = self.relocate(st, hold, cfg);
@@ -1421,6 +1483,7 @@ impl LocalProblem {
             let lm = self.levenberg_marquardt(st, hold, cfg);
             final_cost = lm.1;
             report.lm_iterations += lm.2;
+            report.refinement = lm.3.or(report.refinement);
         }
         if has_angles && st.rot.iter().zip(&st.placed).any(|(r, &p)| p && r.is_none()) {
             self.update_rotations(st, cfg, true);
@@ -2259,6 +2322,25 @@ mod tests {
         assert_eq!(why["c"], &UnplacedReason::Underdetermined { ranges: 2 });
         let subgraphs: std::collections::BTreeSet<usize> = sol.poses.iter().map(|p| p.subgraph).collect();
         assert_eq!(subgraphs.len(), 2);
+    }
+
+    /// The report says how the refinement ended: converged with the defaults; at the cap, with
+    /// how far its last step still moved the nodes, when the cap comes first.
+    #[test]
+    fn the_report_says_whether_the_refinement_converged() {
+        let cfg = SimConfig { nodes: 12, max_neighbors: 11, radio_range_m: 50.0, ..SimConfig::preset("room").unwrap() };
+        let sc = simulate(&cfg).unwrap();
+        let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
+        let end = |cfg: &SolverConfig| solve(&net, cfg, &mut Quiet).report.components[0].refinement;
+        assert_eq!(end(&SolverConfig::default()), Some(RefinementEnd::Converged));
+        let capped =
+            SolverConfig { max_iterations: 1, screen_iterations: 1, relocation_sweeps: 0, ..Default::default() };
+        match end(&capped) {
+            Some(RefinementEnd::IterationCap { iterations: 1, median_step_m }) => {
+                assert!(median_step_m > 0.0 && median_step_m.is_finite(), "{median_step_m}")
+            }
+            other => panic!("one iteration allowed, ended {other:?}"),
+        }
     }
 
     /// Orientation recovery: with IMU roll/pitch the solver's yaw matches the truth.
