@@ -91,8 +91,8 @@ pub struct LargeConfig {
     /// flagged NLOS; the others, and every range, keep `robust_delta`, as do these when it is
     /// not set (the default). Wrong angles are already dropped by the field-of-view filter, so a
     /// LOS bearing 2–3σ off is mostly noise, and at city scale these few bearings are what
-    /// tells a group of range-only nodes from its mirror image. Measured with 3 (README, "City
-    /// scale: known gaps"): better tails at 10k (p90 −1 to −8 %, LOS RMSE −1 to −23 %), but
+    /// tells a group of range-only nodes from its mirror image. Measured with 3 (docs/city-scale.md,
+    /// "City scale: known gaps"): better tails at 10k (p90 −1 to −8 %, LOS RMSE −1 to −23 %), but
     /// 100k medians 2–3 % worse, so it is not the default.
     pub los_angle_delta: Option<f64>,
     /// After a cold refinement, re-solve the groups of nodes whose cost is far above the
@@ -837,8 +837,8 @@ fn grow(
 /// reweighted by the robust kernel at its heights (an NLOS bearing's elevation can be far off).
 /// At 10⁵ nodes: ≈ 0.45 s (one ordering and symbolic analysis, two `f32` factorisations), and
 /// the heights are within 0.66 m of the truth (median; p90 1.7 m) where the start's are 7 m off.
-/// The refinement then starts ≈ 2× lower in cost and settles in a better basin (README, "City
-/// scale").
+/// The refinement then starts ≈ 2× lower in cost and settles in a better basin
+/// (docs/city-scale.md, "Heights from the elevations").
 fn level_heights(net: &Network, cfg: &SolverConfig, (bearings, leveling): (&[Obs], &[Mat3]), est: &mut Estimate) {
     let n = net.node_count();
     let mut var = vec![usize::MAX; n];
