@@ -1527,12 +1527,7 @@ struct StepSizes {
 
 impl StepSizes {
     fn of(step: &[f64], xv: &[usize]) -> Self {
-        let mut moved: Vec<f64> = xv
-            .iter()
-            .filter(|&&v| v != usize::MAX)
-            .map(|&v| Vec3::new(step[v], step[v + 1], step[v + 2]).norm())
-            .collect();
-        moved.sort_by(f64::total_cmp);
+        let moved = crate::solver::node_motions(step, xv);
         let at = |q: f64| moved.get(((moved.len().saturating_sub(1)) as f64 * q) as usize).copied().unwrap_or(0.0);
         Self { p50: at(0.5), p90: at(0.9), max: at(1.0), over_1m: moved.iter().filter(|&&m| m > 1.0).count() }
     }
@@ -2562,29 +2557,6 @@ mod tests {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         assert!(span.0 >= lo - 1e-6 && span.1 <= hi + 1e-6, "heights {span:?} outside the held span {lo}..{hi}");
         assert!(span.1 - span.0 > 1.0, "the anchors pull their peers off the guess: {span:?}");
-    }
-
-    /// The largest subgraph's report says how its refinement ended: converged with the
-    /// defaults, at the cap (with the last step's median motion) when two iterations are all it
-    /// gets and no repair extends them.
-    #[test]
-    fn the_report_says_whether_the_refinement_converged() {
-        let sc = crate::sim::simulate(&crate::scale::city(400, 6, 5).unwrap()).unwrap();
-        let end = |cfg: &SolverConfig| {
-            let net = Network::from_records(&sc.records, &cfg.measurement);
-            let sol = solve(&net, cfg, &mut crate::solver::Quiet);
-            sol.report.components.iter().max_by_key(|c| c.nodes).and_then(|c| c.refinement)
-        };
-        assert_eq!(end(&SolverConfig::default()), Some(RefinementEnd::Converged));
-        let mut capped = SolverConfig::default();
-        capped.large.iterations = 2;
-        capped.large.repair_basins = false;
-        match end(&capped) {
-            Some(RefinementEnd::IterationCap { iterations: 2, median_step_m }) => {
-                assert!(median_step_m > 0.0 && median_step_m.is_finite(), "{median_step_m}")
-            }
-            other => panic!("two iterations allowed, ended {other:?}"),
-        }
     }
 
     /// The same measurements, built into two networks (whose hash maps iterate in different

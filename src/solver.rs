@@ -219,17 +219,23 @@ pub enum RefinementEnd {
 }
 
 impl RefinementEnd {
-    /// The median node motion of a step (`pos`: each node's first position variable in `step`,
-    /// `usize::MAX` for none).
-    pub(crate) fn median_step(step: &[f64], pos: &[usize]) -> f64 {
-        let mut moved: Vec<f64> = pos
-            .iter()
-            .filter(|&&v| v != usize::MAX)
-            .map(|&v| Vec3::new(step[v], step[v + 1], step[v + 2]).norm())
-            .collect();
-        moved.sort_by(f64::total_cmp);
+    /// The median node motion of a step (see [`node_motions`]).
+    fn median_step(step: &[f64], pos: &[usize]) -> f64 {
+        let moved = node_motions(step, pos);
         moved.get(moved.len().saturating_sub(1) / 2).copied().unwrap_or(0.0)
     }
+}
+
+/// How far a step moves each node, in increasing order (`pos`: each node's first position
+/// variable in `step`, `usize::MAX` for a node without).
+pub(crate) fn node_motions(step: &[f64], pos: &[usize]) -> Vec<f64> {
+    let mut moved: Vec<f64> = pos
+        .iter()
+        .filter(|&&v| v != usize::MAX)
+        .map(|&v| Vec3::new(step[v], step[v + 1], step[v + 2]).norm())
+        .collect();
+    moved.sort_by(f64::total_cmp);
+    moved
 }
 
 impl std::fmt::Display for RefinementEnd {
@@ -2324,22 +2330,32 @@ mod tests {
         assert_eq!(subgraphs.len(), 2);
     }
 
-    /// The report says how the refinement ended: converged with the defaults; at the cap, with
-    /// how far its last step still moved the nodes, when the cap comes first.
+    /// The report says how the refinement ended, on both paths (a 12-node room: the
+    /// small-network solver; a 400-node city: the large-network path): converged with the
+    /// defaults; at the cap, with how far its last step still moved the median node, when one
+    /// or two iterations are all it gets and no relocation or repair extends them.
     #[test]
     fn the_report_says_whether_the_refinement_converged() {
-        let cfg = SimConfig { nodes: 12, max_neighbors: 11, radio_range_m: 50.0, ..SimConfig::preset("room").unwrap() };
-        let sc = simulate(&cfg).unwrap();
-        let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
-        let end = |cfg: &SolverConfig| solve(&net, cfg, &mut Quiet).report.components[0].refinement;
-        assert_eq!(end(&SolverConfig::default()), Some(RefinementEnd::Converged));
-        let capped =
+        let room =
+            SimConfig { nodes: 12, max_neighbors: 11, radio_range_m: 50.0, ..SimConfig::preset("room").unwrap() };
+        let mut capped =
             SolverConfig { max_iterations: 1, screen_iterations: 1, relocation_sweeps: 0, ..Default::default() };
-        match end(&capped) {
-            Some(RefinementEnd::IterationCap { iterations: 1, median_step_m }) => {
-                assert!(median_step_m > 0.0 && median_step_m.is_finite(), "{median_step_m}")
+        capped.large.iterations = 2;
+        capped.large.repair_basins = false;
+        for (sim, cap) in [(room, 1), (crate::scale::city(400, 6, 5).unwrap(), 2)] {
+            let sc = simulate(&sim).unwrap();
+            let net = Network::from_records(&sc.records, &MeasurementDefaults::default());
+            let end = |cfg: &SolverConfig| {
+                let sol = solve(&net, cfg, &mut Quiet);
+                sol.report.components.iter().max_by_key(|c| c.nodes).and_then(|c| c.refinement)
+            };
+            assert_eq!(end(&SolverConfig::default()), Some(RefinementEnd::Converged), "{} nodes", sim.nodes);
+            match end(&capped) {
+                Some(RefinementEnd::IterationCap { iterations, median_step_m }) if iterations == cap => {
+                    assert!(median_step_m > 0.0 && median_step_m.is_finite(), "{median_step_m}")
+                }
+                other => panic!("{} nodes, {cap} iteration(s) allowed, ended {other:?}", sim.nodes),
             }
-            other => panic!("one iteration allowed, ended {other:?}"),
         }
     }
 
