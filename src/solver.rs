@@ -245,7 +245,7 @@ impl std::fmt::Display for RefinementEnd {
             Self::Stalled => write!(f, "stalled (no step lowered the cost)"),
             Self::IterationCap { iterations, median_step_m } => write!(
                 f,
-                "stopped at the cap of {iterations} iterations, not converged (the last step moved the median node {median_step_m:.3} m)"
+                "not converged at the cap of {iterations} iterations: the last step moved the median node {median_step_m:.3} m"
             ),
         }
     }
