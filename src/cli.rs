@@ -353,6 +353,12 @@ pub struct BenchArgs {
     /// `bench scale-run`: the range-only baseline.
     #[arg(long)]
     pub range_only: bool,
+    /// `bench scale`: where a 15-anchor run's wall time exceeds this (s; default 10, issue 6's
+    /// target at 10⁵ nodes), one more run holds the whole pipeline to it (the solver gets what
+    /// the stages before it leave as `[large] time_budget_s`); 0: none. `bench scale-run`: hold
+    /// this run to it.
+    #[arg(long)]
+    pub budget_s: Option<f64>,
     /// `bench scale` / `bench scale-run`: solver TOML for every run, the efficiency check's
     /// included (see configs/solver.toml; default: the built-in defaults).
     #[arg(long)]

@@ -134,6 +134,11 @@ pub struct LargeConfig {
     /// selected inversion: 0.11–0.13 s at 10⁴ nodes, 2.3 s and 340 MB at 10⁵); larger ones
     /// report none. 0 turns it off.
     pub uncertainty_max_nodes: usize,
+    /// A solve's time budget (s, from the solve's start: orientation, start and refinement):
+    /// the refinement stops before an iteration it expects — from the last one's time — to end
+    /// past it, and reports [`RefinementEnd::TimeBudget`]. For a map by a deadline; results
+    /// then depend on the machine's speed. Unset (the default): none.
+    pub time_budget_s: Option<f64>,
 }
 
 impl Default for LargeConfig {
@@ -160,6 +165,7 @@ impl Default for LargeConfig {
             repair_gross_groups: 32,
             repair_gross_max_nodes: 60,
             uncertainty_max_nodes: 20_000,
+            time_budget_s: None,
         }
     }
 }
@@ -315,6 +321,10 @@ fn solve_from(
     obs: &mut dyn StageObserver,
     analysis: &mut Analysis,
 ) -> Solution {
+    let budget = cfg.large.time_budget_s.map(|s| {
+        let s = if s.is_finite() { s.max(0.0) } else { 1e9 };
+        (std::time::Instant::now() + std::time::Duration::from_secs_f64(s), s)
+    });
     let n = net.node_count();
     let (comp, ncomp) = components(net);
     let bearings = bearing_obs(net, cfg);
@@ -361,7 +371,7 @@ fn solve_from(
     let (iterations, costs, position_vars, end) = refine(
         net,
         cfg,
-        (max_iterations, relocation, repair, !follows_prior),
+        Pass { max_iterations, relocation, repair, cold: !follows_prior, budget },
         (&bearings, &leveling),
         &mut est,
         obs,
@@ -1192,12 +1202,26 @@ fn position_std(cfg: &SolverConfig, analysis: &Analysis, position_vars: &[usize]
     )
 }
 
-/// Step 3 (module docs). Returns iterations, (initial, final) cost, and each node's first
-/// position variable in the last factorised system (`usize::MAX` for a node without).
+/// What one refinement may do (see [`refine`]).
+struct Pass {
+    max_iterations: usize,
+    /// move nodes stuck in a wrong basin to their best local candidate, once settled
+    relocation: bool,
+    /// re-solve groups far costlier than the rest (`[large] repair_basins`)
+    repair: bool,
+    /// a cold start's map, which settles slowly (the step rules of `[large]`)
+    cold: bool,
+    /// the deadline and the budget it came from (s): see `[large] time_budget_s`
+    budget: Option<(std::time::Instant, f64)>,
+}
+
+/// Step 3 (module docs). Returns iterations, (initial, final) cost, each node's first
+/// position variable in the last factorised system (`usize::MAX` for a node without), and how
+/// it ended.
 fn refine(
     net: &Network,
     cfg: &SolverConfig,
-    (max_iterations, relocation, repair, cold): (usize, bool, bool, bool),
+    Pass { max_iterations, relocation, repair, cold, budget }: Pass,
     (bearings, leveling): (&[Obs], &[Mat3]),
     est: &mut Estimate,
     obs: &mut dyn StageObserver,
@@ -1361,12 +1385,31 @@ fn refine(
     // the passes' time is [`Stage::Search`]'s
     let mut searching = false;
     let mut end = RefinementEnd::Stalled;
+    // the last iteration's time (relocation and repairs included): what the next is expected to take
+    let mut last_iteration = std::time::Duration::ZERO;
     while it < max_iterations {
-        it += 1;
         // once the large errors are gone (or halfway): nodes stuck in a wrong basin (a mirror
         // position, a bad multilateration) move to their best local candidate, then on
         let settled_for_relocation = settle.is_none_or(|(_, relocation_step)| last_median_step < relocation_step);
-        if !relocated && ((last_gain < 0.05 && settled_for_relocation) || it > max_iterations / 2) {
+        let mut relocate_now =
+            !relocated && ((last_gain < 0.05 && settled_for_relocation) || it + 1 > max_iterations / 2);
+        if let Some((deadline, budget_s)) = budget {
+            let now = std::time::Instant::now();
+            if now + last_iteration > deadline {
+                end = RefinementEnd::TimeBudget { iterations: it, budget_s };
+                break;
+            }
+            // the relocation and its repair cost about one more iteration (0.6 s at 10⁵ nodes),
+            // and the nodes they move need a few iterations to settle (100k / 15 under a 10 s
+            // wall: one iteration after them 0.80 m median, one without them 0.68 m): they run
+            // only where the budget leaves time for three iterations after them
+            if relocate_now && now + 4 * last_iteration > deadline {
+                relocate_now = false;
+            }
+        }
+        let t_loop = std::time::Instant::now();
+        it += 1;
+        if relocate_now {
             relocated = true;
             let relocated_nodes = if relocation { relocate(cfg, &ranges, &angles, leveling, est) } else { 0 };
             let moved_groups =
@@ -1465,6 +1508,7 @@ fn refine(
             }
             lambda *= 10.0;
         }
+        last_iteration = t_loop.elapsed();
         if !accepted || converged || it == max_iterations {
             end = if !accepted {
                 RefinementEnd::Stalled
@@ -1962,7 +2006,7 @@ fn solve_group(
             &sub,
             sub_cfg,
             // a group within held peers has no map-wide mode to settle: the cost decides
-            (20, true, false, false),
+            Pass { max_iterations: 20, relocation: true, repair: false, cold: false, budget: None },
             (&sub_bearings, &sub_leveling),
             &mut e,
             &mut crate::solver::Quiet,
@@ -2121,7 +2165,11 @@ fn repair_basins(
         bearings_of[b.j].push(k);
     }
     // the groups' own refinements: no repair of their own
-    let sub_cfg = SolverConfig { large: LargeConfig { repair_basins: false, ..cfg.large.clone() }, ..cfg.clone() };
+    // (a group's solve has no budget of its own: the whole refinement's deadline governs)
+    let sub_cfg = SolverConfig {
+        large: LargeConfig { repair_basins: false, time_budget_s: None, ..cfg.large.clone() },
+        ..cfg.clone()
+    };
     let snapshot = &*est;
     let mut moves: Vec<(f64, Vec<NodeMove>)> = tried
         .par_iter()
@@ -2557,6 +2605,38 @@ mod tests {
             .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), z| (a.min(z), b.max(z)));
         assert!(span.0 >= lo - 1e-6 && span.1 <= hi + 1e-6, "heights {span:?} outside the held span {lo}..{hi}");
         assert!(span.1 - span.0 > 1.0, "the anchors pull their peers off the guess: {span:?}");
+    }
+
+    /// A time budget stops the refinement and says so: with none left, the start's map comes
+    /// back unrefined (every node still placed) and the report says `TimeBudget` after no
+    /// iteration; with more than enough, the solve is the one without a budget, to the bit.
+    #[test]
+    fn a_time_budget_stops_the_refinement_and_says_so() {
+        let sc = crate::sim::simulate(&crate::scale::city(400, 6, 5).unwrap()).unwrap();
+        let run = |budget: Option<f64>| {
+            let mut cfg = SolverConfig::default();
+            cfg.large.time_budget_s = budget;
+            let net = Network::from_records(&sc.records, &cfg.measurement);
+            let sol = solve(&net, &cfg, &mut crate::solver::Quiet);
+            let main = sol.report.components.iter().max_by_key(|c| c.nodes).unwrap().clone();
+            let mut bits: Vec<(String, [u64; 3])> = sol
+                .poses
+                .iter()
+                .map(|p| (net.ids[p.node].clone(), [p.position.x, p.position.y, p.position.z].map(f64::to_bits)))
+                .collect();
+            bits.sort();
+            (main, bits)
+        };
+        let (free, free_poses) = run(None);
+        let (none_left, start_poses) = run(Some(0.0));
+        assert_eq!(none_left.refinement, Some(RefinementEnd::TimeBudget { iterations: 0, budget_s: 0.0 }));
+        assert_eq!(none_left.lm_iterations, 0);
+        assert_eq!(none_left.initial_cost, none_left.final_cost);
+        assert!(none_left.final_cost > free.final_cost, "{} vs {}", none_left.final_cost, free.final_cost);
+        assert_eq!(start_poses.len(), free_poses.len(), "a node lost to the budget");
+        let (ample, ample_poses) = run(Some(1e6));
+        assert_eq!(ample.refinement, free.refinement);
+        assert!(ample_poses == free_poses, "an unused budget changed the solve");
     }
 
     /// The same measurements, built into two networks (whose hash maps iterate in different

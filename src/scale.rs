@@ -61,6 +61,9 @@ pub struct ScaleRun {
     pub lm_iterations: usize,
     #[serde(default)]
     pub refinement: String,
+    /// The whole pipeline's wall-time budget of a `locate3d-budget` run (s).
+    #[serde(default)]
+    pub wall_budget_s: Option<f64>,
 }
 
 impl ScaleRun {
@@ -90,6 +93,7 @@ impl ScaleRun {
             p90_error_m: f64::NAN,
             lm_iterations: 0,
             refinement: String::new(),
+            wall_budget_s: None,
         }
     }
 }
@@ -112,8 +116,29 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
-/// Runs the pipeline once in this process.
-pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
+/// What a run of `bench scale` solves with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    Locate3d,
+    RangeOnly,
+    /// Locate3D with the whole pipeline held to this wall time (s): the solver gets what the
+    /// stages before it leave of it as its `[large] time_budget_s`.
+    WallBudget(f64),
+}
+
+impl Method {
+    fn label(self) -> &'static str {
+        match self {
+            Self::Locate3d => "locate3d",
+            Self::RangeOnly => "range-only",
+            Self::WallBudget(_) => "locate3d-budget",
+        }
+    }
+}
+
+/// Runs the pipeline once in this process (`cfg.range_only` for the baseline; `wall_budget`:
+/// see [`Method::WallBudget`]).
+pub fn run_once(sim: &SimConfig, cfg: &SolverConfig, wall_budget: Option<f64>) -> Result<ScaleRun> {
     let t0 = Instant::now();
     let sc = simulate(sim)?;
     let sim_s = t0.elapsed().as_secs_f64();
@@ -138,6 +163,16 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
         }
     }
     let mut timer = crate::cli::StageTimer::new();
+    let budgeted;
+    let cfg = match wall_budget {
+        Some(b) => {
+            let mut c = cfg.clone();
+            c.large.time_budget_s = Some(b - wall.elapsed().as_secs_f64());
+            budgeted = c;
+            &budgeted
+        }
+        None => cfg,
+    };
     let sol = solve(&net, cfg, &mut timer);
     let wall_s = wall.elapsed().as_secs_f64();
     let poses = pose_records(&net, &sol, 0.0);
@@ -147,7 +182,13 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
     Ok(ScaleRun {
         nodes: sim.nodes,
         anchors: sim.anchors,
-        method: if cfg.range_only { "range-only" } else { "locate3d" }.into(),
+        method: match (cfg.range_only, wall_budget) {
+            (true, _) => Method::RangeOnly,
+            (false, Some(b)) => Method::WallBudget(b),
+            (false, None) => Method::Locate3d,
+        }
+        .label()
+        .into(),
         status: "ok".into(),
         edges: net.edges.len(),
         angle_edges: net.edges.iter().filter(|e| e.has_angle()).count(),
@@ -173,7 +214,9 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig) -> Result<ScaleRun> {
             Some(RefinementEnd::Converged) => "converged".into(),
             Some(RefinementEnd::Stalled) => "stalled".into(),
             Some(RefinementEnd::IterationCap { .. }) => "iteration_cap".into(),
+            Some(RefinementEnd::TimeBudget { .. }) => "time_budget".into(),
         },
+        wall_budget_s: wall_budget,
     })
 }
 
@@ -182,7 +225,7 @@ pub fn run_child(a: &crate::cli::BenchArgs) -> Result<()> {
     let nodes = a.nodes.context("bench scale-run needs --nodes")?;
     let anchors = a.anchors.context("bench scale-run needs --anchors")?;
     let cfg = crate::cli::solver_config(a.config.as_deref(), a.range_only, None)?;
-    let r = run_once(&city(nodes, anchors, a.seed)?, &cfg)?;
+    let r = run_once(&city(nodes, anchors, a.seed)?, &cfg, a.budget_s)?;
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }
@@ -194,24 +237,30 @@ fn run_in_child(
     anchors: usize,
     seed: u64,
     config: Option<&std::path::Path>,
-    range_only: bool,
+    method: Method,
     cap: Duration,
 ) -> ScaleRun {
-    let method = if range_only { "range-only" } else { "locate3d" };
+    let label = method.label();
     let mut cmd = Command::new(exe);
     cmd.args(["bench", "scale-run", "--nodes", &nodes.to_string(), "--anchors", &anchors.to_string()])
         .args(["--seed", &seed.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
-    if range_only {
-        cmd.arg("--range-only");
+    match method {
+        Method::Locate3d => {}
+        Method::RangeOnly => {
+            cmd.arg("--range-only");
+        }
+        Method::WallBudget(b) => {
+            cmd.args(["--budget-s", &b.to_string()]);
+        }
     }
     if let Some(p) = config {
         cmd.arg("--config").arg(p);
     }
     let mut child = match cmd.spawn() {
         Ok(c) => c,
-        Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
+        Err(e) => return ScaleRun::unfinished(nodes, anchors, label, format!("failed: {e}")),
     };
     let start = Instant::now();
     loop {
@@ -225,7 +274,7 @@ fn run_in_child(
                 let parsed = out.lines().last().and_then(|l| serde_json::from_str::<ScaleRun>(l).ok());
                 return match parsed {
                     Some(r) if status.success() => r,
-                    _ => ScaleRun::unfinished(nodes, anchors, method, format!("failed: exit {status}")),
+                    _ => ScaleRun::unfinished(nodes, anchors, label, format!("failed: exit {status}")),
                 };
             }
             Ok(None) if start.elapsed() > cap => {
@@ -234,12 +283,12 @@ fn run_in_child(
                 return ScaleRun::unfinished(
                     nodes,
                     anchors,
-                    method,
+                    label,
                     format!("over time cap ({:.0} s)", cap.as_secs_f64()),
                 );
             }
             Ok(None) => std::thread::sleep(Duration::from_millis(50)),
-            Err(e) => return ScaleRun::unfinished(nodes, anchors, method, format!("failed: {e}")),
+            Err(e) => return ScaleRun::unfinished(nodes, anchors, label, format!("failed: {e}")),
         }
     }
 }
@@ -260,7 +309,15 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
     for &nodes in &sizes {
         for anchors in [15usize, 1] {
             eprintln!("bench scale: {nodes} nodes, {anchors} anchor(s), locate3d …");
-            runs.push(run_in_child(&exe, nodes, anchors, a.seed, a.config.as_deref(), false, cap));
+            runs.push(run_in_child(&exe, nodes, anchors, a.seed, a.config.as_deref(), Method::Locate3d, cap));
+        }
+        // issue 6's wall time (10 s at 10⁵ nodes) as a budget, where the default run took longer:
+        // the map a deadline gets
+        let budget = a.budget_s.unwrap_or(10.0);
+        let over = runs.iter().any(|r| r.nodes == nodes && r.anchors == 15 && r.status == "ok" && r.wall_s > budget);
+        if budget > 0.0 && over {
+            eprintln!("bench scale: {nodes} nodes, 15 anchors, locate3d held to {budget} s wall …");
+            runs.push(run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), Method::WallBudget(budget), cap));
         }
         // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
         // last size's time, scaled linearly, already exceeds the cap
@@ -274,7 +331,7 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
             ),
             _ => {
                 eprintln!("bench scale: {nodes} nodes, 15 anchors, range-only (cap {:.0} s) …", a.cap_s);
-                run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), true, cap)
+                run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), Method::RangeOnly, cap)
             }
         };
         range_only_last = Some((nodes, if r.status == "ok" { r.wall_s } else { f64::INFINITY }));
@@ -425,6 +482,7 @@ fn render(runs: &[ScaleRun]) -> String {
                 match (r.status.as_str(), r.refinement.as_str()) {
                     ("ok", "") => "-".into(),
                     ("ok", "iteration_cap") => format!("{} (cap)", r.lm_iterations),
+                    ("ok", "time_budget") => format!("{} (budget)", r.lm_iterations),
                     ("ok", _) => r.lm_iterations.to_string(),
                     _ => "-".into(),
                 },

@@ -216,6 +216,8 @@ pub enum RefinementEnd {
     /// The iteration cap came first while the map was still improving: more iterations would
     /// move it further. `median_step_m`: how far the last step moved the median node.
     IterationCap { iterations: usize, median_step_m: f64 },
+    /// The large path's time budget (`[large] time_budget_s`, s) came first, after `iterations`.
+    TimeBudget { iterations: usize, budget_s: f64 },
 }
 
 impl RefinementEnd {
@@ -247,6 +249,9 @@ impl std::fmt::Display for RefinementEnd {
                 f,
                 "not converged at the cap of {iterations} iterations: the last step moved the median node {median_step_m:.3} m"
             ),
+            Self::TimeBudget { iterations, budget_s } => {
+                write!(f, "stopped by its time budget of {budget_s:.2} s after {iterations} iterations")
+            }
         }
     }
 }

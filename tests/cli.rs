@@ -455,4 +455,15 @@ fn bench_scale_runs_with_a_solver_config_of_its_own() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.toml") && err.contains("iterattions"), "{err}");
     assert!(!err.contains("bench scale: 300 nodes"), "a run started: {err}");
+    // a wall budget the stages before the solve already spend: the start's map, reported
+    // as stopped by the budget before any iteration
+    let out = run(bin().args(["bench", "scale-run", "--nodes", "300", "--anchors", "15", "--budget-s", "0"]));
+    let line = String::from_utf8_lossy(&out.stdout).lines().last().unwrap_or_default().to_string();
+    let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(v["method"], "locate3d-budget", "{v}");
+    assert_eq!(v["refinement"], "time_budget", "{v}");
+    assert_eq!(v["lm_iterations"], 0, "{v}");
+    assert_eq!(v["wall_budget_s"], 0.0, "{v}");
+    let budgeted = v["median_error_m"].as_f64().unwrap();
+    assert!(budgeted > 3.0 * refined, "budget 0: median {budgeted} m against {refined} m");
 }
