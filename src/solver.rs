@@ -244,7 +244,7 @@ impl std::fmt::Display for RefinementEnd {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Converged => write!(f, "converged"),
-            Self::Stalled => write!(f, "stalled (no step lowered the cost)"),
+            Self::Stalled => write!(f, "stalled: no step lowered the cost"),
             Self::IterationCap { iterations, median_step_m } => write!(
                 f,
                 "not converged at the cap of {iterations} iterations: the last step moved the median node {median_step_m:.3} m"
