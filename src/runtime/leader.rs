@@ -62,6 +62,10 @@ pub struct LeaderConfig {
     /// With a previous map that covers every node, the stitched subgraph solutions compete as
     /// a start of the aggregator's refinement every this many tables (1 = every table).
     pub stitch_every_tables: u64,
+    /// Each node's `std_m` (the selected inversion of the final map's factor: at 1,000 nodes
+    /// it took as long as the solve, 12 of 30 ms) is computed for every this many tables and
+    /// carried in the tables between (1 = every table; 0 = never).
+    pub uncertainty_every_tables: u64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
     /// multi-start solver, as `refine_iterations`).
     pub warm_relative_tolerance: f64,
@@ -114,6 +118,7 @@ impl Default for LeaderConfig {
             warm_relative_tolerance: 1e-4,
             stitch_switch_margin: 0.05,
             stitch_every_tables: 10,
+            uncertainty_every_tables: 10,
             select_edges: true,
             full_round_every: 10,
             link_memory_rounds: 60,
@@ -201,6 +206,9 @@ pub struct LeaderCore {
     stitch_analyses: Vec<Analysis>,
     /// tables since the stitched map last competed (see `stitch_every_tables`)
     tables_since_stitched: u64,
+    /// each node's latest `std_m`, carried into the tables that do not compute it (see
+    /// `uncertainty_every_tables`)
+    last_std: HashMap<String, f64>,
     /// The schedule last sent to each node this process serves, and when they were all sent
     /// again last (a restarted agent gets its schedule back).
     scheduled: HashMap<String, Option<Vec<String>>>,
@@ -253,6 +261,7 @@ impl LeaderCore {
             analyses: HashMap::new(),
             stitch_analyses: Vec::new(),
             tables_since_stitched: 0,
+            last_std: HashMap::new(),
             scheduled: HashMap::new(),
             schedules_resent_round: 0,
             prior: HashMap::new(),
@@ -681,10 +690,18 @@ impl LeaderCore {
         (self.cfg.solver.measurement.fov_deg + self.cfg.prior_fov_margin_deg).to_radians()
     }
 
+    /// Whether the next table computes each node's large-path `std_m` (see
+    /// `uncertainty_every_tables`).
+    fn uncertainty_due(&self) -> bool {
+        let every = self.cfg.uncertainty_every_tables;
+        every > 0 && self.counters.tables.is_multiple_of(every)
+    }
+
     /// Solver settings of the warm solves of a live round: they start near the optimum (the
     /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
     /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
-    /// uncertainty.
+    /// uncertainty, and the final map's large-path solves compute it only for every
+    /// `uncertainty_every_tables` tables.
     fn warm_cfg(&self, final_map: bool) -> SolverConfig {
         let s = &self.cfg.solver;
         SolverConfig {
@@ -701,7 +718,13 @@ impl LeaderCore {
             large: crate::large::LargeConfig {
                 warm_iterations: self.cfg.warm_large_iterations,
                 warm_relocation: false,
-                uncertainty_max_nodes: if final_map { s.large.uncertainty_max_nodes } else { 0 },
+                // the large path's `std_m` (a selected inversion) on the tables that compute it;
+                // the small path's exact marginals (≤ 300 nodes) are cheap, on every table
+                uncertainty_max_nodes: if final_map && self.uncertainty_due() {
+                    s.large.uncertainty_max_nodes
+                } else {
+                    0
+                },
                 ..s.large.clone()
             },
             ..s.clone()
@@ -808,6 +831,7 @@ impl LeaderCore {
             poses
         };
         poses.sort_by(|a, b| a.id.cmp(&b.id));
+        carry_std(&mut poses, &mut self.last_std);
         let lost: Vec<String> =
             self.agents.iter().filter(|(_, a)| !a.alive || self.silent(a)).map(|(id, _)| id.clone()).collect();
         let (edges, latency) = self.round_edges(newest);
@@ -1128,6 +1152,19 @@ fn align(s: &SubgraphSolution, placed: &HashMap<String, PriorPose>) -> Option<cr
     Some(crate::geometry::RigidMotion { rotation, translation: b.position - rotation * a.position })
 }
 
+/// A table's poses without a fresh `std_m` take their node's last one (see
+/// `uncertainty_every_tables`); those with one update it.
+fn carry_std(poses: &mut [WirePose], last: &mut HashMap<String, f64>) {
+    for p in poses {
+        match p.std_m {
+            Some(s) => {
+                last.insert(p.id.clone(), s);
+            }
+            None => p.std_m = last.get(&p.id).copied(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1231,6 +1268,49 @@ mod tests {
         let unrotated: HashMap<String, PriorPose> =
             [("a".into(), pose(0.0, None)), ("b".into(), pose(-5.0, None))].into();
         assert_eq!(drop_impossible_bearings(&mut fresh(), &unrotated, 70f64.to_radians()), 0);
+    }
+
+    /// The final map's large-path `std_m` is computed for every `uncertainty_every_tables`
+    /// tables (1: every table, 0: never), and the tables between carry each node's last one;
+    /// the small path's exact marginals stay on every table, subgraph solutions get none.
+    #[test]
+    fn the_final_maps_std_is_computed_every_few_tables_and_carried_between() {
+        let mut l = LeaderCore::new("leader-0", LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() }).unwrap();
+        let full = l.cfg.solver.large.uncertainty_max_nodes;
+        let every = l.cfg.uncertainty_every_tables;
+        assert!(every > 1 && full > 0);
+        let with_std: Vec<bool> = (0..2 * every)
+            .map(|t| {
+                l.counters.tables = t;
+                l.warm_cfg(true).large.uncertainty_max_nodes == full
+            })
+            .collect();
+        assert_eq!(with_std.iter().filter(|&&w| w).count(), 2, "{with_std:?}");
+        assert!(with_std[0] && with_std[every as usize]);
+        l.counters.tables = 1;
+        assert_eq!(l.warm_cfg(true).exact_std_max_nodes, l.cfg.solver.exact_std_max_nodes);
+        assert_eq!(l.warm_cfg(false).large.uncertainty_max_nodes, 0);
+        l.cfg.uncertainty_every_tables = 1;
+        assert_eq!(l.warm_cfg(true).large.uncertainty_max_nodes, full);
+        l.cfg.uncertainty_every_tables = 0;
+        l.counters.tables = 0;
+        assert_eq!(l.warm_cfg(true).large.uncertainty_max_nodes, 0);
+        let pose = |id: &str, std_m: Option<f64>| WirePose {
+            id: id.into(),
+            position: [0.0; 3],
+            rotation: None,
+            roll_pitch: None,
+            std_m,
+            subgraph: 0,
+            anchored: false,
+        };
+        let mut last = HashMap::new();
+        let mut fresh = vec![pose("a", Some(0.2)), pose("b", Some(0.5))];
+        carry_std(&mut fresh, &mut last);
+        let mut next = vec![pose("a", None), pose("b", Some(0.4)), pose("c", None)];
+        carry_std(&mut next, &mut last);
+        let stds: Vec<Option<f64>> = next.iter().map(|p| p.std_m).collect();
+        assert_eq!(stds, [Some(0.2), Some(0.4), None]);
     }
 
     /// A table's edges are its own round's, even when newer rounds came in before the stitch.
