@@ -52,6 +52,11 @@ pub struct LeaderConfig {
     /// check that is adopted, a new plan or a take-over start again from `basin_check_rounds`.
     /// Smaller maps are checked every `basin_check_rounds`.
     pub basin_check_max_rounds: u64,
+    /// The searches after convergence a basin check (a cold large-path solve) runs: its
+    /// `[large] repair_passes` (the relocation's repair always runs). They doubled a 1,000-node
+    /// check on the worker thread, which competes with the round's solve: campus p99 125–140 ms
+    /// with the solver's 4, 77–95 ms with none, the same median (0.19 m).
+    pub basin_repair_passes: usize,
     /// A basin check's map is adopted only when it places some node farther than this from the
     /// current map (m): a different basin moves a group by metres, the same one by its noise
     /// and the nodes' motion since the check's round.
@@ -113,6 +118,7 @@ impl Default for LeaderConfig {
             per_node_poses: true,
             basin_check_rounds: 10,
             basin_check_max_rounds: 80,
+            basin_repair_passes: 0,
             basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,
@@ -878,7 +884,13 @@ impl LeaderCore {
                 round: newest,
                 net,
                 prior: self.prior.clone(),
-                cfg: self.cfg.solver.clone(),
+                cfg: SolverConfig {
+                    large: crate::large::LargeConfig {
+                        repair_passes: self.cfg.basin_repair_passes,
+                        ..self.cfg.solver.large.clone()
+                    },
+                    ..self.cfg.solver.clone()
+                },
             })));
         }
         out.drain(..).for_each(emit);
