@@ -67,9 +67,9 @@ pub struct LeaderConfig {
     /// With a previous map that covers every node, the stitched subgraph solutions compete as
     /// a start of the aggregator's refinement every this many tables (1 = every table).
     pub stitch_every_tables: u64,
-    /// Each node's `std_m` (the selected inversion of the final map's factor: at 1,000 nodes
-    /// it took as long as the solve, 12 of 30 ms) is computed for every this many tables and
-    /// carried in the tables between (1 = every table; 0 = never).
+    /// Each node's large-path `std_m` (the selected inversion of the final map's factor: 12 ms
+    /// of a 30 ms solve at 1,000 nodes) is computed once every this many tables and carried in
+    /// the tables between (1 = every table; 0 = never).
     pub uncertainty_every_tables: u64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
     /// multi-start solver, as `refine_iterations`).
