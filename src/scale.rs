@@ -163,17 +163,11 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig, wall_budget: Option<f64>) -
         }
     }
     let mut timer = crate::cli::StageTimer::new();
-    let budgeted;
-    let cfg = match wall_budget {
-        Some(b) => {
-            let mut c = cfg.clone();
-            c.large.time_budget_s = Some(b - wall.elapsed().as_secs_f64());
-            budgeted = c;
-            &budgeted
-        }
-        None => cfg,
-    };
-    let sol = solve(&net, cfg, &mut timer);
+    let mut cfg = cfg.clone();
+    if let Some(b) = wall_budget {
+        cfg.large.time_budget_s = Some(b - wall.elapsed().as_secs_f64());
+    }
+    let sol = solve(&net, &cfg, &mut timer);
     let wall_s = wall.elapsed().as_secs_f64();
     let poses = pose_records(&net, &sol, 0.0);
     let (summary, _) = evaluate(&truth, &poses);

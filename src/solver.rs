@@ -1433,16 +1433,12 @@ impl LocalProblem {
                     // determined direction the cost is flat while positions still drift
                     let max_step = step.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     improved = rel > cfg.relative_tolerance || max_step > cfg.step_tolerance_m;
-                    end = if !improved {
-                        RefinementEnd::Converged
+                    if !improved {
+                        end = RefinementEnd::Converged;
                     } else if iters == cfg.max_iterations {
-                        RefinementEnd::IterationCap {
-                            iterations: iters,
-                            median_step_m: RefinementEnd::median_step(&step, &lay.pos),
-                        }
-                    } else {
-                        end
-                    };
+                        let median_step_m = RefinementEnd::median_step(&step, &lay.pos);
+                        end = RefinementEnd::IterationCap { iterations: iters, median_step_m };
+                    }
                     break;
                 }
                 st.x = old_x;
