@@ -139,6 +139,21 @@ pub struct LargeConfig {
     /// past it, and reports [`RefinementEnd::TimeBudget`]. For a map by a deadline; results
     /// then depend on the machine's speed. Unset (the default): none.
     pub time_budget_s: Option<f64>,
+    /// Cold solves of a network whose largest component has at least this many nodes go by
+    /// tiles ([`crate::tiles`]): cut into tiles of about `tile_nodes` nodes, each solved on
+    /// its own with a halo of `tile_halo_hops` hops, all stitched by their shared nodes and
+    /// the hard anchors.
+    pub tiled_min_nodes: usize,
+    /// ...0 turns tiling off.
+    pub tile_nodes: usize,
+    pub tile_halo_hops: u32,
+    /// The Levenberg–Marquardt damping of a variable is `λ·max(dᵢ, damping_floor·mean d)`,
+    /// `d` the normal equations' diagonal; 0 (the default): `λ·max(dᵢ, 10⁻⁹)`. With next to
+    /// no curvature (a node whose every residual the robust kernel has all but switched off)
+    /// a variable is otherwise not damped at all: one such node took a 1.4 km step in a tile's
+    /// first iteration, and every damping after it raised the cost (see `crate::tiles`, which
+    /// sets 10⁻³ for its tiles).
+    pub damping_floor: f64,
 }
 
 impl Default for LargeConfig {
@@ -166,6 +181,10 @@ impl Default for LargeConfig {
             repair_gross_max_nodes: 60,
             uncertainty_max_nodes: 20_000,
             time_budget_s: None,
+            tiled_min_nodes: 50_000,
+            tile_nodes: 10_000,
+            tile_halo_hops: 2,
+            damping_floor: 0.0,
         }
     }
 }
@@ -239,6 +258,9 @@ fn components(net: &Network) -> (Vec<usize>, usize) {
 
 /// Solves `net` on the large-network path (module docs).
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Solution {
+    if let Some(sol) = crate::tiles::solve(net, cfg, obs) {
+        return sol;
+    }
     solve_from(net, cfg, None, obs, &mut Analysis::default())
 }
 
@@ -1429,11 +1451,18 @@ fn refine(
         let mut accepted = false;
         let neg_g: Vec<f64> = g.iter().map(|v| -v).collect();
         let retries = if last_gain < 1e-2 { 2 } else { 8 };
+        // the damping's floor: a variable with next to no curvature is damped as one with
+        // `damping_floor` of the mean's
+        let floor = if cfg.large.damping_floor > 0.0 {
+            cfg.large.damping_floor * diag.iter().sum::<f64>() / diag.len().max(1) as f64
+        } else {
+            1e-9
+        };
         for _ in 0..retries {
             damped.clear();
             damped.extend_from_slice(&system.values);
             for (k, &d) in diag.iter().enumerate() {
-                damped[system.diagonal[k]] += lambda * d.max(1e-9) + 1e-12;
+                damped[system.diagonal[k]] += lambda * d.max(floor) + 1e-12;
             }
             let t = std::time::Instant::now();
             let factored = system.pattern.factor(&damped);
@@ -1506,6 +1535,7 @@ fn refine(
                     && settle.is_none_or(|(step_tolerance, _)| last_median_step < step_tolerance);
                 break;
             }
+            tracing::debug!(it, tried = c, current, lambda, "refinement try failed");
             lambda *= 10.0;
         }
         last_iteration = t_loop.elapsed();

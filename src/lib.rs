@@ -34,5 +34,6 @@ pub mod selfloc;
 pub mod sim;
 pub mod solver;
 pub mod sparse;
+pub mod tiles;
 pub mod tracking;
 pub mod transport;

@@ -169,6 +169,29 @@ impl Network {
         adj
     }
 
+    /// The sub-network induced by `nodes` (network indices, each once): those nodes, in that
+    /// order, with every edge between two of them, and their anchors, attitudes and headings.
+    /// Node `k` of the result is `nodes[k]` here.
+    pub fn induced(&self, nodes: &[usize]) -> Network {
+        let mut local_of = vec![usize::MAX; self.node_count()];
+        let mut sub = Network::default();
+        for (k, &g) in nodes.iter().enumerate() {
+            local_of[g] = k;
+            sub.ids.push(self.ids[g].clone());
+            sub.index.insert(self.ids[g].clone(), k);
+        }
+        let local = |g: usize| Some(local_of[g]).filter(|&l| l != usize::MAX);
+        for e in &self.edges {
+            if let (Some(a), Some(b)) = (local(e.a), local(e.b)) {
+                sub.edges.push(Edge { a, b, ..e.clone() });
+            }
+        }
+        sub.anchors = self.anchors.iter().filter_map(|(&g, a)| Some((local(g)?, a.clone()))).collect();
+        sub.attitude = self.attitude.iter().filter_map(|(&g, &a)| Some((local(g)?, a))).collect();
+        sub.heading = self.heading.iter().filter_map(|(&g, &h)| Some((local(g)?, h))).collect();
+        sub
+    }
+
     /// Leveling rotation `Ry(pitch)·Rx(roll)` from the IMU, identity when unknown.
     pub fn leveling(&self, i: usize) -> Mat3 {
         self.attitude.get(&i).map_or_else(Mat3::identity, |&(r, p)| rotation_from_ypr(0.0, p, r))

@@ -538,37 +538,7 @@ struct State {
 
 impl LocalProblem {
     fn new(net: &Network, nodes: &[usize]) -> Self {
-        let mut local_of = HashMap::new();
-        for (k, &g) in nodes.iter().enumerate() {
-            local_of.insert(g, k);
-        }
-        let mut sub = Network::default();
-        for &g in nodes {
-            sub.ids.push(net.ids[g].clone());
-        }
-        for e in &net.edges {
-            if let (Some(&a), Some(&b)) = (local_of.get(&e.a), local_of.get(&e.b)) {
-                let mut e2 = e.clone();
-                e2.a = a;
-                e2.b = b;
-                sub.edges.push(e2);
-            }
-        }
-        for (g, a) in &net.anchors {
-            if let Some(&l) = local_of.get(g) {
-                sub.anchors.insert(l, a.clone());
-            }
-        }
-        for (g, a) in &net.attitude {
-            if let Some(&l) = local_of.get(g) {
-                sub.attitude.insert(l, *a);
-            }
-        }
-        for (g, h) in &net.heading {
-            if let Some(&l) = local_of.get(g) {
-                sub.heading.insert(l, *h);
-            }
-        }
+        let sub = net.induced(nodes);
         let adj = sub.adjacency();
         Self { net: sub, global: nodes.to_vec(), adj }
     }

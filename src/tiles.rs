@@ -1,0 +1,697 @@
+//! The tiled solve of a very large network (Locate3D's semi-distributed scheme, offline): the
+//! largest component is cut into compact tiles of about `[large] tile_nodes` nodes, each tile
+//! (with a halo of `tile_halo_hops` hops around it) is solved on its own by the large-network
+//! path, on every core at once, and the tiles are stitched into one map by the motions (yaw
+//! and translation: the IMU levels every tile alike) that best agree on the nodes they share
+//! and on the hard anchors. Every stage costs the same per node whatever the network's size,
+//! so the time grows linearly with the nodes, where one factorisation of the whole network
+//! grows faster (and leaves the processor's caches at 10⁵ nodes).
+//!
+//! 1. **Tiles** by recursive bisection over hop distance: two far-apart nodes `a`, `b` of a
+//!    part (a double BFS sweep), its nodes ordered by `d(a) − d(b)` and cut where the counts of
+//!    the halves' tiles say. Each cut is roughly straight and across the part's long axis,
+//!    so tiles come out near-square.
+//! 2. **Halo**: every node within `tile_halo_hops` hops of a tile joins its sub-network, so
+//!    nodes at a tile's edge are solved with their neighbours on both sides and adjacent
+//!    tiles share a band of nodes.
+//! 3. **Solve** each tile's sub-network ([`crate::large::solve`]): its own virtual-anchor
+//!    start, refinement and basin repair, in its own frame where it holds fewer than two
+//!    anchors.
+//! 4. **Stitch**: one motion per *piece* (a connected part of a tile's solution) from linear
+//!    least squares over every node two pieces share and every hard anchor (Huber-reweighted
+//!    twice), with `(cos θ, sin θ)` as unknowns, then θ normalised and the translations
+//!    solved again. Each node takes its own tile's estimate.
+
+use crate::geometry::{rot_z, Vec3};
+use crate::network::Network;
+use crate::solver::UnplacedReason;
+use crate::solver::{ComponentReport, NodePose, RefinementEnd, Solution, SolverConfig, Stage, StageObserver};
+use nalgebra::{DMatrix, DVector};
+use std::collections::VecDeque;
+
+/// Hop distance of unreached nodes.
+const FAR: u32 = u32::MAX;
+
+/// Node neighbours (node indices), from the edges.
+fn neighbours(net: &Network) -> Vec<Vec<usize>> {
+    let mut adj = vec![Vec::new(); net.node_count()];
+    for e in &net.edges {
+        adj[e.a].push(e.b);
+        adj[e.b].push(e.a);
+    }
+    adj
+}
+
+/// Hop distances from `sources` over nodes where `inside` holds, at most `depth` hops
+/// (`FAR` beyond or unreached); `dist` is overwritten for the visited nodes only, so the
+/// caller resets what it reads. Returns the visited nodes in BFS order.
+fn bfs(
+    adj: &[Vec<usize>],
+    sources: &[usize],
+    inside: &dyn Fn(usize) -> bool,
+    depth: u32,
+    dist: &mut [u32],
+) -> Vec<usize> {
+    let mut order = Vec::new();
+    let mut queue = VecDeque::new();
+    for &s in sources {
+        if dist[s] != 0 {
+            dist[s] = 0;
+            order.push(s);
+            queue.push_back(s);
+        }
+    }
+    while let Some(i) = queue.pop_front() {
+        let d = dist[i];
+        if d >= depth {
+            continue;
+        }
+        for &j in &adj[i] {
+            if inside(j) && dist[j] > d + 1 {
+                dist[j] = d + 1;
+                order.push(j);
+                queue.push_back(j);
+            }
+        }
+    }
+    order
+}
+
+/// The tiles' `[large] damping_floor`: near a tile's cut, a node the start misplaced can have
+/// every residual beyond the robust kernel's threshold, and with the default floor it was not
+/// damped at all (100k city, seed 2: two of twelve tiles stalled after one or two iterations,
+/// 10 % too small, stitched median 2.27 m; with this floor none did, 1.24 m). On whole
+/// networks it made no difference worth a change of the default (10k / 100k city: median
+/// 0.476 / 0.535 m either way, p90 0.821 / 0.954 against 0.822 / 0.981 m).
+const TILE_DAMPING_FLOOR: f64 = 1e-3;
+
+/// Edges into its tile a halo node needs.
+const MIN_HALO_EDGES: usize = 3;
+
+/// Landmarks of the rough map the tiles are cut from.
+const LANDMARKS: usize = 8;
+
+/// A rough horizontal map of `component` (its nodes, connected): landmark MDS over hop counts
+/// (de Silva and Tenenbaum) — [`LANDMARKS`] nodes spread by farthest-point sampling, placed by
+/// classical MDS of their hop distances, every other node by the linear formula from its
+/// squared hop distances to them. Coordinates in hops along the map's two principal axes
+/// (the first the longer); good to a few hops, which is all a cut needs.
+fn rough_map(adj: &[Vec<usize>], component: &[usize], dist: &mut [u32]) -> Vec<[f64; 2]> {
+    let hops = |from: usize, dist: &mut [u32]| -> Vec<f64> {
+        for &i in component {
+            dist[i] = FAR;
+        }
+        bfs(adj, &[from], &|_| true, FAR - 1, dist);
+        component.iter().map(|&i| if dist[i] == FAR { 0.0 } else { dist[i] as f64 }).collect()
+    };
+    let far = |d: &[f64]| (0..d.len()).max_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap_or(0);
+    let d0 = hops(component[0], dist);
+    let mut picks = vec![far(&d0)];
+    let mut from = vec![hops(component[picks[0]], dist)];
+    let mut nearest = from[0].clone();
+    while picks.len() < LANDMARKS.min(component.len()) {
+        let next = far(&nearest);
+        if nearest[next] <= 0.0 {
+            break;
+        }
+        let d = hops(component[next], dist);
+        nearest.iter_mut().zip(&d).for_each(|(m, &v)| *m = m.min(v));
+        picks.push(next);
+        from.push(d);
+    }
+    let m = picks.len();
+    let sq = DMatrix::<f64>::from_fn(m, m, |a, b| from[a][picks[b]].powi(2));
+    let centre = DMatrix::<f64>::identity(m, m) - DMatrix::<f64>::from_element(m, m, 1.0 / m as f64);
+    let eig = nalgebra::SymmetricEigen::new(-0.5 * &centre * &sq * &centre);
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+    let mean_sq: Vec<f64> = (0..m).map(|a| (0..m).map(|b| sq[(b, a)]).sum::<f64>() / m as f64).collect();
+    let axis = |k: usize| -> Vec<f64> {
+        let c = order[k.min(m - 1)];
+        let l = eig.eigenvalues[c];
+        (0..m).map(|a| if l > 1e-9 { eig.eigenvectors[(a, c)] / l.sqrt() } else { 0.0 }).collect()
+    };
+    let (ax, ay) = (axis(0), axis(1));
+    (0..component.len())
+        .map(|i| {
+            let (mut x, mut y) = (0.0, 0.0);
+            for a in 0..m {
+                let dev = 0.5 * (mean_sq[a] - from[a][i].powi(2));
+                x += ax[a] * dev;
+                y += ay[a] * dev;
+            }
+            [x, y]
+        })
+        .collect()
+}
+
+/// Cuts `component` into about `parts` tiles of equal size, a grid over its rough map
+/// ([`rough_map`]): strips of equal counts across the longer axis, each cut into cells of
+/// equal counts, as many each way as keeps the cells near-square.
+fn grid(adj: &[Vec<usize>], component: &[usize], parts: usize, dist: &mut [u32]) -> Vec<Vec<usize>> {
+    let map = rough_map(adj, component, dist);
+    let spread = |k: usize| {
+        let mean = map.iter().map(|p| p[k]).sum::<f64>() / map.len() as f64;
+        (map.iter().map(|p| (p[k] - mean).powi(2)).sum::<f64>() / map.len() as f64).sqrt()
+    };
+    let ratio = spread(0) / spread(1).max(1e-9);
+    let strips = ((parts as f64 * ratio).sqrt().round() as usize).clamp(1, parts);
+    let cells = parts.div_ceil(strips);
+    let mut by_x: Vec<usize> = (0..component.len()).collect();
+    by_x.sort_by(|&a, &b| map[a][0].total_cmp(&map[b][0]));
+    let mut tiles = Vec::with_capacity(strips * cells);
+    for s in 0..strips {
+        let mut strip = by_x[by_x.len() * s / strips..by_x.len() * (s + 1) / strips].to_vec();
+        strip.sort_by(|&a, &b| map[a][1].total_cmp(&map[b][1]));
+        for c in 0..cells {
+            let cell = &strip[strip.len() * c / cells..strip.len() * (c + 1) / cells];
+            if !cell.is_empty() {
+                tiles.push(cell.iter().map(|&k| component[k]).collect());
+            }
+        }
+    }
+    tiles
+}
+
+/// The tiles of `component` (its nodes, connected): each tile's own nodes, and its members
+/// (own nodes first, then the halo).
+pub(crate) fn tiles(
+    net: &Network,
+    component: &[usize],
+    tile_nodes: usize,
+    halo_hops: u32,
+) -> Vec<(Vec<usize>, Vec<usize>)> {
+    let n = net.node_count();
+    let adj = neighbours(net);
+    let mut dist = vec![FAR; n];
+    let parts = component.len().div_ceil(tile_nodes.max(1)).max(1);
+    grid(&adj, component, parts, &mut dist)
+        .into_iter()
+        .map(|mut core: Vec<usize>| {
+            core.sort_unstable();
+            dist.iter_mut().for_each(|d| *d = FAR);
+            let reached = bfs(&adj, &core, &|_| true, halo_hops, &mut dist);
+            let mut halo: Vec<usize> = reached.into_iter().filter(|&i| dist[i] > 0).collect();
+            // a halo node keeps its place while three of its edges stay in the tile: one cut
+            // off from most of its peers would only add a free direction to the tile's problem
+            loop {
+                let dropped: Vec<usize> = halo
+                    .iter()
+                    .copied()
+                    .filter(|&i| adj[i].iter().filter(|&&j| dist[j] != FAR).count() < MIN_HALO_EDGES)
+                    .collect();
+                if dropped.is_empty() {
+                    break;
+                }
+                for &i in &dropped {
+                    dist[i] = FAR;
+                }
+                halo.retain(|&i| dist[i] != FAR);
+            }
+            let mut members = core.clone();
+            members.extend(halo);
+            (core, members)
+        })
+        .collect()
+}
+
+/// One tile's solution, in network indices: per member, its piece (a connected part of the
+/// tile's solution, `usize::MAX` where unplaced), position and rotation.
+struct TileSolution {
+    members: Vec<usize>,
+    own: usize,
+    piece: Vec<usize>,
+    poses: Vec<Option<NodePose>>,
+    report: Vec<ComponentReport>,
+}
+
+/// A stitched piece's motion: `x ↦ Rz(yaw)·x + t` (the IMU levels every tile alike).
+#[derive(Clone, Copy)]
+struct Motion {
+    yaw: f64,
+    t: Vec3,
+}
+
+impl Motion {
+    fn apply(&self, x: Vec3) -> Vec3 {
+        rot_z(self.yaw) * x + self.t
+    }
+}
+
+/// Holds unknowns `at..at + values.len()` of `h·u = g` at `values`: their columns move to the
+/// right-hand side, their rows and columns become the identity's.
+fn fix(h: &mut DMatrix<f64>, g: &mut DVector<f64>, at: usize, values: &[f64]) {
+    let dim = g.len();
+    for (k, &v) in values.iter().enumerate() {
+        let c = at + k;
+        for r in 0..dim {
+            g[r] -= h[(r, c)] * v;
+            h[(r, c)] = 0.0;
+            h[(c, r)] = 0.0;
+        }
+    }
+    for (k, &v) in values.iter().enumerate() {
+        h[(at + k, at + k)] = 1.0;
+        g[at + k] = v;
+    }
+}
+
+/// Solves `net` by tiles when its largest component has at least `[large] tiled_min_nodes`
+/// nodes (module docs); `None` otherwise, and the caller solves it whole.
+pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Option<Solution> {
+    let large = &cfg.large;
+    if large.tile_nodes == 0 {
+        return None;
+    }
+    let n = net.node_count();
+    let adj = neighbours(net);
+    // the largest component
+    let mut comp = vec![usize::MAX; n];
+    let mut biggest: Vec<usize> = Vec::new();
+    let mut dist = vec![FAR; n];
+    for s in 0..n {
+        if comp[s] != usize::MAX || adj[s].is_empty() {
+            continue;
+        }
+        let reached = bfs(&adj, &[s], &|_| true, FAR - 1, &mut dist);
+        for &i in &reached {
+            comp[i] = s;
+        }
+        if reached.len() > biggest.len() {
+            biggest = reached;
+        }
+    }
+    if biggest.len() < large.tiled_min_nodes.max(2 * large.tile_nodes) {
+        return None;
+    }
+    biggest.sort_unstable();
+    let t0 = std::time::Instant::now();
+    obs.enter(Stage::Init);
+    obs.step("tiles", 0, 1, None);
+    let tiling = tiles(net, &biggest, large.tile_nodes, large.tile_halo_hops);
+    tracing::debug!(ms = t0.elapsed().as_secs_f64() * 1e3, tiles = tiling.len(), "tiles cut");
+    obs.leave(Stage::Init);
+
+    // each tile on its own; the map-wide stages that only pay at this size stay off
+    let mut sub_cfg = cfg.clone();
+    sub_cfg.large.tile_nodes = 0;
+    sub_cfg.large.damping_floor = sub_cfg.large.damping_floor.max(TILE_DAMPING_FLOOR);
+    if biggest.len() > large.repair_passes_max_nodes {
+        sub_cfg.large.repair_passes_max_nodes = 0;
+    }
+    if biggest.len() > large.uncertainty_max_nodes {
+        sub_cfg.large.uncertainty_max_nodes = 0;
+    }
+    let deadline = large
+        .time_budget_s
+        .map(|s| t0 + std::time::Duration::from_secs_f64(if s.is_finite() { s.max(0.0) } else { 1e9 }));
+    obs.enter(Stage::Refine);
+    let solved = solve_tiles(net, &sub_cfg, &tiling, deadline, obs);
+    let t_stitch = std::time::Instant::now();
+    let hard: Vec<(usize, Vec3)> = net
+        .anchors
+        .iter()
+        .filter(|(&i, a)| a.std_m == 0.0 && comp[i] == comp[biggest[0]])
+        .map(|(&i, a)| (i, a.position))
+        .collect();
+    let (motions, pieces) = stitch(n, &solved, &hard);
+    tracing::debug!(ms = t_stitch.elapsed().as_secs_f64() * 1e3, pieces, "tiles stitched");
+    obs.leave(Stage::Refine);
+
+    let mut sol = merge(net, (&biggest, &comp), &solved, &motions, &hard);
+    // everything outside the largest component, solved as a network of its own
+    let in_biggest = |i: usize| biggest.binary_search(&i).is_ok();
+    let rest: Vec<usize> = (0..n).filter(|&i| !in_biggest(i)).collect();
+    if !rest.is_empty() {
+        let other = crate::solver::solve(&net.induced(&rest), cfg, &mut crate::solver::Quiet);
+        let offset = sol.report.components.len();
+        sol.poses.extend(other.poses.into_iter().map(|p| NodePose {
+            node: rest[p.node],
+            subgraph: p.subgraph + offset,
+            ..p
+        }));
+        sol.report.unplaced.extend(other.report.unplaced.into_iter().map(|(i, r)| (rest[i], r)));
+        sol.report
+            .components
+            .extend(other.report.components.into_iter().map(|c| ComponentReport { id: c.id + offset, ..c }));
+        sol.report.bearings_used += other.report.bearings_used;
+    }
+    sol.report.nodes = n;
+    sol.report.edges = net.edges.len();
+    sol.poses.sort_by_key(|p| p.node);
+    Some(sol)
+}
+
+/// Solves every tile, on as many threads as rayon has, the largest first; reports each as it
+/// ends. Under a deadline, a tile gets an equal share of what is left for the tiles not yet
+/// started.
+fn solve_tiles(
+    net: &Network,
+    cfg: &SolverConfig,
+    tiling: &[(Vec<usize>, Vec<usize>)],
+    deadline: Option<std::time::Instant>,
+    obs: &mut dyn StageObserver,
+) -> Vec<TileSolution> {
+    let count = tiling.len();
+    let workers = rayon::current_num_threads().clamp(1, count.max(1));
+    let mut queue: Vec<usize> = (0..count).collect();
+    queue.sort_by_key(|&t| std::cmp::Reverse(tiling[t].1.len()));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let (send, receive) = std::sync::mpsc::channel();
+    let mut out: Vec<Option<TileSolution>> = (0..count).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..workers {
+            let send = send.clone();
+            let (queue, next) = (&queue, &next);
+            scope.spawn(move || loop {
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&t) = queue.get(k) else { break };
+                let mut cfg = cfg.clone();
+                if let Some(d) = deadline {
+                    let waves = (count - k).div_ceil(workers) as f64;
+                    let left = d.saturating_duration_since(std::time::Instant::now()).as_secs_f64();
+                    cfg.large.time_budget_s = Some(left / waves);
+                }
+                let solved = solve_tile(net, &cfg, &tiling[t]);
+                if send.send((t, solved)).is_err() {
+                    break;
+                }
+            });
+        }
+        drop(send);
+        for (done, (t, solved)) in receive.iter().enumerate() {
+            obs.step("tiles solved", done + 1, count, None);
+            out[t] = Some(solved);
+        }
+    });
+    out.into_iter().flatten().collect()
+}
+
+fn solve_tile(net: &Network, cfg: &SolverConfig, (own, members): &(Vec<usize>, Vec<usize>)) -> TileSolution {
+    let t = std::time::Instant::now();
+    let sub = net.induced(members);
+    let sol = crate::large::solve(&sub, cfg, &mut crate::solver::Quiet);
+    let mut piece = vec![usize::MAX; members.len()];
+    let mut poses: Vec<Option<NodePose>> = vec![None; members.len()];
+    for p in sol.poses {
+        piece[p.node] = p.subgraph;
+        let l = p.node;
+        poses[l] = Some(NodePose { node: members[l], ..p });
+    }
+    let main = sol.report.components.iter().max_by_key(|c| c.nodes);
+    tracing::debug!(
+        ms = t.elapsed().as_secs_f64() * 1e3,
+        own = own.len(),
+        members = members.len(),
+        iterations = main.map_or(0, |c| c.lm_iterations),
+        "tile solved"
+    );
+    TileSolution { members: members.clone(), own: own.len(), piece, poses, report: sol.report.components }
+}
+
+/// The unknowns of one round of the stitch, per piece.
+#[derive(Clone, Copy, PartialEq)]
+enum Round {
+    /// `(c, s, tx, ty)`: a point's world position is `(c·x − s·y + tx, s·x + c·y + ty)`,
+    /// linear in them; `(c, s)` normalised afterwards.
+    Similarity,
+    /// `(tx, ty)`, the yaw held: after the normalisation the translations no longer fit.
+    Translation,
+}
+
+impl Round {
+    fn dim(self) -> usize {
+        match self {
+            Round::Similarity => 4,
+            Round::Translation => 2,
+        }
+    }
+    /// The rows of a point's horizontal world position in its piece's unknowns...
+    fn rows(self, x: Vec3) -> [[f64; 4]; 2] {
+        match self {
+            Round::Similarity => [[x.x, -x.y, 1.0, 0.0], [x.y, x.x, 0.0, 1.0]],
+            Round::Translation => [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]],
+        }
+    }
+    /// ...and the part of it they do not carry (the height always: the vertical unknown is
+    /// the piece's `tz` alone).
+    fn known(self, m: &Motion, x: Vec3) -> Vec3 {
+        match self {
+            Round::Similarity => Vec3::new(0.0, 0.0, x.z),
+            Round::Translation => rot_z(m.yaw) * x,
+        }
+    }
+    fn motion(self, was: &Motion, u: &[f64], tz: f64) -> Motion {
+        match self {
+            Round::Similarity => Motion { yaw: u[1].atan2(u[0]), t: Vec3::new(u[2], u[3], tz) },
+            Round::Translation => Motion { yaw: was.yaw, t: Vec3::new(u[0], u[1], tz) },
+        }
+    }
+}
+
+/// The stitch's rounds: unweighted, then Huber-reweighted from the last round's motions.
+const ROUNDS: [(Round, bool); 4] =
+    [(Round::Similarity, false), (Round::Similarity, true), (Round::Translation, true), (Round::Translation, true)];
+
+/// Residual scale (m) of the stitch's Huber reweighting.
+const STITCH_DELTA_M: f64 = 1.0;
+
+/// A hard anchor's weight in the stitch, against a shared node's 1. A tile's nodes near its
+/// edge are off by a metre or so in the same direction (the band two tiles share disagrees by
+/// 0.5–1.5 m on average, each tile aligned to the truth), so the hundreds of shared nodes of a
+/// pair carry less than their count says (100k city, seeds 1 and 2: median 1.19 / 1.13 m at
+/// 10, 1.29 / 1.55 m at 3, 1.16 / 1.26 m at 30).
+const ANCHOR_WEIGHT: f64 = 10.0;
+
+/// Shared nodes two pieces need to be tied together.
+const MIN_SHARED: usize = 3;
+
+/// The motion of every piece (indexed by tile, then by the tile's piece id) that best maps the
+/// nodes pieces share onto each other and the hard anchors onto their positions (module
+/// docs). Each shared node ties its own tile's estimate to the others' (two halo estimates of
+/// one node, both near a tile's edge, are not compared). Without two hard anchors the largest
+/// piece keeps its place. Returns the motions (`None`: a piece nothing ties to the rest) and
+/// how many pieces there were.
+fn stitch(n: usize, tiles: &[TileSolution], hard: &[(usize, Vec3)]) -> (Vec<Vec<Option<Motion>>>, usize) {
+    // pieces numbered across tiles
+    let mut first = Vec::with_capacity(tiles.len());
+    let mut count = 0;
+    for t in tiles {
+        first.push(count);
+        count += t.report.len();
+    }
+    // every node's estimates (piece, position), its own tile's first
+    let mut seen: Vec<Vec<(usize, Vec3)>> = vec![Vec::new(); n];
+    let mut own = vec![false; n];
+    for (t, tile) in tiles.iter().enumerate() {
+        for (l, &i) in tile.members.iter().enumerate() {
+            let (true, Some(p)) = (tile.piece[l] != usize::MAX, tile.poses[l].as_ref()) else { continue };
+            let e = (first[t] + tile.piece[l], p.position);
+            if l < tile.own {
+                seen[i].insert(0, e);
+                own[i] = true;
+            } else {
+                seen[i].push(e);
+            }
+        }
+    }
+    let pairs = |i: usize| {
+        let est = &seen[i];
+        let from = if own[i] { est.len().min(1) } else { 0 };
+        (0..from).flat_map(move |_| est[1..].iter().filter(move |e| e.0 != est[0].0).map(move |&e| (est[0], e)))
+    };
+    let mut size = vec![0usize; count];
+    for est in &seen {
+        for &(p, _) in est {
+            size[p] += 1;
+        }
+    }
+    let reference = (0..count).max_by_key(|&p| size[p]).unwrap_or(0);
+    let anchored = hard.len() >= 2;
+    let mut motion = vec![Motion { yaw: 0.0, t: Vec3::zeros() }; count];
+    for (round, reweighted) in ROUNDS {
+        let dim = round.dim();
+        let mut h = DMatrix::<f64>::zeros(dim * count, dim * count);
+        let mut g = DVector::<f64>::zeros(dim * count);
+        let mut hz = DMatrix::<f64>::zeros(count, count);
+        let mut gz = DVector::<f64>::zeros(count);
+        // one residual `world_p(x) − world_q(y)` (`q` None: `world_p(x) − target`)
+        let mut add = |(p, x): (usize, Vec3), q: Option<(usize, Vec3)>, target: Vec3, scale: f64| {
+            let r = (motion[p].apply(x) - q.map_or(target, |(q, y)| motion[q].apply(y))).norm();
+            let w = scale * if reweighted && r > STITCH_DELTA_M { STITCH_DELTA_M / r } else { 1.0 };
+            let mut terms = vec![(p, round.rows(x), 1.0)];
+            let mut offset = round.known(&motion[p], x);
+            match q {
+                Some((q, y)) => {
+                    terms.push((q, round.rows(y), -1.0));
+                    offset -= round.known(&motion[q], y);
+                }
+                None => offset -= target,
+            }
+            for &(u, a, su) in &terms {
+                for &(v, b, sv) in &terms {
+                    for axis in 0..2 {
+                        for r in 0..dim {
+                            for c in 0..dim {
+                                h[(dim * u + r, dim * v + c)] += w * su * sv * a[axis][r] * b[axis][c];
+                            }
+                        }
+                    }
+                    hz[(u, v)] += w * su * sv;
+                }
+                for axis in 0..2 {
+                    for r in 0..dim {
+                        g[dim * u + r] -= w * su * a[axis][r] * offset[axis];
+                    }
+                }
+                gz[u] -= w * su * offset.z;
+            }
+        };
+        for i in 0..n {
+            for (a, b) in pairs(i) {
+                add(a, Some(b), Vec3::zeros(), 1.0);
+            }
+        }
+        for &(i, at) in hard {
+            for &e in &seen[i] {
+                add(e, None, at, ANCHOR_WEIGHT);
+            }
+        }
+        if !anchored {
+            // the reference piece keeps its place: its unknowns eliminated
+            let keep = motion[reference];
+            match round {
+                Round::Similarity => fix(&mut h, &mut g, dim * reference, &[1.0, 0.0, 0.0, 0.0]),
+                Round::Translation => fix(&mut h, &mut g, dim * reference, &[keep.t.x, keep.t.y]),
+            }
+            fix(&mut hz, &mut gz, reference, &[keep.t.z]);
+        }
+        // pieces nothing ties in get a tiny pull to the identity, and are dropped below
+        for d in 0..dim * count {
+            h[(d, d)] += 1e-9 * (1.0 + h[(d, d)]);
+        }
+        for d in 0..count {
+            hz[(d, d)] += 1e-9 * (1.0 + hz[(d, d)]);
+        }
+        let (Some(u), Some(z)) = (h.cholesky().map(|c| c.solve(&g)), hz.cholesky().map(|c| c.solve(&gz))) else {
+            break;
+        };
+        for p in 0..count {
+            motion[p] = round.motion(&motion[p], &u.as_slice()[dim * p..dim * (p + 1)], z[p]);
+        }
+    }
+    // a piece is tied in when a chain of pieces, each pair sharing `MIN_SHARED` nodes or
+    // more, joins it to the reference piece or (anchored) to two hard anchors
+    let mut shared = std::collections::HashMap::<(usize, usize), usize>::new();
+    for i in 0..n {
+        for ((p, _), (q, _)) in pairs(i) {
+            *shared.entry((p.min(q), p.max(q))).or_default() += 1;
+        }
+    }
+    let mut sets = petgraph::unionfind::UnionFind::<usize>::new(count);
+    for (&(p, q), &k) in &shared {
+        if k >= MIN_SHARED {
+            sets.union(p, q);
+        }
+    }
+    let mut anchors_in = vec![std::collections::HashSet::new(); count];
+    for &(i, _) in hard {
+        for &(p, _) in &seen[i] {
+            anchors_in[sets.find(p)].insert(i);
+        }
+    }
+    let linked = |p: usize| if anchored { anchors_in[sets.find(p)].len() >= 2 } else { sets.equiv(p, reference) };
+    let motions = tiles
+        .iter()
+        .enumerate()
+        .map(|(t, tile)| (0..tile.report.len()).map(|c| linked(first[t] + c).then_some(motion[first[t] + c])).collect())
+        .collect();
+    (motions, count)
+}
+
+/// The stitched map of the largest component: every node from its own tile (or, where that
+/// left it unplaced, the first tile that placed it), moved by its piece's motion.
+fn merge(
+    net: &Network,
+    (component, comp): (&[usize], &[usize]),
+    tiles: &[TileSolution],
+    motions: &[Vec<Option<Motion>>],
+    hard: &[(usize, Vec3)],
+) -> Solution {
+    let n = net.node_count();
+    let anchored = hard.len() >= 2;
+    let mut best: Vec<Option<NodePose>> = vec![None; n];
+    let mut from_own = vec![false; n];
+    for (t, tile) in tiles.iter().enumerate() {
+        for (l, &i) in tile.members.iter().enumerate() {
+            let own = l < tile.own;
+            if from_own[i] || (!own && best[i].is_some()) {
+                continue;
+            }
+            let (Some(p), Some(m)) = (tile.poses[l].as_ref(), motions[t].get(tile.piece[l]).copied().flatten()) else {
+                continue;
+            };
+            let position = match net.anchors.get(&i) {
+                Some(a) if anchored && a.std_m == 0.0 => a.position,
+                _ => m.apply(p.position),
+            };
+            best[i] = Some(NodePose {
+                node: i,
+                position,
+                rotation: p.rotation.map(|r| rot_z(m.yaw) * r),
+                subgraph: 0,
+                anchored,
+                ..p.clone()
+            });
+            from_own[i] = own;
+        }
+    }
+    let mut sol = Solution::default();
+    let mut report = ComponentReport {
+        id: 0,
+        nodes: component.len(),
+        anchors: component.iter().filter(|i| net.anchors.contains_key(i)).count(),
+        anchored,
+        ..Default::default()
+    };
+    let mut degree = vec![0usize; n];
+    for e in &net.edges {
+        degree[e.a] += 1;
+        degree[e.b] += 1;
+    }
+    report.edges = net.edges.iter().filter(|e| comp[e.a] == comp[component[0]]).count();
+    // one anchor: translation onto it (SPEC: it pegs translation only)
+    if let [(a, at)] = hard {
+        if let Some(x) = best[*a].as_ref().map(|p| p.position) {
+            let shift = at - x;
+            best.iter_mut().flatten().for_each(|p| p.position += shift);
+        }
+    }
+    for &i in component {
+        match best[i].take() {
+            Some(p) => {
+                report.placed_by_angles += 1;
+                sol.poses.push(p);
+            }
+            None => sol.report.unplaced.push((i, UnplacedReason::Underdetermined { ranges: degree[i] })),
+        }
+    }
+    // the tiles' refinements: the longest, and how it ended
+    let mains: Vec<&ComponentReport> = tiles.iter().filter_map(|t| t.report.iter().max_by_key(|c| c.nodes)).collect();
+    if let Some(longest) = mains.iter().max_by_key(|c| c.lm_iterations) {
+        report.lm_iterations = longest.lm_iterations;
+        report.refinement = longest.refinement;
+    }
+    if let Some(end) = mains.iter().find_map(|c| match &c.refinement {
+        Some(e @ RefinementEnd::TimeBudget { .. }) => Some(*e),
+        _ => None,
+    }) {
+        report.refinement = Some(end);
+    }
+    report.clusters = mains.iter().map(|c| c.clusters).sum();
+    report.reciprocal_outliers = mains.iter().map(|c| c.reciprocal_outliers).sum();
+    report.initial_cost = mains.iter().map(|c| c.initial_cost).sum();
+    report.final_cost = mains.iter().map(|c| c.final_cost).sum();
+    sol.report.components = vec![report];
+    sol
+}
