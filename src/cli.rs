@@ -359,6 +359,9 @@ pub struct BenchArgs {
     /// this run to it.
     #[arg(long)]
     pub budget_s: Option<f64>,
+    /// `bench scale-run`: solve the network whole, never by tiles (`[large] tile_nodes = 0`).
+    #[arg(long)]
+    pub whole: bool,
     /// `bench scale` / `bench scale-run`: solver TOML for every run, the efficiency check's
     /// included (see configs/solver.toml; default: the built-in defaults).
     #[arg(long)]
@@ -606,6 +609,7 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
                 "bearings_used": sol.report.bearings_used, "angles_outside_fov": net.stats.angles_outside_fov,
                 "subgraphs": sol.report.components.len(), "unplaced": sol.report.unplaced.len(),
                 "refinement": largest.and_then(|c| c.refinement), "lm_iterations": largest.map(|c| c.lm_iterations),
+                "tiles": sol.report.tiles,
                 "parse_ms": parse_ms, "build_ms": build_ms, "stages": stages,
                 "total_ms": t0.elapsed().as_secs_f64() * 1e3,
             })
@@ -623,6 +627,14 @@ fn cmd_solve(a: SolveArgs) -> Result<()> {
         net.node_count(),
         if cfg.range_only { " [range-only]" } else { "" }
     );
+    if sol.report.tiles > 0 {
+        println!(
+            "  the largest subgraph solved by {} tiles of about {} nodes, stitched by the nodes they share \
+             (its LM iterations and how they ended: the longest tile's; its costs: the tiles' sums)",
+            sol.report.tiles,
+            largest.map_or(0, |c| c.nodes) / sol.report.tiles
+        );
+    }
     // the largest subgraphs first; a city has thousands of tiny ones
     let mut shown: Vec<&crate::solver::ComponentReport> = sol.report.components.iter().collect();
     shown.sort_by_key(|c| std::cmp::Reverse(c.nodes));

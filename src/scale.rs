@@ -64,6 +64,9 @@ pub struct ScaleRun {
     /// The whole pipeline's wall-time budget of a `locate3d-budget` run (s).
     #[serde(default)]
     pub wall_budget_s: Option<f64>,
+    /// Tiles the network was solved by (0: whole; see [`crate::tiles`]).
+    #[serde(default)]
+    pub tiles: usize,
 }
 
 impl ScaleRun {
@@ -94,6 +97,7 @@ impl ScaleRun {
             lm_iterations: 0,
             refinement: String::new(),
             wall_budget_s: None,
+            tiles: 0,
         }
     }
 }
@@ -124,6 +128,9 @@ pub enum Method {
     /// Locate3D with the whole pipeline held to this wall time (s): the solver gets what the
     /// stages before it leave of it as its `[large] time_budget_s`.
     WallBudget(f64),
+    /// Locate3D on the network whole where the default solves it by tiles
+    /// (`[large] tile_nodes = 0`).
+    Whole,
 }
 
 impl Method {
@@ -132,6 +139,7 @@ impl Method {
             Self::Locate3d => "locate3d",
             Self::RangeOnly => "range-only",
             Self::WallBudget(_) => "locate3d-budget",
+            Self::Whole => "locate3d-whole",
         }
     }
 }
@@ -211,6 +219,7 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig, wall_budget: Option<f64>) -
             Some(RefinementEnd::TimeBudget { .. }) => "time_budget".into(),
         },
         wall_budget_s: wall_budget,
+        tiles: sol.report.tiles,
     })
 }
 
@@ -218,8 +227,14 @@ pub fn run_once(sim: &SimConfig, cfg: &SolverConfig, wall_budget: Option<f64>) -
 pub fn run_child(a: &crate::cli::BenchArgs) -> Result<()> {
     let nodes = a.nodes.context("bench scale-run needs --nodes")?;
     let anchors = a.anchors.context("bench scale-run needs --anchors")?;
-    let cfg = crate::cli::solver_config(a.config.as_deref(), a.range_only, None)?;
-    let r = run_once(&city(nodes, anchors, a.seed)?, &cfg, a.budget_s)?;
+    let mut cfg = crate::cli::solver_config(a.config.as_deref(), a.range_only, None)?;
+    if a.whole {
+        cfg.large.tile_nodes = 0;
+    }
+    let mut r = run_once(&city(nodes, anchors, a.seed)?, &cfg, a.budget_s)?;
+    if a.whole {
+        r.method = Method::Whole.label().into();
+    }
     println!("{}", serde_json::to_string(&r)?);
     Ok(())
 }
@@ -247,6 +262,9 @@ fn run_in_child(
         }
         Method::WallBudget(b) => {
             cmd.args(["--budget-s", &b.to_string()]);
+        }
+        Method::Whole => {
+            cmd.arg("--whole");
         }
     }
     if let Some(p) = config {
@@ -312,6 +330,11 @@ pub fn bench(a: &crate::cli::BenchArgs) -> Result<()> {
         if budget > 0.0 && over {
             eprintln!("bench scale: {nodes} nodes, 15 anchors, locate3d held to {budget} s wall …");
             runs.push(run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), Method::WallBudget(budget), cap));
+        }
+        // where the default solves by tiles, the network whole beside it (15 anchors)
+        if runs.iter().any(|r| r.nodes == nodes && r.anchors == 15 && r.tiles > 0) {
+            eprintln!("bench scale: {nodes} nodes, 15 anchors, locate3d on the network whole …");
+            runs.push(run_in_child(&exe, nodes, 15, a.seed, a.config.as_deref(), Method::Whole, cap));
         }
         // range-only with 15 anchors (with one anchor it has no frame to speak of), unless the
         // last size's time, scaled linearly, already exceeds the cap
@@ -480,7 +503,11 @@ fn render(runs: &[ScaleRun]) -> String {
                     ("ok", _) => r.lm_iterations.to_string(),
                     _ => "-".into(),
                 },
-                if r.status == "ok" { String::new() } else { r.status.clone() },
+                match (r.status.as_str(), r.tiles) {
+                    ("ok", 0) => String::new(),
+                    ("ok", t) => format!("{t} tiles"),
+                    _ => r.status.clone(),
+                },
             ]
         })
         .collect();

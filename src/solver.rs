@@ -291,6 +291,8 @@ pub struct SolveReport {
     pub nodes: usize,
     pub edges: usize,
     pub bearings_used: usize,
+    /// Tiles the largest component was solved by ([`crate::tiles`]); 0: solved whole.
+    pub tiles: usize,
     pub components: Vec<ComponentReport>,
     pub unplaced: Vec<(usize, UnplacedReason)>,
 }

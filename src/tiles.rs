@@ -338,6 +338,7 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     }
     sol.report.nodes = n;
     sol.report.edges = net.edges.len();
+    sol.report.tiles = tiling.len();
     sol.poses.sort_by_key(|p| p.node);
     Some(sol)
 }
@@ -453,7 +454,11 @@ impl Round {
 const ROUNDS: [(Round, bool); 4] =
     [(Round::Similarity, false), (Round::Similarity, true), (Round::Translation, true), (Round::Translation, true)];
 
-/// Residual scale (m) of the stitch's Huber reweighting.
+/// Residual scale (m) of the stitch's Huber reweighting. Redescending weights did worse on the
+/// 100k city: Cauchy at this scale (the shared bands' 1–1.5 m disagreement is no outlier:
+/// medians 1.26 / 1.12 / 1.87 / 1.50 m on seeds 1 and 2 with 15 anchors and with one, against
+/// 1.19 / 1.13 / 1.75 / 1.03 m), and leaving out nodes beyond 10 m (one anchor: 309 and 64 m,
+/// the first round's motions too far off for a cut).
 const STITCH_DELTA_M: f64 = 1.0;
 
 /// A hard anchor's weight in the stitch, against a shared node's 1. A tile's nodes near its
@@ -659,7 +664,10 @@ fn merge(
         degree[e.a] += 1;
         degree[e.b] += 1;
     }
-    report.edges = net.edges.iter().filter(|e| comp[e.a] == comp[component[0]]).count();
+    let inside: Vec<&crate::network::Edge> = net.edges.iter().filter(|e| comp[e.a] == comp[component[0]]).collect();
+    report.edges = inside.len();
+    sol.report.bearings_used =
+        inside.iter().map(|e| usize::from(e.bearing_ab.is_some()) + usize::from(e.bearing_ba.is_some())).sum();
     // one anchor: translation onto it (SPEC: it pegs translation only)
     if let [(a, at)] = hard {
         if let Some(x) = best[*a].as_ref().map(|p| p.position) {
@@ -694,4 +702,173 @@ fn merge(
     report.final_cost = mains.iter().map(|c| c.final_cost).sum();
     sol.report.components = vec![report];
     sol
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A city network of `nodes` and its nodes' true positions.
+    fn city(nodes: usize) -> (Network, Vec<Vec3>) {
+        let cfg = SolverConfig::default();
+        let sc = crate::sim::simulate(&crate::scale::city(nodes, 15, 1).unwrap()).unwrap();
+        let net = Network::from_records(&sc.records, &cfg.measurement);
+        let truth: std::collections::HashMap<String, Vec3> =
+            sc.truth_poses().into_iter().map(|t| (t.id.clone(), Vec3::new(t.x, t.y, t.z))).collect();
+        let at = net.ids.iter().map(|id| truth[id]).collect();
+        (net, at)
+    }
+
+    #[test]
+    fn the_tiles_cover_the_component_once_and_their_halos_join_them() {
+        let (net, at) = city(3000);
+        let adj = neighbours(&net);
+        let component: Vec<usize> = (0..net.node_count()).filter(|&i| !adj[i].is_empty()).collect();
+        let tiling = tiles(&net, &component, 1000, 2);
+        assert!(tiling.len() >= 3, "{} tiles", tiling.len());
+        // every node is one tile's own, and the tiles are of one size
+        let mut owner = vec![usize::MAX; net.node_count()];
+        for (t, (own, _)) in tiling.iter().enumerate() {
+            for &i in own {
+                assert_eq!(owner[i], usize::MAX, "node {i} in two tiles");
+                owner[i] = t;
+            }
+        }
+        assert!(component.iter().all(|&i| owner[i] != usize::MAX));
+        let sizes: Vec<usize> = tiling.iter().map(|(own, _)| own.len()).collect();
+        assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1, "{sizes:?}");
+        for (t, (own, members)) in tiling.iter().enumerate() {
+            // compact: a tile spans no more than twice a square of its area would (the city's
+            // density is uniform)
+            let (lo, hi) = own.iter().fold((Vec3::repeat(f64::MAX), Vec3::repeat(f64::MIN)), |(lo, hi), &i| {
+                (lo.inf(&at[i]), hi.sup(&at[i]))
+            });
+            let side = (1500.0f64.powi(2) * own.len() as f64 / 100_000.0).sqrt();
+            assert!(
+                (hi - lo).x < 2.0 * side && (hi - lo).y < 2.0 * side,
+                "tile {t}: {:?} against {side:.0} m",
+                hi - lo
+            );
+            // the halo: others' nodes within two hops, each with three edges in the tile
+            let inside: std::collections::HashSet<usize> = members.iter().copied().collect();
+            assert_eq!(&members[..own.len()], &own[..]);
+            let halo = &members[own.len()..];
+            assert!(!halo.is_empty(), "tile {t} has no halo");
+            for &i in halo {
+                assert_ne!(owner[i], t);
+                assert!(adj[i].iter().filter(|j| inside.contains(j)).count() >= MIN_HALO_EDGES);
+                let near = adj[i].iter().any(|&j| owner[j] == t || adj[j].iter().any(|&k| owner[k] == t));
+                assert!(near, "halo node {i} of tile {t} is more than two hops from it");
+            }
+        }
+    }
+
+    /// A tile of the nodes `members` (the first `own` its own), its map the truth moved by `m`
+    /// (what a tile solved in its own frame gives).
+    fn tile(members: Vec<usize>, own: usize, at: &[Vec3], m: Motion) -> TileSolution {
+        let poses = members
+            .iter()
+            .map(|&i| {
+                Some(NodePose {
+                    node: i,
+                    position: m.apply(at[i]),
+                    rotation: None,
+                    roll_pitch: None,
+                    std_m: None,
+                    subgraph: 0,
+                    anchored: false,
+                })
+            })
+            .collect();
+        let k = members.len();
+        TileSolution {
+            members,
+            own,
+            piece: vec![0; k],
+            poses,
+            report: vec![ComponentReport { nodes: k, ..Default::default() }],
+        }
+    }
+
+    /// Three strips of a 60 × 20 grid of nodes, each sharing a 4-column band with the next, each
+    /// in a frame of its own.
+    fn strips() -> (Vec<Vec3>, Vec<TileSolution>, [Motion; 3]) {
+        let at: Vec<Vec3> =
+            (0..1200).map(|k| Vec3::new((k % 60) as f64 * 10.0, (k / 60) as f64 * 10.0, (k % 7) as f64)).collect();
+        let column = |i: usize| i % 60;
+        let frames = [
+            Motion { yaw: 0.3, t: Vec3::new(5.0, -7.0, 1.0) },
+            Motion { yaw: -1.2, t: Vec3::new(-40.0, 3.0, -2.0) },
+            Motion { yaw: 2.5, t: Vec3::new(100.0, 60.0, 0.5) },
+        ];
+        let tiles = (0..3)
+            .map(|s| {
+                let own: Vec<usize> = (0..1200).filter(|&i| column(i) / 20 == s).collect();
+                let halo: Vec<usize> = (0..1200)
+                    .filter(|&i| column(i) / 20 != s && column(i) + 2 >= 20 * s && column(i) < 20 * (s + 1) + 2)
+                    .collect();
+                let k = own.len();
+                tile([own, halo].concat(), k, &at, frames[s])
+            })
+            .collect();
+        (at, tiles, frames)
+    }
+
+    /// Where the stitch puts every node: its own tile's estimate, moved.
+    fn stitched(n: usize, tiles: &[TileSolution], motions: &[Vec<Option<Motion>>]) -> Vec<Option<Vec3>> {
+        let mut x = vec![None; n];
+        for (t, tile) in tiles.iter().enumerate() {
+            for l in 0..tile.own {
+                x[tile.members[l]] = motions[t][0].map(|m| m.apply(tile.poses[l].as_ref().unwrap().position));
+            }
+        }
+        x
+    }
+
+    #[test]
+    fn the_stitch_undoes_each_tiles_frame_onto_the_anchors() {
+        let (at, tiles, _) = strips();
+        let hard: Vec<(usize, Vec3)> = [0, 59, 1199, 630].iter().map(|&i| (i, at[i])).collect();
+        let (motions, pieces) = stitch(at.len(), &tiles, &hard);
+        assert_eq!(pieces, 3);
+        for (i, x) in stitched(at.len(), &tiles, &motions).into_iter().enumerate() {
+            assert!((x.unwrap() - at[i]).norm() < 1e-5, "node {i}: {:?} against {:?}", x, at[i]);
+        }
+    }
+
+    #[test]
+    fn without_anchors_the_largest_tile_keeps_its_frame() {
+        let (at, mut tiles, frames) = strips();
+        // the middle strip (the largest: two halos) keeps its frame; a halo node of the last
+        // misplaced by 30 m pulls that strip by what Huber weights allow (0.21 m at its far end)
+        let l = tiles[2].own + 1;
+        let i = tiles[2].members[l];
+        tiles[2].poses[l].as_mut().unwrap().position += Vec3::new(30.0, 0.0, 0.0);
+        let (motions, _) = stitch(at.len(), &tiles, &[]);
+        for (k, x) in stitched(at.len(), &tiles, &motions).iter().enumerate() {
+            if k != i {
+                let off = (x.unwrap() - frames[1].apply(at[k])).norm();
+                assert!(off < 0.3, "node {k}: {off:.3} m off");
+            }
+        }
+    }
+
+    #[test]
+    fn a_tile_sharing_no_nodes_with_the_rest_is_left_out() {
+        let (at, mut tiles, _) = strips();
+        // the last strip cut off: no halo of its own, and none of the others' reaching it
+        let cut = tiles[2].own;
+        tiles[2].members.truncate(cut);
+        tiles[2].piece.truncate(cut);
+        tiles[2].poses.truncate(cut);
+        for t in &mut tiles[..2] {
+            let keep: Vec<usize> = (0..t.members.len()).filter(|&l| l < t.own || t.members[l] % 60 < 40).collect();
+            t.members = keep.iter().map(|&l| t.members[l]).collect();
+            t.piece = keep.iter().map(|&l| t.piece[l]).collect();
+            t.poses = keep.iter().map(|&l| t.poses[l].clone()).collect();
+        }
+        let (motions, _) = stitch(at.len(), &tiles, &[]);
+        assert!(motions[0][0].is_some() && motions[1][0].is_some());
+        assert!(motions[2][0].is_none(), "an untied tile got a motion");
+    }
 }

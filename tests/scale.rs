@@ -97,3 +97,53 @@ fn the_search_after_convergence_unfolds_what_the_starts_leave() {
     let (with, without) = with_and_without(8, |c| c.large.repair_search = false);
     assert_rmse_cut(&with, &without, 0.5, "the search");
 }
+
+/// A city solved by tiles (`crate::tiles`, taken at 50,000 nodes by default; here a 4,000-node
+/// city in tiles of 1,000 nodes): every node placed from its own tile, the map stitched onto
+/// the anchors, and within a small factor of the map solved whole (release build: median
+/// 0.48 m in 4 tiles against 0.44 m whole, p90 0.91 against 0.81 m).
+#[test]
+fn a_city_solved_by_tiles_is_stitched_onto_its_anchors() {
+    let sim = swarmloc::scale::city(4000, 15, 1).unwrap();
+    let sc = swarmloc::sim::simulate(&sim).unwrap();
+    let truth: Vec<_> = sc.truth_poses();
+    let mut cfg = SolverConfig::default();
+    let net = Network::from_records(&sc.records, &cfg.measurement);
+    let whole = solve(&net, &cfg, &mut Quiet);
+    assert_eq!(whole.report.tiles, 0, "a 4,000-node city is solved whole by default");
+    cfg.large.tiled_min_nodes = 2000;
+    cfg.large.tile_nodes = 1000;
+    let tiled = solve(&net, &cfg, &mut Quiet);
+    assert!(tiled.report.tiles >= 4, "{} tiles", tiled.report.tiles);
+    let (s, _) = evaluate(&truth, &pose_records(&net, &tiled, 0.0));
+    let (w, _) = evaluate(&truth, &pose_records(&net, &whole, 0.0));
+    assert!(s.missing <= w.missing + 5, "by tiles {s:?}, whole {w:?}");
+    assert!(s.median_3d_m < 1.0 && s.median_3d_m < 2.0 * w.median_3d_m, "by tiles {s:?}, whole {w:?}");
+    assert!(s.p90_3d_m < 3.0, "by tiles {s:?}");
+    // the hard anchors where they are, in the world frame
+    for (&i, a) in &net.anchors {
+        let p = tiled.poses.iter().find(|p| p.node == i).expect("an anchor placed");
+        assert!((p.position - a.position).norm() < 1e-9 && p.anchored, "anchor {}", net.ids[i]);
+    }
+}
+
+/// With one anchor, the tiled map is in the largest tile's frame moved onto it (SPEC: one
+/// anchor pegs translation only; eval aligns the rest). No anchors tie the tiles' frames
+/// together here, only the nodes they share (release build: median 0.57 m, p90 0.95 m, against
+/// 0.43 / 0.79 m whole; 1.43 / 2.44 m with a halo of 2 hops).
+#[test]
+fn a_city_solved_by_tiles_with_one_anchor() {
+    let sim = swarmloc::scale::city(4000, 1, 1).unwrap();
+    let mut cfg = SolverConfig::default();
+    cfg.large.tiled_min_nodes = 2000;
+    cfg.large.tile_nodes = 1000;
+    let sc = swarmloc::sim::simulate(&sim).unwrap();
+    let net = Network::from_records(&sc.records, &cfg.measurement);
+    let tiled = solve(&net, &cfg, &mut Quiet);
+    assert!(tiled.report.tiles >= 4);
+    let (&a, anchor) = net.anchors.iter().next().unwrap();
+    let p = tiled.poses.iter().find(|p| p.node == a).unwrap();
+    assert!((p.position - anchor.position).norm() < 1e-9 && !p.anchored);
+    let (s, _) = evaluate(&sc.truth_poses(), &pose_records(&net, &tiled, 0.0));
+    assert!(s.missing <= 20 && s.median_3d_m < 1.0 && s.p90_3d_m < 2.5, "{s:?}");
+}
