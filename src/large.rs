@@ -143,16 +143,16 @@ pub struct LargeConfig {
     /// tiles ([`crate::tiles`]): cut into tiles of about `tile_nodes` nodes, each solved on
     /// its own with a halo of `tile_halo_hops` hops, all stitched by their shared nodes and
     /// the hard anchors. Time and memory then grow linearly with the nodes; the map is less
-    /// accurate than one solved whole (100k city, 15 anchors: 8.2–8.5 s, 0.4 GiB, median
-    /// 1.01 m, against 13 s, 1.1 GiB, 0.54 m whole).
+    /// accurate than one solved whole (100k city, 15 anchors: 8.5 s, 0.4 GiB, median 0.93 m,
+    /// against 12.9 s, 1.1 GiB, 0.54 m whole).
     pub tiled_min_nodes: usize,
     /// ...0 turns tiling off. Smaller tiles were no faster and worse (100k city: 2,500 nodes
     /// 7.6 m, 5,000 nodes 1.85 m median with a halo of 2 hops, against 1.19 m at 10,000).
     pub tile_nodes: usize,
-    /// Halo depth (hops). 100k city, seeds 1 and 2, 15 anchors and 1: medians 1.19 / 1.13 /
-    /// 1.75 / 1.03 m at 2 hops, 1.01 / 1.03 / 1.39 / 0.83 m at 3 (+0.6–0.8 s), 1.19 / 1.00 /
-    /// 0.87 / 1.07 m at 4. The tiles' edges are where their maps are worst, and a wider halo
-    /// moves the edge away from the nodes a tile keeps.
+    /// Halo depth (hops). 100k city, seeds 1 and 2, 15 anchors and 1 (anchor weight 10 in
+    /// the stitch then): medians 1.19 / 1.13 / 1.75 / 1.03 m at 2 hops, 1.01 / 1.03 / 1.39 /
+    /// 0.83 m at 3 (+0.6–0.8 s), 1.19 / 1.00 / 0.87 / 1.07 m at 4. The tiles' edges are where
+    /// their maps are worst, and a wider halo moves the edge away from the nodes a tile keeps.
     pub tile_halo_hops: u32,
     /// The Levenberg–Marquardt damping of a variable is `λ·max(dᵢ, damping_floor·mean d)`,
     /// `d` the normal equations' diagonal; 0 (the default): `λ·max(dᵢ, 10⁻⁹)`. With next to

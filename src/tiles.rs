@@ -4,23 +4,30 @@
 //! path, on every core at once, and the tiles are stitched into one map by the motions (yaw
 //! and translation: the IMU levels every tile alike) that best agree on the nodes they share
 //! and on the hard anchors. Every stage costs the same per node whatever the network's size,
-//! so the time grows linearly with the nodes, where one factorisation of the whole network
-//! grows faster (and leaves the processor's caches at 10⁵ nodes).
+//! so time and memory grow linearly with the nodes, where one factorisation of the whole
+//! network grows faster. The price is accuracy: each tile knows only its own measurements,
+//! and its map is worst at its edges (100k city: 0.81–0.93 m median against 0.54 m whole).
 //!
-//! 1. **Tiles** by recursive bisection over hop distance: two far-apart nodes `a`, `b` of a
-//!    part (a double BFS sweep), its nodes ordered by `d(a) − d(b)` and cut where the counts of
-//!    the halves' tiles say. Each cut is roughly straight and across the part's long axis,
-//!    so tiles come out near-square.
+//! 1. **Tiles**: a grid over a rough map of the component ([`rough_map`]: landmark MDS of hop
+//!    counts), strips of equal counts across its longer axis, each cut into cells of equal
+//!    counts, as many each way as keeps them near-square. (A recursive bisection by hop
+//!    distance, tried first, cut wedges that met at the centre, and their tips were floppy.)
 //! 2. **Halo**: every node within `tile_halo_hops` hops of a tile joins its sub-network, so
 //!    nodes at a tile's edge are solved with their neighbours on both sides and adjacent
-//!    tiles share a band of nodes.
+//!    tiles share a band of nodes. A halo node with fewer than three edges into the tile is
+//!    left out: it would only add a free direction to the tile's problem (with them, most of
+//!    the 100k city's tiles stalled after a first step that threw such nodes hundreds of
+//!    metres, at 5–20 m median error).
 //! 3. **Solve** each tile's sub-network ([`crate::large::solve`]): its own virtual-anchor
 //!    start, refinement and basin repair, in its own frame where it holds fewer than two
 //!    anchors.
 //! 4. **Stitch**: one motion per *piece* (a connected part of a tile's solution) from linear
-//!    least squares over every node two pieces share and every hard anchor (Huber-reweighted
-//!    twice), with `(cos θ, sin θ)` as unknowns, then θ normalised and the translations
-//!    solved again. Each node takes its own tile's estimate.
+//!    least squares over the nodes pieces share (each node's own tile's estimate against the
+//!    others') and, with two or more, the hard anchors, Huber-reweighted: first with
+//!    `(cos θ, sin θ)` as unknowns, then θ normalised and the translations solved again. A
+//!    per-piece affine map instead fitted the tiles' stretch (0.2–0.8 %) but stitched worse
+//!    (1.81 against 1.22 m median). Each node takes its own tile's estimate, moved; a single
+//!    anchor then moves the map onto itself (SPEC: it pegs translation only).
 
 use crate::geometry::{rot_z, Vec3};
 use crate::network::Network;
@@ -464,9 +471,10 @@ const STITCH_DELTA_M: f64 = 1.0;
 /// A hard anchor's weight in the stitch, against a shared node's 1. A tile's nodes near its
 /// edge are off by a metre or so in the same direction (the band two tiles share disagrees by
 /// 0.5–1.5 m on average, each tile aligned to the truth), so the hundreds of shared nodes of a
-/// pair carry less than their count says (100k city, seeds 1 and 2: median 1.19 / 1.13 m at
-/// 10, 1.29 / 1.55 m at 3, 1.16 / 1.26 m at 30).
-const ANCHOR_WEIGHT: f64 = 10.0;
+/// pair carry less than their count says. 100k city, 15 anchors, seeds 1 and 2, median m:
+/// 1.13 / 1.00 at 3, 1.01 / 1.03 at 10, 0.94 / 0.96 at 30, 0.93 / 0.85 at 100, 1.07 / 0.81 at
+/// 300, 1.63 / 0.85 at 1,000.
+const ANCHOR_WEIGHT: f64 = 100.0;
 
 /// Shared nodes two pieces need to be tied together.
 const MIN_SHARED: usize = 3;
@@ -557,7 +565,8 @@ fn stitch(n: usize, tiles: &[TileSolution], hard: &[(usize, Vec3)]) -> (Vec<Vec<
                 add(a, Some(b), Vec3::zeros(), 1.0);
             }
         }
-        for &(i, at) in hard {
+        // (a single anchor is no frame: the map is moved onto it afterwards)
+        for &(i, at) in hard.iter().filter(|_| anchored) {
             for &e in &seen[i] {
                 add(e, None, at, ANCHOR_WEIGHT);
             }

@@ -101,7 +101,7 @@ fn the_search_after_convergence_unfolds_what_the_starts_leave() {
 /// A city solved by tiles (`crate::tiles`, taken at 50,000 nodes by default; here a 4,000-node
 /// city in tiles of 1,000 nodes): every node placed from its own tile, the map stitched onto
 /// the anchors, and within a small factor of the map solved whole (release build: median
-/// 0.48 m in 4 tiles against 0.44 m whole, p90 0.91 against 0.81 m).
+/// 0.48 m in 4 tiles against 0.44 m whole, p90 0.90 against 0.81 m).
 #[test]
 fn a_city_solved_by_tiles_is_stitched_onto_its_anchors() {
     let sim = swarmloc::scale::city(4000, 15, 1).unwrap();
@@ -129,8 +129,8 @@ fn a_city_solved_by_tiles_is_stitched_onto_its_anchors() {
 
 /// With one anchor, the tiled map is in the largest tile's frame moved onto it (SPEC: one
 /// anchor pegs translation only; eval aligns the rest). No anchors tie the tiles' frames
-/// together here, only the nodes they share (release build: median 0.57 m, p90 0.95 m, against
-/// 0.43 / 0.79 m whole; 1.43 / 2.44 m with a halo of 2 hops).
+/// together here, only the nodes they share (release build: median 0.46 m, p90 0.83 m, against
+/// 0.43 / 0.79 m whole; 1.43 / 2.44 m with a halo of 2 hops and the anchor pulling its tile).
 #[test]
 fn a_city_solved_by_tiles_with_one_anchor() {
     let sim = swarmloc::scale::city(4000, 1, 1).unwrap();
