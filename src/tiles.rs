@@ -267,10 +267,11 @@ fn fix(h: &mut DMatrix<f64>, g: &mut DVector<f64>, at: usize, values: &[f64]) {
 /// nodes (module docs); `None` otherwise, and the caller solves it whole.
 pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> Option<Solution> {
     let large = &cfg.large;
-    if large.tile_nodes == 0 {
+    let n = net.node_count();
+    let min_nodes = large.tiled_min_nodes.max(2 * large.tile_nodes);
+    if large.tile_nodes == 0 || n < min_nodes {
         return None;
     }
-    let n = net.node_count();
     let adj = neighbours(net);
     // the largest component
     let mut comp = vec![usize::MAX; n];
@@ -288,7 +289,7 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
             biggest = reached;
         }
     }
-    if biggest.len() < large.tiled_min_nodes.max(2 * large.tile_nodes) {
+    if biggest.len() < min_nodes {
         return None;
     }
     biggest.sort_unstable();
@@ -508,10 +509,11 @@ fn stitch(n: usize, tiles: &[TileSolution], hard: &[(usize, Vec3)]) -> (Vec<Vec<
             }
         }
     }
+    // a node's own estimate against each other tile's
     let pairs = |i: usize| {
         let est = &seen[i];
-        let from = if own[i] { est.len().min(1) } else { 0 };
-        (0..from).flat_map(move |_| est[1..].iter().filter(move |e| e.0 != est[0].0).map(move |&e| (est[0], e)))
+        let mine = est.first().copied().filter(|_| own[i]);
+        mine.into_iter().flat_map(move |m| est[1..].iter().filter(move |e| e.0 != m.0).map(move |&e| (m, e)))
     };
     let mut size = vec![0usize; count];
     for est in &seen {
