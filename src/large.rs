@@ -235,8 +235,17 @@ struct Estimate {
     hold_yaw: Vec<bool>,
 }
 
+/// A solve's `time_budget_s` counted from `from`: its deadline and the budget (s; negative
+/// taken as 0, NaN or infinite as none to speak of).
+pub(crate) fn time_budget(cfg: &LargeConfig, from: std::time::Instant) -> Option<(std::time::Instant, f64)> {
+    cfg.time_budget_s.map(|s| {
+        let s = if s.is_finite() { s.max(0.0) } else { 1e9 };
+        (from + std::time::Duration::from_secs_f64(s), s)
+    })
+}
+
 /// Connected components over the edges; `usize::MAX` for nodes without an edge.
-fn components(net: &Network) -> (Vec<usize>, usize) {
+pub(crate) fn components(net: &Network) -> (Vec<usize>, usize) {
     let n = net.node_count();
     let mut uf = UnionFind::<usize>::new(n);
     let mut degree = vec![0usize; n];
@@ -350,10 +359,7 @@ fn solve_from(
     obs: &mut dyn StageObserver,
     analysis: &mut Analysis,
 ) -> Solution {
-    let budget = cfg.large.time_budget_s.map(|s| {
-        let s = if s.is_finite() { s.max(0.0) } else { 1e9 };
-        (std::time::Instant::now() + std::time::Duration::from_secs_f64(s), s)
-    });
+    let budget = time_budget(&cfg.large, std::time::Instant::now());
     let n = net.node_count();
     let (comp, ncomp) = components(net);
     let bearings = bearing_obs(net, cfg);

@@ -180,24 +180,23 @@ fn grid(adj: &[Vec<usize>], component: &[usize], parts: usize, dist: &mut [u32])
     tiles
 }
 
-/// The tiles of `component` (its nodes, connected): each tile's own nodes, and its members
-/// (own nodes first, then the halo).
-pub(crate) fn tiles(
-    net: &Network,
-    component: &[usize],
-    tile_nodes: usize,
-    halo_hops: u32,
-) -> Vec<(Vec<usize>, Vec<usize>)> {
-    let n = net.node_count();
-    let adj = neighbours(net);
+/// One tile: its members, its own nodes first (`own` of them, sorted), then its halo.
+pub(crate) struct Tile {
+    pub members: Vec<usize>,
+    pub own: usize,
+}
+
+/// The tiles of `component` (its nodes, connected; `adj`: [`neighbours`]).
+pub(crate) fn tiles(adj: &[Vec<usize>], component: &[usize], tile_nodes: usize, halo_hops: u32) -> Vec<Tile> {
+    let n = adj.len();
     let mut dist = vec![FAR; n];
     let parts = component.len().div_ceil(tile_nodes.max(1)).max(1);
-    grid(&adj, component, parts, &mut dist)
+    grid(adj, component, parts, &mut dist)
         .into_iter()
         .map(|mut core: Vec<usize>| {
             core.sort_unstable();
             dist.iter_mut().for_each(|d| *d = FAR);
-            let reached = bfs(&adj, &core, &|_| true, halo_hops, &mut dist);
+            let reached = bfs(adj, &core, &|_| true, halo_hops, &mut dist);
             let mut halo: Vec<usize> = reached.into_iter().filter(|&i| dist[i] > 0).collect();
             // a halo node keeps its place while three of its edges stay in the tile: one cut
             // off from most of its peers would only add a free direction to the tile's problem
@@ -215,19 +214,19 @@ pub(crate) fn tiles(
                 }
                 halo.retain(|&i| dist[i] != FAR);
             }
-            let mut members = core.clone();
+            let own = core.len();
+            let mut members = core;
             members.extend(halo);
-            (core, members)
+            Tile { members, own }
         })
         .collect()
 }
 
-/// One tile's solution, in network indices: per member, its piece (a connected part of the
-/// tile's solution, `usize::MAX` where unplaced), position and rotation.
+/// One tile's solution, in network indices: per member, its pose where placed (its
+/// `subgraph` the tile's *piece*: a connected part of the tile's solution).
 struct TileSolution {
     members: Vec<usize>,
     own: usize,
-    piece: Vec<usize>,
     poses: Vec<Option<NodePose>>,
     report: Vec<ComponentReport>,
 }
@@ -272,31 +271,22 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     if large.tile_nodes == 0 || n < min_nodes {
         return None;
     }
-    let adj = neighbours(net);
     // the largest component
-    let mut comp = vec![usize::MAX; n];
-    let mut biggest: Vec<usize> = Vec::new();
-    let mut dist = vec![FAR; n];
-    for s in 0..n {
-        if comp[s] != usize::MAX || adj[s].is_empty() {
-            continue;
-        }
-        let reached = bfs(&adj, &[s], &|_| true, FAR - 1, &mut dist);
-        for &i in &reached {
-            comp[i] = s;
-        }
-        if reached.len() > biggest.len() {
-            biggest = reached;
-        }
+    let (comp, count) = crate::large::components(net);
+    let mut size = vec![0usize; count];
+    for &c in comp.iter().filter(|&&c| c != usize::MAX) {
+        size[c] += 1;
     }
-    if biggest.len() < min_nodes {
+    let main = (0..count).max_by_key(|&c| size[c])?;
+    if size[main] < min_nodes {
         return None;
     }
-    biggest.sort_unstable();
+    let biggest: Vec<usize> = (0..n).filter(|&i| comp[i] == main).collect();
+    let adj = neighbours(net);
     let t0 = std::time::Instant::now();
     obs.enter(Stage::Init);
     obs.step("tiles", 0, 1, None);
-    let tiling = tiles(net, &biggest, large.tile_nodes, large.tile_halo_hops);
+    let tiling = tiles(&adj, &biggest, large.tile_nodes, large.tile_halo_hops);
     tracing::debug!(ms = t0.elapsed().as_secs_f64() * 1e3, tiles = tiling.len(), "tiles cut");
     obs.leave(Stage::Init);
 
@@ -310,18 +300,12 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
     if biggest.len() > large.uncertainty_max_nodes {
         sub_cfg.large.uncertainty_max_nodes = 0;
     }
-    let deadline = large
-        .time_budget_s
-        .map(|s| t0 + std::time::Duration::from_secs_f64(if s.is_finite() { s.max(0.0) } else { 1e9 }));
+    let deadline = crate::large::time_budget(large, t0).map(|(d, _)| d);
     obs.enter(Stage::Refine);
     let solved = solve_tiles(net, &sub_cfg, &tiling, deadline, obs);
     let t_stitch = std::time::Instant::now();
-    let hard: Vec<(usize, Vec3)> = net
-        .anchors
-        .iter()
-        .filter(|(&i, a)| a.std_m == 0.0 && comp[i] == comp[biggest[0]])
-        .map(|(&i, a)| (i, a.position))
-        .collect();
+    let hard: Vec<(usize, Vec3)> =
+        net.anchors.iter().filter(|(&i, a)| a.std_m == 0.0 && comp[i] == main).map(|(&i, a)| (i, a.position)).collect();
     let (motions, pieces) = stitch(n, &solved, &hard);
     tracing::debug!(ms = t_stitch.elapsed().as_secs_f64() * 1e3, pieces, "tiles stitched");
     obs.leave(Stage::Refine);
@@ -357,14 +341,14 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
 fn solve_tiles(
     net: &Network,
     cfg: &SolverConfig,
-    tiling: &[(Vec<usize>, Vec<usize>)],
+    tiling: &[Tile],
     deadline: Option<std::time::Instant>,
     obs: &mut dyn StageObserver,
 ) -> Vec<TileSolution> {
     let count = tiling.len();
     let workers = rayon::current_num_threads().clamp(1, count.max(1));
     let mut queue: Vec<usize> = (0..count).collect();
-    queue.sort_by_key(|&t| std::cmp::Reverse(tiling[t].1.len()));
+    queue.sort_by_key(|&t| std::cmp::Reverse(tiling[t].members.len()));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let (send, receive) = std::sync::mpsc::channel();
     let mut out: Vec<Option<TileSolution>> = (0..count).map(|_| None).collect();
@@ -396,26 +380,25 @@ fn solve_tiles(
     out.into_iter().flatten().collect()
 }
 
-fn solve_tile(net: &Network, cfg: &SolverConfig, (own, members): &(Vec<usize>, Vec<usize>)) -> TileSolution {
+fn solve_tile(net: &Network, cfg: &SolverConfig, Tile { members, own }: &Tile) -> TileSolution {
     let t = std::time::Instant::now();
-    let sub = net.induced(members);
-    let sol = crate::large::solve(&sub, cfg, &mut crate::solver::Quiet);
-    let mut piece = vec![usize::MAX; members.len()];
+    let sol = crate::large::solve(&net.induced(members), cfg, &mut crate::solver::Quiet);
     let mut poses: Vec<Option<NodePose>> = vec![None; members.len()];
-    for p in sol.poses {
-        piece[p.node] = p.subgraph;
-        let l = p.node;
-        poses[l] = Some(NodePose { node: members[l], ..p });
+    // (a member without an edge in the tile — an anchor whose peers were all pruned from the
+    // halo — is no piece's)
+    let pieces = sol.report.components.len();
+    for p in sol.poses.into_iter().filter(|p| p.subgraph < pieces) {
+        poses[p.node] = Some(NodePose { node: members[p.node], ..p });
     }
     let main = sol.report.components.iter().max_by_key(|c| c.nodes);
     tracing::debug!(
         ms = t.elapsed().as_secs_f64() * 1e3,
-        own = own.len(),
+        own,
         members = members.len(),
         iterations = main.map_or(0, |c| c.lm_iterations),
         "tile solved"
     );
-    TileSolution { members: members.clone(), own: own.len(), piece, poses, report: sol.report.components }
+    TileSolution { members: members.clone(), own: *own, poses, report: sol.report.components }
 }
 
 /// The unknowns of one round of the stitch, per piece.
@@ -499,8 +482,8 @@ fn stitch(n: usize, tiles: &[TileSolution], hard: &[(usize, Vec3)]) -> (Vec<Vec<
     let mut own = vec![false; n];
     for (t, tile) in tiles.iter().enumerate() {
         for (l, &i) in tile.members.iter().enumerate() {
-            let (true, Some(p)) = (tile.piece[l] != usize::MAX, tile.poses[l].as_ref()) else { continue };
-            let e = (first[t] + tile.piece[l], p.position);
+            let Some(p) = tile.poses[l].as_ref() else { continue };
+            let e = (first[t] + p.subgraph, p.position);
             if l < tile.own {
                 seen[i].insert(0, e);
                 own[i] = true;
@@ -644,7 +627,8 @@ fn merge(
             if from_own[i] || (!own && best[i].is_some()) {
                 continue;
             }
-            let (Some(p), Some(m)) = (tile.poses[l].as_ref(), motions[t].get(tile.piece[l]).copied().flatten()) else {
+            let Some(p) = tile.poses[l].as_ref() else { continue };
+            let Some(m) = motions[t].get(p.subgraph).copied().flatten() else {
                 continue;
             };
             let position = match net.anchors.get(&i) {
@@ -735,20 +719,21 @@ mod tests {
         let (net, at) = city(3000);
         let adj = neighbours(&net);
         let component: Vec<usize> = (0..net.node_count()).filter(|&i| !adj[i].is_empty()).collect();
-        let tiling = tiles(&net, &component, 1000, 2);
+        let tiling = tiles(&adj, &component, 1000, 2);
         assert!(tiling.len() >= 3, "{} tiles", tiling.len());
         // every node is one tile's own, and the tiles are of one size
         let mut owner = vec![usize::MAX; net.node_count()];
-        for (t, (own, _)) in tiling.iter().enumerate() {
-            for &i in own {
+        for (t, tile) in tiling.iter().enumerate() {
+            for &i in &tile.members[..tile.own] {
                 assert_eq!(owner[i], usize::MAX, "node {i} in two tiles");
                 owner[i] = t;
             }
         }
         assert!(component.iter().all(|&i| owner[i] != usize::MAX));
-        let sizes: Vec<usize> = tiling.iter().map(|(own, _)| own.len()).collect();
+        let sizes: Vec<usize> = tiling.iter().map(|tile| tile.own).collect();
         assert!(sizes.iter().max().unwrap() - sizes.iter().min().unwrap() <= 1, "{sizes:?}");
-        for (t, (own, members)) in tiling.iter().enumerate() {
+        for (t, Tile { members, own }) in tiling.iter().enumerate() {
+            let own = &members[..*own];
             // compact: a tile spans no more than twice a square of its area would (the city's
             // density is uniform)
             let (lo, hi) = own.iter().fold((Vec3::repeat(f64::MAX), Vec3::repeat(f64::MIN)), |(lo, hi), &i| {
@@ -762,7 +747,7 @@ mod tests {
             );
             // the halo: others' nodes within two hops, each with three edges in the tile
             let inside: std::collections::HashSet<usize> = members.iter().copied().collect();
-            assert_eq!(&members[..own.len()], &own[..]);
+            assert!(own.windows(2).all(|w| w[0] < w[1]), "tile {t}'s own nodes unsorted");
             let halo = &members[own.len()..];
             assert!(!halo.is_empty(), "tile {t} has no halo");
             for &i in halo {
@@ -792,13 +777,7 @@ mod tests {
             })
             .collect();
         let k = members.len();
-        TileSolution {
-            members,
-            own,
-            piece: vec![0; k],
-            poses,
-            report: vec![ComponentReport { nodes: k, ..Default::default() }],
-        }
+        TileSolution { members, own, poses, report: vec![ComponentReport { nodes: k, ..Default::default() }] }
     }
 
     /// Three strips of a 60 × 20 grid of nodes, each sharing a 4-column band with the next, each
@@ -870,12 +849,10 @@ mod tests {
         // the last strip cut off: no halo of its own, and none of the others' reaching it
         let cut = tiles[2].own;
         tiles[2].members.truncate(cut);
-        tiles[2].piece.truncate(cut);
         tiles[2].poses.truncate(cut);
         for t in &mut tiles[..2] {
             let keep: Vec<usize> = (0..t.members.len()).filter(|&l| l < t.own || t.members[l] % 60 < 40).collect();
             t.members = keep.iter().map(|&l| t.members[l]).collect();
-            t.piece = keep.iter().map(|&l| t.piece[l]).collect();
             t.poses = keep.iter().map(|&l| t.poses[l].clone()).collect();
         }
         let (motions, _) = stitch(at.len(), &tiles, &[]);
