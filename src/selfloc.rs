@@ -4,7 +4,7 @@
 //! 1. **Aggregation**: all samples of a link, both directions merged, become one distance, the
 //!    median (as the paper); links with fewer than `min_samples` are dropped. Spread is reported
 //!    as the median absolute deviation (MAD).
-//! 2. **Solve**: weighted SMACOF ([`crate::mds`], shared with the core's range-only mode) with
+//! 2. **Solve**: weighted SMACOF ([`crate::solve::mds`], shared with the core's range-only mode) with
 //!    the surveyed anchors held fixed and many random starts in parallel; the lowest stress
 //!    wins. In 2D with known heights each slant distance is projected, `δₕ = √(δ² − Δz²)`.
 //!    Beyond the paper, links are weighted `n / (MAD² + σ₀²)` by their sample count and spread
@@ -14,9 +14,9 @@
 //!    NLOS-corrupted links lose their pull. Links whose final residual exceeds 3 robust scales
 //!    are reported as distrusted.
 
-use crate::geometry::Vec3;
-use crate::mds::{smacof, SmacofConfig, StressEdge, StressProblem};
-use crate::robust::RobustKernel;
+use crate::model::geometry::Vec3;
+use crate::model::robust::RobustKernel;
+use crate::solve::mds::{smacof, SmacofConfig, StressEdge, StressProblem};
 use std::collections::{BTreeMap, HashMap};
 
 /// One ranging sample between two anchors.
@@ -134,8 +134,8 @@ pub fn aggregate(samples: &[Sample], min_samples: usize) -> (Vec<Link>, usize) {
             dropped += 1;
             continue;
         }
-        let med = crate::eval::median(&v);
-        let mad = crate::eval::median(&v.iter().map(|x| (x - med).abs()).collect::<Vec<_>>());
+        let med = crate::analysis::eval::median(&v);
+        let mad = crate::analysis::eval::median(&v.iter().map(|x| (x - med).abs()).collect::<Vec<_>>());
         links.push(Link { a, b, samples: v.len(), dist_m: med, mad_m: mad });
     }
     (links, dropped)
@@ -252,7 +252,7 @@ pub fn solve(
     let mut scale = 1.0;
     for _ in 0..cfg.robust_passes {
         let r: Vec<f64> = edges.iter().map(|e| resid(&x, e)).collect();
-        scale = (1.4826 * crate::eval::median(&r.iter().map(|v| v.abs()).collect::<Vec<_>>())).max(0.02);
+        scale = (1.4826 * crate::analysis::eval::median(&r.iter().map(|v| v.abs()).collect::<Vec<_>>())).max(0.02);
         for ((e, rv), w0) in edges.iter_mut().zip(&r).zip(&base_w) {
             e.weight = w0 * RobustKernel::Huber.weight(rv.abs() / scale, cfg.robust_delta);
         }

@@ -98,7 +98,7 @@ impl SymmetricBuilder {
 /// with the single-precision factor), which converges while the condition number is well
 /// below 1/ε₃₂ ≈ 10⁷ — the damped normal equations of the refinement are. On the
 /// refinement, refined steps cost 0.07 s more an iteration at 10⁵ nodes and bought no
-/// accuracy (docs/city-scale.md, eleventh session).
+/// accuracy (docs/results/city-scale.md).
 pub struct FixedPattern {
     pattern: SymbolicSparseColMat<usize>,
     /// the same lower triangle in the fill-reducing (AMD) order, which the symbolic analysis

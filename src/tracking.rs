@@ -22,8 +22,8 @@
 //! Baselines in the same run: an EKF (constant-velocity, range updates) and multilateration on
 //! the last range to each anchor. Range calibration `d = a·r + b` is a least-squares line fit.
 
-use crate::geometry::{Mat3, Vec3};
-use crate::robust::RobustKernel;
+use crate::model::geometry::{Mat3, Vec3};
+use crate::model::robust::RobustKernel;
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use std::collections::VecDeque;
 
@@ -427,10 +427,28 @@ pub struct TrackScenario {
     pub calibration: Vec<(f64, f64)>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TrackPreset {
     UavCircle,
     UavRectangle,
+}
+
+impl TrackPreset {
+    pub const ALL: [(&'static str, TrackPreset); 2] =
+        [("uav-circle", TrackPreset::UavCircle), ("uav-rectangle", TrackPreset::UavRectangle)];
+}
+
+impl std::str::FromStr for TrackPreset {
+    type Err = String;
+
+    /// `uav-circle` or `uav-rectangle`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, p)| *p)
+            .ok_or_else(|| format!("unknown track preset '{s}' (known: {})", Self::ALL.map(|(n, _)| n).join(", ")))
+    }
 }
 
 /// Simulates `duration_s` of flight: ranges round-robin at `rate_hz` with Gaussian noise
@@ -488,7 +506,7 @@ pub fn simulate_track(
         truth.push(p);
         let v = pos(t + 1e-3) - p;
         let yaw = v.y.atan2(v.x);
-        imu.push(crate::geometry::rot_z(yaw - prev_yaw));
+        imu.push(crate::model::geometry::rot_z(yaw - prev_yaw));
         prev_yaw = yaw;
     }
     // calibration survey: 40 static points, 20 samples each, to a random anchor
@@ -525,7 +543,7 @@ fn summarize(name: &str, pairs: &[(Vec3, Vec3)]) -> TrackMethod {
         mean_abs_x_m: mean(0),
         mean_abs_y_m: mean(1),
         mean_abs_z_m: mean(2),
-        p75_3d_m: crate::eval::percentile(&e3, 0.75),
+        p75_3d_m: crate::analysis::eval::percentile(&e3, 0.75),
         estimates: pairs.len(),
     }
 }
@@ -592,7 +610,7 @@ mod tests {
         let (m, _) = run_track(&sc, &TrackerConfig::default(), 2.0);
         let (g, e, online) = (&m[0], &m[1], &m[3]);
         assert_eq!((g.name.as_str(), e.name.as_str(), m[2].name.as_str()), ("graph", "ekf", "multilateration"));
-        // issue 5's targets: 3 / 3 / 8 cm
+        // the tracking targets: 3 / 3 / 8 cm
         assert!(g.mean_abs_x_m <= 0.03 && g.mean_abs_y_m <= 0.03 && g.mean_abs_z_m <= 0.08, "{g:?}");
         for (a, b) in [(g, e), (online, e)] {
             assert!(

@@ -357,10 +357,11 @@ fn selfloc_names_a_bad_tsv_row_and_solves_an_interchange_log() {
 /// file documents them truthfully), and the presets and runtime configs parse.
 #[test]
 fn shipped_configs_load() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    // the workspace root (these tests belong to the command line's package, cli/)
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let text = std::fs::read_to_string(root.join("configs/solver.toml")).unwrap();
-    let cfg: swarmloc::solver::SolverConfig = toml::from_str(&text).unwrap();
-    assert_eq!(cfg, swarmloc::solver::SolverConfig::default(), "configs/solver.toml drifted from the defaults");
+    let cfg: swarmloc::solve::SolverConfig = toml::from_str(&text).unwrap();
+    assert_eq!(cfg, swarmloc::solve::SolverConfig::default(), "configs/solver.toml drifted from the defaults");
     for (name, _) in swarmloc::sim::PRESETS {
         swarmloc::sim::SimConfig::preset(name).unwrap();
     }
@@ -374,12 +375,12 @@ fn shipped_configs_load() {
         .arg("--output")
         .arg(d.join("p.jsonl")));
     let read = |f: &str| std::fs::read_to_string(root.join("configs").join(f)).unwrap();
-    let leader: swarmloc::runtime::leader::LeaderConfig = toml::from_str(&read("leader.toml")).unwrap();
+    let leader: swarmloc_leader::LeaderConfig = toml::from_str(&read("leader.toml")).unwrap();
     assert_eq!(leader, Default::default(), "configs/leader.toml drifted from the defaults");
-    let agent: swarmloc::runtime::agent::AgentConfig = toml::from_str(&read("agent.toml")).unwrap();
+    let agent: swarmloc_agent::AgentConfig = toml::from_str(&read("agent.toml")).unwrap();
     assert_eq!(agent, Default::default(), "configs/agent.toml drifted from the defaults");
     for f in ["zenoh-client.json5", "zenoh-tls.json5"] {
-        zenoh::Config::from_file(root.join("configs").join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        swarmloc::transport::zenoh::check_config_file(&root.join("configs").join(f)).unwrap_or_else(|e| panic!("{e}"));
     }
 }
 

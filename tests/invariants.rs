@@ -1,11 +1,11 @@
 //! Invariants of the solver, checked with proptest.
 
 use proptest::prelude::*;
-use swarmloc::format::Record;
-use swarmloc::geometry::{rot_z, Vec3};
-use swarmloc::network::{MeasurementDefaults, Network};
+use swarmloc::model::format::Record;
+use swarmloc::model::geometry::{rot_z, Vec3};
+use swarmloc::model::network::{MeasurementDefaults, Network};
 use swarmloc::sim::{simulate, SimConfig};
-use swarmloc::solver::{solve, Quiet, SolverConfig};
+use swarmloc::solve::{solve, Quiet, SolverConfig};
 
 proptest! {
     // fixed seed: the suite is deterministic (failures found by other seeds are committed
@@ -24,7 +24,7 @@ proptest! {
         let moved: Vec<Record> = sc.records.iter().map(|rec| match rec {
             Record::Anchor(a) => {
                 let p = r * Vec3::new(a.x, a.y, a.z) + t;
-                Record::Anchor(swarmloc::format::AnchorRecord { x: p.x, y: p.y, z: p.z, ..a.clone() })
+                Record::Anchor(swarmloc::model::format::AnchorRecord { x: p.x, y: p.y, z: p.z, ..a.clone() })
             }
             other => other.clone(),
         }).collect();

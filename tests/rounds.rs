@@ -26,7 +26,7 @@ fn ablation_ladder_json_and_its_claims() {
     let f = |i: usize, k: &str| variants[i][k].as_f64().unwrap_or(f64::NAN);
     // the angle filter repairs what raw angles break
     assert!(f(2, "median_error_m") < 0.5 * f(1, "median_error_m"));
-    // the full system: issue 3's ≤ 25 % of the range-only latency (10 rounds, the cold start
+    // the full system: the target of ≤ 25 % of the range-only latency (10 rounds, the cold start
     // included) at no worse a median error, every node localized every round
     assert!(f(4, "round_latency_ms") <= 0.25 * f(0, "round_latency_ms"), "{last}");
     assert_eq!(f(4, "localized_fraction"), 1.0, "{last}");
@@ -40,7 +40,7 @@ fn ablation_ladder_json_and_its_claims() {
 #[test]
 fn algorithm_one_tree_beats_random_spanning_trees() {
     let cfg = SimConfig::preset("building").expect("preset");
-    let r = swarmloc::bench::tree_rank(&cfg, 100).expect("rank");
+    let r = swarmloc::rounds::trees::tree_rank(&cfg, 100).expect("rank");
     assert_eq!(r.samples, 100);
     assert!(r.percentile <= 5.0, "{r:?}");
     assert!(r.mst_median_error_m < r.sampled_median_error_m);

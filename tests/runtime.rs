@@ -268,20 +268,21 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     assert_eq!((v["node"].as_str(), v["peers"].is_null()), (Some("dev-1"), true), "{told}");
 
     // garbage on a measurement key, from a plain zenoh client: dropped and counted
-    let z = swarmloc::transport::ZenohArgs { mode: "client".into(), connect: vec![ep.clone()], ..Default::default() };
-    let session = swarmloc::transport::open_session(&z).expect("client session");
-    use zenoh::Wait;
+    use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
+    use swarmloc::transport::Transport;
+    let z = ZenohArgs { mode: "client".into(), connect: vec![ep.clone()], ..Default::default() };
+    let mut client = ZenohTransport::open(&z).expect("client session");
     for _ in 0..3 {
-        session.put(format!("swarmloc/{swarm}/meas/n00"), b"not a swarmloc message".to_vec()).wait().unwrap();
+        client.publish(&format!("swarmloc/{swarm}/meas/n00"), b"not a swarmloc message".to_vec());
     }
     std::thread::sleep(Duration::from_millis(500));
-    swarmloc::transport::close(session);
+    drop(client);
     drop(watch);
     let _ = device.stop();
     let _ = agent.stop();
     let log = leader.stop();
     let stopped = log.lines().find(|l| l.contains("leader stopped")).unwrap_or_else(|| panic!("{log}"));
-    let wire = swarmloc::transport::logged_json(stopped, "wire").unwrap_or_else(|| panic!("{stopped}"));
+    let wire = swarmloc_cli::commands::launch::logged_json(stopped, "wire").unwrap_or_else(|| panic!("{stopped}"));
     assert_eq!(wire["bad_header"], 3, "{stopped}");
     drop(router);
 }

@@ -1,13 +1,13 @@
-//! City scale (issue 6): a 2,000-node city through the large-network path, with 15 anchors and
+//! City scale: a 2,000-node city through the large-network path, with 15 anchors and
 //! with one, accuracy checked against the simulator's truth (fixed seed). Time and memory are
 //! benchmark figures (`swarmloc bench scale`), not asserted here.
 
-use swarmloc::eval::{evaluate, EvalSummary};
-use swarmloc::network::Network;
-use swarmloc::solver::{pose_records, solve, Quiet, SolverConfig};
+use swarmloc::analysis::eval::{evaluate, EvalSummary};
+use swarmloc::model::network::Network;
+use swarmloc::solve::{pose_records, solve, Quiet, SolverConfig};
 
 fn city_run(anchors: usize) -> (EvalSummary, usize) {
-    let sim = swarmloc::scale::city(2000, anchors, 1).unwrap();
+    let sim = swarmloc::sim::city(2000, anchors, 1).unwrap();
     city_solve(&sim, SolverConfig::default())
 }
 
@@ -50,7 +50,7 @@ fn city_2000_nodes_with_one_anchor() {
 /// A 2,000-node LOS city (15 anchors, `seed`) solved with the defaults and with `off` applied
 /// to them: (with, without).
 fn with_and_without(seed: u64, off: impl FnOnce(&mut SolverConfig)) -> (EvalSummary, EvalSummary) {
-    let sim = swarmloc::scale::city(2000, 15, seed).unwrap().los_only();
+    let sim = swarmloc::sim::city(2000, 15, seed).unwrap().los_only();
     let (with, _) = city_solve(&sim, SolverConfig::default());
     let mut cfg = SolverConfig::default();
     off(&mut cfg);
@@ -98,13 +98,13 @@ fn the_search_after_convergence_unfolds_what_the_starts_leave() {
     assert_rmse_cut(&with, &without, 0.5, "the search");
 }
 
-/// A city solved by tiles (`crate::tiles`, taken at 50,000 nodes by default; here a 4,000-node
+/// A city solved by tiles (`crate::solve::tiles`, taken at 50,000 nodes by default; here a 4,000-node
 /// city in tiles of 1,000 nodes): every node placed from its own tile, the map stitched onto
 /// the anchors, and within a small factor of the map solved whole (release build: median
 /// 0.48 m in 4 tiles against 0.44 m whole, p90 0.90 against 0.81 m).
 #[test]
 fn a_city_solved_by_tiles_is_stitched_onto_its_anchors() {
-    let sim = swarmloc::scale::city(4000, 15, 1).unwrap();
+    let sim = swarmloc::sim::city(4000, 15, 1).unwrap();
     let sc = swarmloc::sim::simulate(&sim).unwrap();
     let truth: Vec<_> = sc.truth_poses();
     let mut cfg = SolverConfig::default();
@@ -133,7 +133,7 @@ fn a_city_solved_by_tiles_is_stitched_onto_its_anchors() {
 /// 0.43 / 0.79 m whole; 1.43 / 2.44 m with a halo of 2 hops and the anchor pulling its tile).
 #[test]
 fn a_city_solved_by_tiles_with_one_anchor() {
-    let sim = swarmloc::scale::city(4000, 1, 1).unwrap();
+    let sim = swarmloc::sim::city(4000, 1, 1).unwrap();
     let mut cfg = SolverConfig::default();
     cfg.large.tiled_min_nodes = 2000;
     cfg.large.tile_nodes = 1000;

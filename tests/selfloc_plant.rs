@@ -1,7 +1,7 @@
 //! Anchor self-localisation on the real PLANT dataset (Corbalán et al.), read from
 //! `../shared/data/selfloc-plant/` beside the checkout; skipped with a message when absent.
 //!
-//! Issue 5's targets: mean ≤ 0.25 m and max ≤ 0.5 m with anchors 10, 14, 22, 34 known (2D,
+//! The targets: mean ≤ 0.25 m and max ≤ 0.5 m with anchors 10, 14, 22, 34 known (2D,
 //! known heights). Also checks that the paper's plain method (uniform weights, no robust
 //! reweighting) is reproduced: mean 0.44 m in the paper.
 
@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn data() -> Option<PathBuf> {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/selfloc-plant");
+    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/selfloc-plant");
     if d.join("rng.tsv").exists() && d.join("deployment.tsv").exists() {
         Some(d)
     } else {

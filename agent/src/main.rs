@@ -1,18 +1,21 @@
-//! `swarmloc-agent`: one process per swarm node, or per group of simulated nodes (see
-//! `swarmloc::process`).
+//! `swarmloc-agent`: one process per swarm node, or per group of simulated nodes (see the crate
+//! docs).
 use clap::Parser;
 
 #[derive(Parser, Debug)]
 #[command(name = "swarmloc-agent", version, about = "swarmloc agent: publishes a node's measurements")]
 struct Cli {
     #[command(flatten)]
-    args: swarmloc::process::AgentArgs,
+    args: swarmloc_agent::run::AgentArgs,
 }
 
-fn main() {
-    swarmloc::cli::init_tracing();
-    if let Err(e) = swarmloc::process::agent_main(Cli::parse().args) {
-        eprintln!("swarmloc-agent: {e:#}");
-        std::process::exit(1);
+fn main() -> std::process::ExitCode {
+    swarmloc::transport::process::init_tracing();
+    match swarmloc_agent::run::run(Cli::parse().args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("swarmloc-agent: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
 }

@@ -1,17 +1,20 @@
-//! `swarmloc-leader`: a leader candidate of the distributed runtime (see `swarmloc::process`).
+//! `swarmloc-leader`: a leader candidate of the runtime (see the crate docs).
 use clap::Parser;
 
 #[derive(Parser, Debug)]
 #[command(name = "swarmloc-leader", version, about = "swarmloc leader candidate: solves subgraphs, may aggregate")]
 struct Cli {
     #[command(flatten)]
-    args: swarmloc::process::LeaderArgs,
+    args: swarmloc_leader::run::LeaderArgs,
 }
 
-fn main() {
-    swarmloc::cli::init_tracing();
-    if let Err(e) = swarmloc::process::leader_main(Cli::parse().args) {
-        eprintln!("swarmloc-leader: {e:#}");
-        std::process::exit(1);
+fn main() -> std::process::ExitCode {
+    swarmloc::transport::process::init_tracing();
+    match swarmloc_leader::run::run(Cli::parse().args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("swarmloc-leader: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
     }
 }

@@ -18,9 +18,9 @@ use factrs::residuals::{Residual2, Residual3};
 use factrs::variables::MatrixLieGroup;
 use factrs::{assign_symbols, fac};
 use std::time::Instant;
-use swarmloc::geometry::{rot_z, Mat3, Vec3};
-use swarmloc::network::Network;
-use swarmloc::solver::{pose_records, Solution, SolverConfig, Stage};
+use swarmloc::model::geometry::{rot_z, Mat3, Vec3};
+use swarmloc::model::network::Network;
+use swarmloc::solve::{pose_records, Solution, SolverConfig, Stage};
 
 assign_symbols!(P: VectorVar3; Y: SO2);
 
@@ -239,8 +239,8 @@ fn scenarios(names: &[String]) -> Result<Vec<Scenario>> {
             let sim = match n.as_str() {
                 "building" => swarmloc::sim::SimConfig::preset("building")?,
                 "campus" => swarmloc::sim::SimConfig::preset("campus")?,
-                "city10k" => swarmloc::scale::city(10_000, 15, 1)?,
-                "city100k" => swarmloc::scale::city(100_000, 15, 1)?,
+                "city10k" => swarmloc::sim::city(10_000, 15, 1)?,
+                "city100k" => swarmloc::sim::city(100_000, 15, 1)?,
                 other => anyhow::bail!("unknown scenario {other:?} (building, campus, city10k, city100k)"),
             };
             let name: &'static str = Box::leak(n.clone().into_boxed_str());
@@ -396,8 +396,8 @@ fn apply(net: &Network, sol: &Solution, values: &Values) -> Solution {
     out
 }
 
-fn score(net: &Network, sol: &Solution, truth: &[swarmloc::format::TruthRecord]) -> (f64, f64) {
-    let (s, _) = swarmloc::eval::evaluate(truth, &pose_records(net, sol, 0.0));
+fn score(net: &Network, sol: &Solution, truth: &[swarmloc::model::format::TruthRecord]) -> (f64, f64) {
+    let (s, _) = swarmloc::analysis::eval::evaluate(truth, &pose_records(net, sol, 0.0));
     (s.median_3d_m, s.p90_3d_m)
 }
 
@@ -409,7 +409,7 @@ fn run(sc: &Scenario) -> Result<Vec<Row>> {
     let net = Network::from_records(&world.records, &cfg.measurement);
     let mut start_cfg = cfg.clone();
     start_cfg.large.iterations = 0;
-    let start = swarmloc::large::solve(&net, &start_cfg, &mut swarmloc::solver::Quiet);
+    let start = swarmloc::solve::levelled::solve(&net, &start_cfg, &mut swarmloc::solve::Quiet);
     let (graph, values, yaws) = build(&net, &cfg, &start, false);
     let (unknowns, factors) = (3 * (values.len() - yaws) + yaws, graph.len());
     let yardstick = build(&net, &cfg, &start, false).0;
@@ -430,7 +430,7 @@ fn run(sc: &Scenario) -> Result<Vec<Row>> {
     });
 
     let mut timer = swarmloc::cli::StageTimer::new();
-    let ours = swarmloc::large::solve(&net, &cfg, &mut timer);
+    let ours = swarmloc::solve::levelled::solve(&net, &cfg, &mut timer);
     let (mo, po) = score(&net, &ours, &truth);
     let values_of = |sol: &Solution| {
         let (_, mut v, _) = build(&net, &cfg, &start, false);

@@ -5,7 +5,7 @@
 //! `v1` in the name and the `type_name`s version the layout: a changed struct is a new service.
 //! iceoryx2 ports are not `Send`: a publisher or reader lives on the thread that made it.
 
-use crate::runtime::wire::{PoseTable, WirePose};
+use crate::protocol::wire::{PoseTable, WirePose};
 use iceoryx2::prelude::*;
 
 /// Bytes of a node id in shared memory (longer ids are cut, a reader sees `id_truncated`).
@@ -79,7 +79,7 @@ fn err(what: &'static str) -> impl Fn(String) -> ShmError {
 }
 
 /// An iceoryx2 config; `prefix` isolates tests (a unique prefix per test).
-pub fn config(prefix: Option<&str>) -> Result<Config, ShmError> {
+fn config(prefix: Option<&str>) -> Result<Config, ShmError> {
     let mut c = Config::default();
     if let Some(p) = prefix {
         c.global.prefix = FileName::new(p.as_bytes()).map_err(|e| err("prefix")(format!("{e:?}")))?;
@@ -132,8 +132,10 @@ pub struct PoseTablePublisher {
 }
 
 impl PoseTablePublisher {
-    pub fn new(cfg: &Config, service_name: &str) -> Result<Self, ShmError> {
-        let node = node(cfg)?;
+    /// Publishes on `service_name` (see `Keys::shm_service`); `prefix` isolates the
+    /// shared-memory files of a run (iceoryx2's global prefix; default `iox2_`).
+    pub fn new(prefix: Option<&str>, service_name: &str) -> Result<Self, ShmError> {
+        let node = node(&config(prefix)?)?;
         let service = service(&node, service_name)?;
         let publisher = service
             .publisher_builder()
@@ -173,6 +175,31 @@ pub struct LocalTable {
     pub read_unix_us: u64,
 }
 
+impl LocalTable {
+    /// The table as SPEC pose records (`t` 0: shared memory carries the round, not its time).
+    pub fn records(&self) -> Vec<crate::model::format::PoseRecord> {
+        self.poses
+            .iter()
+            .map(|p| {
+                let f = |x: f64| x.is_finite().then_some(x);
+                crate::model::format::PoseRecord {
+                    t: 0.0,
+                    id: p.id(),
+                    x: p.position[0],
+                    y: p.position[1],
+                    z: p.position[2],
+                    yaw_rad: f(p.ypr[0]),
+                    pitch_rad: f(p.ypr[1]),
+                    roll_rad: f(p.ypr[2]),
+                    std_m: f(p.std_m),
+                    subgraph: format!("g{}", p.subgraph),
+                    anchored: p.anchored(),
+                }
+            })
+            .collect()
+    }
+}
+
 /// Reads the pose table on this machine (`swarmloc watch --local`, or any program).
 pub struct PoseTableReader {
     _node: Node<ipc::Service>,
@@ -181,8 +208,9 @@ pub struct PoseTableReader {
 }
 
 impl PoseTableReader {
-    pub fn new(cfg: &Config, service_name: &str) -> Result<Self, ShmError> {
-        let node = node(cfg)?;
+    /// Reads `service_name` under `prefix` (as [`PoseTablePublisher::new`]).
+    pub fn new(prefix: Option<&str>, service_name: &str) -> Result<Self, ShmError> {
+        let node = node(&config(prefix)?)?;
         let service = service(&node, service_name)?;
         let subscriber = service.subscriber_builder().create().map_err(|e| err("subscriber")(format!("{e:?}")))?;
         Ok(Self { _node: node, _service: service, subscriber })
@@ -205,13 +233,12 @@ impl PoseTableReader {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::wire::Term;
+    use crate::protocol::wire::Term;
 
     #[test]
     fn a_reader_sees_the_table() {
-        let cfg = config(None).unwrap();
         let name = format!("swarmloc/test-{}/poses/v1", std::process::id());
-        let mut publisher = PoseTablePublisher::new(&cfg, &name).unwrap();
+        let mut publisher = PoseTablePublisher::new(None, &name).unwrap();
         let pose = |id: &str, x: f64| WirePose {
             id: id.into(),
             position: [x, 2.0, 3.0],
@@ -234,7 +261,7 @@ mod tests {
         };
         publisher.publish(&table).unwrap();
         // a late reader gets the last table (history 1) once it connects
-        let reader = PoseTableReader::new(&cfg, &name).unwrap();
+        let reader = PoseTableReader::new(None, &name).unwrap();
         publisher.publish(&table).unwrap();
         let got = reader.latest().unwrap().expect("a table");
         assert_eq!(got.header.round, 42);

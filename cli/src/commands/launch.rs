@@ -1,0 +1,548 @@
+//! `swarmloc launch`: a whole swarm as local processes — leader candidates and agents over
+//! zenoh on loopback, the pose table read from shared memory — with its accuracy, latency and
+//! failover measured as it runs and against the same measurements solved offline.
+
+use crate::args::parse_duration;
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use swarmloc::analysis::eval::{evaluate, percentile};
+use swarmloc::io::{config_or_default, scenario_config};
+use swarmloc::model::format::{Record, TruthRecord};
+use swarmloc::model::network::Network;
+use swarmloc::protocol::keys::Keys;
+use swarmloc::protocol::wire::{Decoded, MeasBatch, Message, WireStats};
+use swarmloc::sim::{ScenarioArgs, World};
+use swarmloc::solve::{pose_records, solve, Quiet};
+use swarmloc::transport::process::stop_signal;
+use swarmloc::transport::shm::{LocalTable, PoseTableReader};
+use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
+use swarmloc::transport::{now_us, Event, Transport};
+use swarmloc_leader::LeaderConfig;
+
+#[derive(Args, Debug)]
+pub struct LaunchArgs {
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// Leader processes (candidates; the lowest id aggregates)
+    #[arg(long, default_value_t = 3)]
+    pub leaders: usize,
+    /// Run time (e.g. 30s, 500ms, 2m)
+    #[arg(long, default_value = "30s", value_parser = parse_duration)]
+    pub duration: Duration,
+    /// Simulated nodes per agent process (default: 1 up to 64 nodes, else 16 processes)
+    #[arg(long)]
+    pub nodes_per_agent: Option<usize>,
+    /// Round period (ms): 50 = 20 Hz
+    #[arg(long, default_value_t = 50)]
+    pub period_ms: u64,
+    /// Leader TOML for every leader
+    #[arg(long)]
+    pub leader_config: Option<PathBuf>,
+    /// Kill the aggregator (SIGKILL) at this time and measure the failover
+    #[arg(long, value_parser = parse_duration)]
+    pub kill_leader_at: Option<Duration>,
+    /// Kill one agent process at this time and measure until its node is reported lost
+    #[arg(long, value_parser = parse_duration)]
+    pub kill_agent_at: Option<Duration>,
+    /// Leaders write every measurement and pose they handle under `DIR/<leader-id>/`
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Print the final summary as one JSON object (the last line)
+    #[arg(long)]
+    pub json: bool,
+    /// Keep every process's log (in the temporary directory `launch` prints) after a run that
+    /// went well; with `RUST_LOG=swarmloc=debug` they hold each solve's timings
+    #[arg(long)]
+    pub keep_logs: bool,
+    /// Draw the last map the aggregator shared against the truth (SVG, as `eval --plot`)
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+}
+
+fn truth_of(world: &World) -> Vec<TruthRecord> {
+    world.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect()
+}
+
+struct Proc {
+    name: String,
+    child: Child,
+}
+
+/// The children of a launch; every one is stopped (stdin closed, then killed) on drop.
+struct Procs(Vec<Proc>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for p in &mut self.0 {
+            drop(p.child.stdin.take());
+        }
+        let deadline = Instant::now() + Duration::from_secs(5);
+        for p in &mut self.0 {
+            loop {
+                match p.child.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
+                    _ => {
+                        tracing::warn!(process = %p.name, "did not stop in time: killed");
+                        let _ = p.child.kill();
+                        let _ = p.child.wait();
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path::Path) -> Result<Proc> {
+    let log = std::fs::File::create(log_dir.join(format!("{name}.log")))?;
+    let child = Command::new(exe)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(log)
+        .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
+        .spawn()
+        .with_context(|| format!("starting {name}"))?;
+    Ok(Proc { name: name.into(), child })
+}
+
+/// Rounds of measurements kept beyond the window, per node.
+const HISTORY_SLACK_ROUNDS: usize = 8;
+
+/// A sampled map's median error and the measurements of the window it was solved from.
+struct Snapshot {
+    live_median_m: f64,
+    batches: Vec<Arc<MeasBatch>>,
+}
+
+/// The batches of the window that ends at `round` (shared: taken while the reading loop waits).
+fn window_batches(g: &Observed, round: u64, window: usize) -> Vec<Arc<MeasBatch>> {
+    g.history
+        .values()
+        .flat_map(|h| h.iter().filter(|b| b.round + window as u64 > round && b.round <= round))
+        .cloned()
+        .collect()
+}
+
+#[derive(Default)]
+struct Observed {
+    /// Recent batches per node (for the offline comparison).
+    history: HashMap<String, VecDeque<Arc<MeasBatch>>>,
+    lost: Vec<String>,
+    term_leader: String,
+    /// The schedule length of each round a table came for (latency model).
+    round_latency_ms: BTreeMap<u64, f64>,
+    stats: WireStats,
+}
+
+impl Observed {
+    /// A message the launch's own session received: measurements into the history (a little
+    /// beyond the window: the map being sampled lags the newest batches), a pose table's lost
+    /// nodes, aggregator and round latency.
+    fn take(&mut self, key: &str, message: Decoded, window: usize) {
+        match self.stats.count(key, message) {
+            Some(Message::Measurements(b)) => self.remember(b, window),
+            Some(Message::MeasBundle(m)) => m.batches.into_iter().for_each(|b| self.remember(b, window)),
+            Some(Message::Poses(t)) => {
+                self.lost = t.lost;
+                self.term_leader = t.term.leader;
+                self.round_latency_ms.insert(t.round, t.round_latency_ms);
+            }
+            _ => {}
+        }
+    }
+
+    fn remember(&mut self, b: MeasBatch, window: usize) {
+        let h = self.history.entry(b.node.clone()).or_default();
+        h.push_back(Arc::new(b));
+        while h.len() > window.max(1) + HISTORY_SLACK_ROUNDS {
+            h.pop_front();
+        }
+    }
+}
+
+/// The JSON object a log line carries as `name={…}` (a leader's `leader stopped` line has
+/// `counters` and `wire`); `None` when the line has no such field.
+pub fn logged_json(line: &str, name: &str) -> Option<serde_json::Value> {
+    let at = line.find(&format!(" {name}="))? + name.len() + 2;
+    serde_json::Deserializer::from_str(&line[at..]).into_iter::<serde_json::Value>().next()?.ok()
+}
+
+pub fn run(a: LaunchArgs) -> Result<()> {
+    let world = Arc::new(World::new(&scenario_config(&a.scenario)?)?);
+    let truth = truth_of(&world);
+    let n = world.node_count();
+    if a.leaders == 0 {
+        bail!("--leaders must be at least 1");
+    }
+    // one process per node up to 64 nodes, else 16 processes (each a zenoh peer: a full mesh
+    // of many processes costs more than it shows)
+    let per = a.nodes_per_agent.unwrap_or(if n <= 64 { 1 } else { n.div_ceil(16) }).max(1);
+    let swarm = format!("launch-{}", std::process::id());
+    let keys = Keys::new(&swarm)?;
+    // the swarm name (unique per launch) isolates the shared-memory service; a unique iceoryx2
+    // prefix would leave its global segment behind
+    let prefix = "iox2_".to_string();
+    let log_dir = std::env::temp_dir().join(format!("swarmloc-{swarm}"));
+    std::fs::create_dir_all(&log_dir)?;
+    let exe = std::env::current_exe()?;
+
+    let stop = stop_signal(false);
+    let mut transport = ZenohTransport::open(&ZenohArgs::default())?;
+    let hub = transport.locators().into_iter().next().context("the launch session has no locator")?;
+    let mut observed = Observed::default();
+    let leader_cfg = config_or_default::<LeaderConfig>(a.leader_config.as_deref())?;
+    let window = leader_cfg.window_rounds;
+    transport.subscribe(&keys.meas_all())?;
+    transport.subscribe(&keys.poses())?;
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v = extra.to_vec();
+        v.extend(["--swarm".into(), swarm.clone(), "--connect".into(), hub.clone(), "--stop-on-stdin-eof".into()]);
+        v
+    };
+    let mut procs = Procs(Vec::new());
+    for k in 0..a.leaders {
+        let id = format!("leader-{k}");
+        let mut args = vec!["leader".to_string(), "--id".into(), id.clone(), "--shm-prefix".into(), prefix.clone()];
+        if let Some(c) = &a.leader_config {
+            args.extend(["--config".into(), c.display().to_string()]);
+        }
+        if let Some(d) = &a.record {
+            args.extend(["--record".into(), d.display().to_string()]);
+        }
+        procs.0.push(spawn(&exe, &id, &common(&args), &log_dir)?);
+    }
+    // round 0 starts once every process had time to join
+    let epoch = now_us() + 1_500_000;
+    let mut agent_of_node = HashMap::new();
+    for (k, start) in (0..n).step_by(per).enumerate() {
+        let end = (start + per).min(n);
+        let mut args = vec!["agent".to_string()];
+        args.extend(a.scenario.to_args());
+        args.extend([
+            "--host".into(),
+            format!("{start}..{end}"),
+            "--epoch-us".into(),
+            epoch.to_string(),
+            "--period-ms".into(),
+            a.period_ms.to_string(),
+        ]);
+        for i in start..end {
+            agent_of_node.insert(world.ids[i].clone(), procs.0.len());
+        }
+        procs.0.push(spawn(&exe, &format!("agent-{k:03}"), &common(&args), &log_dir)?);
+    }
+    let agents = procs.0.len() - a.leaders;
+    eprintln!(
+        "launch: swarm '{swarm}', {n} nodes in {agents} agent processes, {} leaders, {} ms rounds, {:.0} s (logs: {})",
+        a.leaders,
+        a.period_ms,
+        a.duration.as_secs_f64(),
+        log_dir.display()
+    );
+    eprintln!("launch: watch with `swarmloc watch --swarm {swarm} --connect {hub}` (or `--local`)");
+
+    let reader = PoseTableReader::new(Some(&prefix), &keys.shm_service())?;
+    let started = Instant::now();
+    let mut e2e_ms: Vec<f64> = Vec::new();
+    // ...of the tables read from STEADY_AFTER_S after the first one on (the cold start and the
+    // first plans are over: their latency is "first pose after")
+    let mut e2e_steady_ms: Vec<f64> = Vec::new();
+    let mut last_round = None;
+    let mut last_table: Option<LocalTable> = None;
+    let mut last_print = Instant::now();
+    let mut first_pose_s = None;
+    let mut leader_killed: Option<(Instant, u64)> = None;
+    let mut failover_s = None;
+    let mut agent_killed: Option<(Instant, String)> = None;
+    let mut lost_s = None;
+    let mut tables = 0usize;
+    // (median, p90) of the current map, once a second
+    let mut samples: Vec<(f64, f64)> = Vec::new();
+    // the measurements some of those maps were solved from, to be solved offline afterwards:
+    // every sample for small swarms, about ten over the run for large ones (memory)
+    let snapshot_every = if n <= 64 { 1 } else { (a.duration.as_secs() / 10).max(1) as usize };
+    let mut snapshots: Vec<Snapshot> = Vec::new();
+    while started.elapsed() < a.duration + Duration::from_millis(1500) && !stop.load(Ordering::Relaxed) {
+        for e in transport.recv(Duration::from_millis(1)) {
+            if let Event::Message { key, message } = e {
+                observed.take(&key, message, window);
+            }
+        }
+        if let Some(t) = reader.latest()? {
+            if last_round != Some(t.header.round)
+                || last_table.as_ref().is_none_or(|l| l.header.epoch != t.header.epoch)
+            {
+                last_round = Some(t.header.round);
+                tables += 1;
+                first_pose_s.get_or_insert(started.elapsed().as_secs_f64());
+                if t.header.oldest_sent_unix_us > 0 {
+                    let e2e = t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0;
+                    e2e_ms.push(e2e);
+                    if first_pose_s.is_some_and(|f| started.elapsed().as_secs_f64() >= f + STEADY_AFTER_S) {
+                        e2e_steady_ms.push(e2e);
+                    }
+                }
+                if let Some((at, epoch)) = leader_killed {
+                    if failover_s.is_none() && t.header.epoch > epoch {
+                        failover_s = Some(at.elapsed().as_secs_f64());
+                    }
+                }
+                last_table = Some(t);
+            }
+        }
+        let elapsed = started.elapsed();
+        if let (Some(k), None) = (a.kill_leader_at, leader_killed) {
+            if elapsed >= k {
+                let epoch = last_table.as_ref().map_or(0, |t| t.header.epoch);
+                let g = &observed;
+                let name = if g.term_leader.is_empty() { "leader-0".to_string() } else { g.term_leader.clone() };
+                if let Some(p) = procs.0.iter_mut().find(|p| p.name == name) {
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
+                    eprintln!("launch: killed the aggregator {name} (SIGKILL) at {:.1} s", elapsed.as_secs_f64());
+                }
+                leader_killed = Some((Instant::now(), epoch));
+            }
+        }
+        if let (Some(k), None) = (a.kill_agent_at, &agent_killed) {
+            if elapsed >= k {
+                let victim = world.ids[n / 2].clone();
+                if let Some(&pi) = agent_of_node.get(&victim) {
+                    let _ = procs.0[pi].child.kill();
+                    let _ = procs.0[pi].child.wait();
+                    eprintln!(
+                        "launch: killed {} (hosting {victim}) at {:.1} s",
+                        procs.0[pi].name,
+                        elapsed.as_secs_f64()
+                    );
+                }
+                agent_killed = Some((Instant::now(), victim));
+            }
+        }
+        if let (Some((at, victim)), None) = (&agent_killed, lost_s) {
+            if observed.lost.contains(victim) {
+                lost_s = Some(at.elapsed().as_secs_f64());
+            }
+        }
+        if last_print.elapsed() >= Duration::from_secs(1) {
+            last_print = Instant::now();
+            let s = summary(&truth, last_table.as_ref());
+            if let (Some(_), Some(r)) = (&last_table, last_round) {
+                samples.push((s.1.median_3d_m, s.1.p90_3d_m));
+                if samples.len().is_multiple_of(snapshot_every) {
+                    let g = &observed;
+                    snapshots.push(Snapshot { live_median_m: s.1.median_3d_m, batches: window_batches(g, r, window) });
+                }
+            }
+            eprintln!(
+                "  t={:5.1}s round {:>5}  localized {:>5}/{n}  median {:6.2} m  p90 {:6.2} m  e2e p50 {:6.1} ms p99 {:6.1} ms",
+                elapsed.as_secs_f64(),
+                last_round.map_or("-".into(), |r| r.to_string()),
+                s.0,
+                s.1.median_3d_m,
+                s.1.p90_3d_m,
+                pct(&e2e_ms, 0.5),
+                pct(&e2e_ms, 0.99),
+            );
+        }
+    }
+    let interrupted = stop.load(Ordering::Relaxed);
+    drop(procs);
+    // the same measurements, solved offline
+    let g = &observed;
+    let (localized, last, last_errors) = summary(&truth, last_table.as_ref());
+    // the map now (the table is at hand), its error after the run's figures print
+    let plotted = match (&a.plot, last_table.is_some()) {
+        (Some(path), true) => {
+            let title = format!("the last shared map of '{}'", a.scenario.preset);
+            crate::plot::write_plot(path, &title, &truth, &last_errors, &last)
+        }
+        _ => Ok(()),
+    };
+    // the run's figures: the median over the once-a-second samples of the map (the last map
+    // alone can be a transient)
+    let run_median = pct(&samples.iter().map(|s| s.0).collect::<Vec<_>>(), 0.5);
+    let run_p90 = pct(&samples.iter().map(|s| s.1).collect::<Vec<_>>(), 0.5);
+    // the leaders' settings (with edge selection, the NLOS cap of their fused windows)
+    let offline_cfg = leader_cfg.fused_solver();
+    let solve_offline = |batches: &[Arc<MeasBatch>]| {
+        let recs: Vec<Record> = batches.iter().flat_map(|b| b.records()).collect();
+        let net = Network::from_records(&recs, &offline_cfg.measurement);
+        let t0 = Instant::now();
+        let sol = solve(&net, &offline_cfg, &mut Quiet);
+        (evaluate(&truth, &pose_records(&net, &sol, 0.0)).0, t0.elapsed().as_secs_f64())
+    };
+    let offline = last_round.map(|r| solve_offline(&window_batches(g, r, window)));
+    // paired: each sampled map against the offline solve of the window it was solved from
+    let mut paired: Vec<(f64, f64)> = Vec::new();
+    let progress = crate::progress::bar(snapshots.len() as u64, "launch: the sampled windows solved offline");
+    for snap in &snapshots {
+        let (e, _) = solve_offline(&snap.batches);
+        paired.push((snap.live_median_m, e.median_3d_m));
+        progress.inc(1);
+    }
+    progress.finish_and_clear();
+    let paired_live = pct(&paired.iter().map(|p| p.0).collect::<Vec<_>>(), 0.5);
+    let paired_offline = pct(&paired.iter().map(|p| p.1).collect::<Vec<_>>(), 0.5);
+    let g = &observed;
+    let dropped = g.stats.dropped();
+    // mean over the rounds (full rounds included), and the longest: a full round's
+    let latencies: Vec<f64> = g.round_latency_ms.values().copied().collect();
+    let rl = latencies.iter().sum::<f64>() / latencies.len() as f64;
+    let rl_full = latencies.iter().copied().fold(f64::NAN, f64::max);
+    tracing::info!(nodes = g.history.len(), received = g.stats.received, "observed measurements");
+    drop(transport);
+    // each leader's subgraph solves, from the counters it logged when it stopped
+    let solving: Vec<LeaderSolving> =
+        (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
+    // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
+    let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
+    if !interrupted && tables > 0 && !a.keep_logs {
+        let _ = std::fs::remove_dir_all(&log_dir);
+    }
+    let e2e50 = pct(&e2e_ms, 0.5);
+    let e2e99 = pct(&e2e_ms, 0.99);
+    let (steady50, steady99) = (pct(&e2e_steady_ms, 0.5), pct(&e2e_steady_ms, 0.99));
+    println!("\nlaunch summary ({} s, {} tables read over iceoryx2)", a.duration.as_secs_f64(), tables);
+    let rows = vec![
+        vec!["nodes".into(), n.to_string()],
+        vec!["localized".into(), localized.to_string()],
+        vec!["median error (live, over the run)".into(), format!("{run_median:.2} m")],
+        vec!["p90 error (live, over the run)".into(), format!("{run_p90:.2} m")],
+        vec!["median error (last map)".into(), format!("{:.2} m", last.median_3d_m)],
+        vec![
+            "median error (offline, the last map's measurements)".into(),
+            offline.as_ref().map_or("-".into(), |(e, s)| format!("{:.2} m ({:.2} s)", e.median_3d_m, s)),
+        ],
+        vec![
+            format!("median error, {} sampled maps: live / offline, same measurements", paired.len()),
+            format!(
+                "{paired_live:.2} / {paired_offline:.2} m (live {:+.1} %)",
+                100.0 * (paired_live / paired_offline - 1.0)
+            ),
+        ],
+        vec![
+            "round latency (schedule model): mean / full round".into(),
+            format!("{rl:.0} / {rl_full:.0} ms ({:.0} %)", 100.0 * rl / rl_full),
+        ],
+        vec!["e2e latency p50 / p99".into(), format!("{e2e50:.1} / {e2e99:.1} ms")],
+        vec![
+            format!("e2e latency p50 / p99, from {STEADY_AFTER_S:.0} s after the first pose"),
+            format!("{steady50:.1} / {steady99:.1} ms"),
+        ],
+        vec![
+            "subgraph solve, mean per leader (solves)".into(),
+            solving
+                .iter()
+                .map(|s| format!("{} {:.1} ms ({})", s.id, s.mean_ms, s.solves))
+                .collect::<Vec<_>>()
+                .join(", "),
+        ],
+        vec!["schedule messages sent (per solve)".into(), {
+            let (sent, solves) = solving.iter().fold((0, 0), |(a, b), s| (a + s.schedules, b + s.solves));
+            format!("{sent} ({:.1})", sent as f64 / solves.max(1) as f64)
+        }],
+        vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec!["messages dropped (bad)".into(), dropped.to_string()],
+    ];
+    print!("{}", crate::table::table(&["", "value"], &rows));
+    if a.json {
+        let j = serde_json::json!({
+            "nodes": n,
+            "localized": localized,
+            "median_error_m": run_median,
+            "p90_error_m": run_p90,
+            "last_median_error_m": last.median_3d_m,
+            "offline_median_error_m": offline.as_ref().map(|o| o.0.median_3d_m),
+            "paired_maps": paired.len(),
+            "paired_live_median_error_m": paired_live,
+            "paired_offline_median_error_m": paired_offline,
+            "round_latency_ms": rl,
+            "full_round_latency_ms": rl_full,
+            "subgraph_solve_ms": solving_ms,
+            "subgraph_solves": solving.iter().map(|s| s.solves).sum::<u64>(),
+            "schedules_sent": solving.iter().map(|s| s.schedules).sum::<u64>(),
+            "e2e_latency_p50_ms": e2e50,
+            "e2e_latency_p99_ms": e2e99,
+            "tables": tables,
+            "first_pose_s": first_pose_s,
+            "e2e_steady_p50_ms": steady50,
+            "e2e_steady_p99_ms": steady99,
+            "failover_s": failover_s,
+            "agent_lost_s": lost_s,
+            "dropped_messages": dropped,
+        });
+        println!("{j}");
+    }
+    if tables == 0 {
+        bail!("no pose table was read in {:.0} s (see the process logs)", a.duration.as_secs_f64());
+    }
+    plotted
+}
+
+/// What a leader's counters say of its solving.
+struct LeaderSolving {
+    id: String,
+    solves: u64,
+    mean_ms: f64,
+    /// Schedule messages it sent (a node's peers changed, or a periodic resend).
+    schedules: u64,
+}
+
+/// A leader's subgraph solves, their mean time and its schedules, from the counters in the
+/// `leader stopped` line of its log; `None` when it did not stop cleanly (killed) or solved
+/// nothing.
+fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<LeaderSolving> {
+    let log = std::fs::read_to_string(log_dir.join(format!("{id}.log"))).ok()?;
+    let line = log.lines().rev().find(|l| l.contains("leader stopped"))?;
+    let counters = logged_json(line, "counters")?;
+    let field = |name: &str| counters.get(name).and_then(serde_json::Value::as_u64);
+    let (solves, us, schedules) = (field("subgraph_solves")?, field("solve_us_total")?, field("schedules")?);
+    (solves > 0).then(|| LeaderSolving {
+        id: id.to_string(),
+        solves,
+        mean_ms: us as f64 / solves as f64 / 1e3,
+        schedules,
+    })
+}
+
+/// Latency "in steady state" counts tables read this long after the first one.
+const STEADY_AFTER_S: f64 = 2.0;
+
+fn pct(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    percentile(&s, q)
+}
+
+/// Nodes in the table, their errors' summary, and each one's error.
+fn summary(
+    truth: &[TruthRecord],
+    t: Option<&LocalTable>,
+) -> (usize, swarmloc::analysis::eval::EvalSummary, Vec<swarmloc::analysis::eval::NodeError>) {
+    match t {
+        Some(t) => {
+            let recs = t.records();
+            let (s, errors) = evaluate(truth, &recs);
+            (recs.len(), s, errors)
+        }
+        None => {
+            let s = swarmloc::analysis::eval::EvalSummary {
+                median_3d_m: f64::NAN,
+                p90_3d_m: f64::NAN,
+                ..Default::default()
+            };
+            (0, s, Vec::new())
+        }
+    }
+}

@@ -1,0 +1,37 @@
+//! `swarmloc router`: a zenoh router for swarms that span networks.
+
+use anyhow::Result;
+use clap::Args;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::Duration;
+use swarmloc::transport::process::stop_signal;
+use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
+
+#[derive(Args, Debug)]
+pub struct RouterArgs {
+    /// Endpoints to listen on
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: Vec<String>,
+    /// A zenoh JSON5 config (e.g. configs/zenoh-tls.json5 with your certificates)
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+pub fn run(a: RouterArgs) -> Result<()> {
+    let z = ZenohArgs {
+        mode: "router".into(),
+        listen: a.listen.clone(),
+        connect: Vec::new(),
+        zenoh_config: a.zenoh_config.clone(),
+        multicast: false,
+    };
+    let stop = stop_signal(true);
+    let router = ZenohTransport::open(&z)?;
+    println!("zenoh router {} listening on {}", router.id(), router.locators().join(", "));
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(router);
+    Ok(())
+}

@@ -1,0 +1,325 @@
+//! A leader candidate's state machine: what it has heard (measurement windows, liveliness, the
+//! plan, the latest map) and how messages and ticks drive it. The work of each tick is in the
+//! modules beside this one: [`crate::election`], [`crate::solving`], [`crate::aggregation`],
+//! [`crate::selection`].
+
+use crate::config::LeaderConfig;
+use crate::links::LinkBook;
+use crate::window::{Intake, MeasWindow};
+use crate::Output;
+use serde::Serialize;
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::sync::Arc;
+use swarmloc::protocol::keys::{Keys, Role};
+use swarmloc::protocol::wire::{self, Decoded, MeasBatch, Message, Plan, SubgraphSolution, Term, WireStats};
+use swarmloc::protocol::Liveliness;
+use swarmloc::solve::clock::{Clock, WallClock};
+use swarmloc::solve::levelled::Analysis;
+use swarmloc::solve::PriorPose;
+
+/// What a leader did, for reports and tests.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LeaderCounters {
+    pub batches: u64,
+    pub subgraph_solves: u64,
+    pub tables: u64,
+    pub plans: u64,
+    pub takeovers: u64,
+    pub solve_us_total: u64,
+    /// Tables published straight from the aggregator's own single-subgraph solve.
+    pub whole_map_tables: u64,
+    /// Basin checks that found another basin (their map starts the next refinement) and that
+    /// found the current one (dropped: refining the same map again would only cost a table).
+    pub basin_adopted: u64,
+    pub basin_agreed: u64,
+    /// Schedules sent (a node's peers changed, or the periodic re-send).
+    pub schedules: u64,
+    /// Bearings the prior angle filter dropped (subgraph solves and the aggregator's).
+    pub prior_dropped_bearings: u64,
+    /// Subgraph solves on the large-network path that reused their last symbolic analysis,
+    /// and those that analysed their pattern (see `large::Analysis`).
+    pub analyses_reused: u64,
+    pub analyses_made: u64,
+}
+
+pub(crate) struct AgentSeen {
+    pub(crate) alive: bool,
+    pub(crate) last_round: u64,
+}
+
+/// One leader candidate (and, when elected, the aggregator).
+pub struct LeaderCore {
+    pub id: String,
+    pub(crate) cfg: LeaderConfig,
+    pub(crate) keys: Keys,
+    pub(crate) leaders: BTreeSet<String>,
+    pub(crate) agents: BTreeMap<String, AgentSeen>,
+    /// The last `window_rounds` batches of each node.
+    pub(crate) window: MeasWindow,
+    /// Local arrival time of each recent round's first batch.
+    pub(crate) first_seen: BTreeMap<u64, u64>,
+    pub(crate) newest_round: u64,
+    /// The round in which a node was first heard from, most recently.
+    pub(crate) last_new_node_round: u64,
+    pub(crate) max_epoch: u64,
+    /// Shared, so that the per-tick checks do not copy a large swarm's partition.
+    pub(crate) plan: Option<Arc<Plan>>,
+    pub(crate) plan_published_round: u64,
+    /// Subgraphs this process served at its last tick (to notice take-overs).
+    pub(crate) serving: BTreeSet<u32>,
+    pub(crate) solved_round: HashMap<u32, u64>,
+    /// Links seen measured, the candidates of edge selection.
+    pub(crate) links: LinkBook,
+    /// per subgraph served, the last solve's symbolic analysis (see [`Analysis`])
+    pub(crate) analyses: HashMap<u32, Analysis>,
+    /// the aggregator's, per start of its refinement of the stitched map
+    pub(crate) stitch_analyses: Vec<Analysis>,
+    /// tables since the stitched map last competed (see `stitch_every_tables`)
+    pub(crate) tables_since_stitched: u64,
+    /// each node's latest `std_m`, carried into the tables that do not compute it (see
+    /// `uncertainty_every_tables`)
+    pub(crate) last_std: HashMap<String, f64>,
+    /// The schedule last sent to each node this process serves, and when they were all sent
+    /// again last (a restarted agent gets its schedule back).
+    pub(crate) scheduled: HashMap<String, Option<Vec<String>>>,
+    pub(crate) schedules_resent_round: u64,
+    /// The latest map (from any aggregator), the warm start of every solve.
+    pub(crate) prior: HashMap<String, PriorPose>,
+    pub(crate) prior_term: Term,
+    // aggregator
+    pub(crate) aggregating: Option<Term>,
+    pub(crate) solutions: BTreeMap<u32, SubgraphSolution>,
+    pub(crate) table_round: Option<u64>,
+    /// A basin check is out (see [`BasinJob`]).
+    pub(crate) basin_pending: bool,
+    pub(crate) basin_round: Option<u64>,
+    /// Rounds between basin checks now (see `basin_check_max_rounds`).
+    pub(crate) basin_interval: u64,
+    /// A basin check's result, the start of the next map.
+    pub(crate) basin: Option<HashMap<String, PriorPose>>,
+    pub(crate) first_solution_us: BTreeMap<u64, u64>,
+    pub stats: WireStats,
+    pub counters: LeaderCounters,
+    /// Return every accepted batch as [`Output::Handled`] (for recording).
+    pub emit_handled: bool,
+    /// What the solves' and the table's durations are read from (the counters, `solve_us`, the
+    /// debug log); the system's clock unless [`LeaderCore::with_clock`] says otherwise.
+    pub(crate) clock: Arc<dyn Clock>,
+}
+
+impl LeaderCore {
+    pub fn new(id: &str, mut cfg: LeaderConfig) -> Result<Self, swarmloc::protocol::keys::KeyError> {
+        swarmloc::protocol::keys::check_chunk("leader id", id)?;
+        cfg.solver = cfg.fused_solver();
+        let keys = Keys::new(&cfg.swarm)?;
+        let window = MeasWindow::new(cfg.window_rounds, cfg.solver.measurement.clone());
+        let mut leaders = BTreeSet::new();
+        leaders.insert(id.to_string());
+        Ok(Self {
+            id: id.to_string(),
+            cfg,
+            keys,
+            leaders,
+            agents: BTreeMap::new(),
+            window,
+            first_seen: BTreeMap::new(),
+            newest_round: 0,
+            last_new_node_round: 0,
+            max_epoch: 0,
+            plan: None,
+            plan_published_round: 0,
+            serving: BTreeSet::new(),
+            solved_round: HashMap::new(),
+            links: LinkBook::default(),
+            analyses: HashMap::new(),
+            stitch_analyses: Vec::new(),
+            tables_since_stitched: 0,
+            last_std: HashMap::new(),
+            scheduled: HashMap::new(),
+            schedules_resent_round: 0,
+            prior: HashMap::new(),
+            prior_term: Term::default(),
+            aggregating: None,
+            solutions: BTreeMap::new(),
+            table_round: None,
+            basin_pending: false,
+            basin_round: None,
+            basin_interval: 0,
+            basin: None,
+            first_solution_us: BTreeMap::new(),
+            stats: WireStats::default(),
+            counters: LeaderCounters::default(),
+            emit_handled: false,
+            clock: Arc::new(WallClock::default()),
+        })
+    }
+
+    /// The same leader timing its work on `clock` (a scripted one makes the counters
+    /// repeatable).
+    pub fn with_clock(self, clock: Arc<dyn Clock>) -> Self {
+        Self { clock, ..self }
+    }
+
+    pub fn keys(&self) -> &Keys {
+        &self.keys
+    }
+
+    /// The key expressions this process subscribes to.
+    pub fn subscriptions(&self) -> Vec<String> {
+        vec![self.keys.meas_all(), self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
+    }
+
+    pub fn is_aggregator(&self) -> bool {
+        self.leaders.first() == Some(&self.id)
+    }
+
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_deref()
+    }
+
+    /// The live leader serving subgraph `k` (the rule every process evaluates alike).
+    pub fn leader_of(&self, k: u32) -> Option<&String> {
+        let n = self.leaders.len();
+        (n > 0).then(|| self.leaders.iter().nth(k as usize % n)).flatten()
+    }
+
+    pub fn on_liveliness(&mut self, l: &Liveliness) {
+        match l.role {
+            Role::Leader => {
+                if l.alive {
+                    self.leaders.insert(l.id.clone());
+                } else if l.id != self.id {
+                    self.leaders.remove(&l.id);
+                    tracing::info!(leader = %l.id, "leader left");
+                }
+            }
+            Role::Agent => {
+                let a = self
+                    .agents
+                    .entry(l.id.clone())
+                    .or_insert(AgentSeen { alive: l.alive, last_round: self.newest_round });
+                a.alive = l.alive;
+                if !l.alive {
+                    tracing::warn!(node = %l.id, "agent left: node lost");
+                }
+            }
+        }
+    }
+
+    /// A message arrived on `key`.
+    pub fn on_message(&mut self, key: &str, bytes: &[u8], now_us: u64) -> Vec<Output> {
+        self.on_decoded(key, Decoded::of(bytes), now_us)
+    }
+
+    /// A message arrived on `key`, decoded by the transport.
+    pub fn on_decoded(&mut self, key: &str, d: Decoded, now_us: u64) -> Vec<Output> {
+        let Some(msg) = self.stats.count(key, d) else { return Vec::new() };
+        match msg {
+            Message::Measurements(b) => {
+                if Keys::last_chunk(key) != b.node {
+                    self.stats.stale += 1;
+                    tracing::warn!(key, node = %b.node, "batch published under another node's key: dropped");
+                    return Vec::new();
+                }
+                self.accept_batch(b, now_us).into_iter().collect()
+            }
+            Message::MeasBundle(bundle) => {
+                if Keys::last_chunk(key) != bundle.host {
+                    self.stats.stale += 1;
+                    tracing::warn!(key, host = %bundle.host, "bundle published under another host's key: dropped");
+                    return Vec::new();
+                }
+                bundle.batches.into_iter().filter_map(|b| self.accept_batch(b, now_us)).collect()
+            }
+            Message::Plan(p) => {
+                self.max_epoch = self.max_epoch.max(p.term.epoch);
+                let newer = self.plan.as_ref().is_none_or(|q| (&p.term, p.round) > (&q.term, q.round));
+                if newer && self.aggregating.as_ref().is_none_or(|t| p.term > *t) {
+                    if self.aggregating.take().is_some() {
+                        tracing::info!(term = ?p.term, "a newer aggregator took over");
+                    }
+                    self.plan = Some(Arc::new(p));
+                } else if !newer {
+                    self.stats.stale += 1;
+                }
+                Vec::new()
+            }
+            Message::Subgraph(s) => {
+                self.accept_solution(s, now_us);
+                Vec::new()
+            }
+            Message::Poses(t) => {
+                self.max_epoch = self.max_epoch.max(t.term.epoch);
+                if t.term >= self.prior_term {
+                    self.prior_term = t.term.clone();
+                    self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
+                } else {
+                    self.stats.stale += 1;
+                }
+                Vec::new()
+            }
+            Message::Schedule(_) => Vec::new(),
+        }
+    }
+
+    /// A node's batch into the window; returned for recording when that is asked for.
+    pub(crate) fn accept_batch(&mut self, b: MeasBatch, now_us: u64) -> Option<Output> {
+        self.counters.batches += 1;
+        self.first_seen.entry(b.round).or_insert(now_us);
+        self.newest_round = self.newest_round.max(b.round);
+        let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
+        a.last_round = a.last_round.max(b.round);
+        match self.window.push(&b) {
+            Intake::NewNode => self.last_new_node_round = b.round,
+            Intake::Accepted => {}
+            Intake::Stale => self.stats.stale += 1,
+        }
+        self.emit_handled.then_some(Output::Handled(b))
+    }
+
+    pub(crate) fn accept_solution(&mut self, s: SubgraphSolution, now_us: u64) {
+        let Some(plan) = &self.plan else { return };
+        if self.aggregating.is_none() || s.plan != plan.term || s.subgraph as usize >= plan.core.len() {
+            self.stats.stale += 1;
+            return;
+        }
+        if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
+            return;
+        }
+        self.first_solution_us.entry(s.round).or_insert(now_us);
+        self.solutions.insert(s.subgraph, s);
+    }
+
+    /// Advances the state machine: plans, solves, stitches and publishes what is due.
+    pub fn tick(&mut self, now_us: u64) -> Vec<Output> {
+        let mut out = Vec::new();
+        self.tick_into(now_us, &mut |o| out.push(o));
+        out
+    }
+
+    /// [`Self::tick`], handing each output to `emit` as soon as it is ready: the pose table
+    /// (and the streams of the map) before the subgraph messages and before the next round's
+    /// edge selection is computed, so a transport that acts on each output at once publishes
+    /// the map without waiting for schedules that are due a round later.
+    pub fn tick_into(&mut self, now_us: u64, emit: &mut dyn FnMut(Output)) {
+        let mut out = Vec::new();
+        self.elect(now_us, &mut out);
+        let mut solved = Vec::new();
+        let to_select = self.solve_due(now_us, &mut solved);
+        out.drain(..).for_each(&mut *emit);
+        if self.aggregating.is_some() {
+            self.stitch_due(now_us, emit);
+        }
+        solved.into_iter().for_each(&mut *emit);
+        self.select_edges(to_select, &mut out);
+        out.into_iter().for_each(emit);
+        // forget old rounds
+        let keep_from = self.newest_round.saturating_sub(8);
+        self.first_seen = self.first_seen.split_off(&keep_from);
+        self.first_solution_us = self.first_solution_us.split_off(&keep_from);
+    }
+
+    pub(crate) fn publish(&self, key: String, msg: &Message, out: &mut Vec<Output>) {
+        out.push(Output::Publish { key, bytes: wire::encode(msg) });
+    }
+}

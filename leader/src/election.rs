@@ -1,0 +1,84 @@
+//! Which leader aggregates (the lowest live id), its term, and the plan it issues: the
+//! partition of the swarm into subgraphs.
+
+use crate::core::*;
+use crate::partition::*;
+use crate::Output;
+use std::collections::{HashSet, VecDeque};
+use std::sync::Arc;
+use swarmloc::protocol::wire::{Message, Plan, Term};
+
+impl LeaderCore {
+    /// Aggregator election and the plan.
+    pub(crate) fn elect(&mut self, now_us: u64, out: &mut Vec<Output>) {
+        if !self.is_aggregator() {
+            if self.aggregating.take().is_some() {
+                tracing::info!(id = %self.id, "no longer the aggregator");
+            }
+            return;
+        }
+        if self.aggregating.is_none() {
+            self.max_epoch += 1;
+            let term = Term { epoch: self.max_epoch, leader: self.id.clone() };
+            tracing::info!(id = %self.id, epoch = term.epoch, "elected aggregator");
+            self.counters.takeovers += 1;
+            self.solutions.clear();
+            self.basin_interval = self.cfg.basin_check_rounds;
+            // keep the partition of the previous aggregator: its subgraphs are re-served
+            if let Some(p) = self.plan.as_mut().map(Arc::make_mut) {
+                p.term = term.clone();
+                p.round = self.newest_round;
+            }
+            self.aggregating = Some(term);
+            if let Some(p) = self.plan.as_deref() {
+                let msg = Message::Plan(p.clone());
+                self.publish(self.keys.plan(), &msg, out);
+                self.plan_published_round = self.newest_round;
+                self.counters.plans += 1;
+            }
+        }
+        let Some(term) = self.aggregating.clone() else { return };
+        // a (re)plan once a round has been collected, or when unplanned nodes appear. Any
+        // round of the last few counts: a leader busy solving takes each round's first batch
+        // in just before it ticks, so the newest round has always "just arrived" — waiting for
+        // it would never replan a saturated leader (late nodes left unplanned, measuring every
+        // peer in every round)
+        let collected = self.first_seen.values().any(|&t| now_us >= t + self.cfg.collect_ms * 1000);
+        if !collected {
+            return;
+        }
+        // a plan once no new node has appeared for `settle_rounds` (agents start at different
+        // moments), later ones at most every `replan_every_rounds` (a joining node waits until
+        // then; the aggregator's refinement places it meanwhile)
+        let settled = self.newest_round >= self.last_new_node_round + self.cfg.settle_rounds;
+        let replan_due = settled
+            && match &self.plan {
+                None => true,
+                Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
+            };
+        let unplanned = if replan_due {
+            let planned: HashSet<&str> =
+                self.plan.iter().flat_map(|p| p.core.iter().flatten()).map(String::as_str).collect();
+            self.window.heard().filter(|n| !planned.contains(n)).count()
+        } else {
+            0
+        };
+        if unplanned > 0 {
+            let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
+            let (names, links) = self.window.links(VecDeque::back);
+            let (core, halo) = partition(&names, &links, k.max(1));
+            tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, "new plan");
+            self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
+            self.solutions.clear();
+            self.basin_round = None;
+            self.basin_interval = self.cfg.basin_check_rounds;
+        } else if self.newest_round < self.plan_published_round + self.cfg.replan_every_rounds {
+            return;
+        }
+        self.plan_published_round = self.newest_round;
+        if let Some(p) = &self.plan {
+            self.publish(self.keys.plan(), &Message::Plan((**p).clone()), out);
+            self.counters.plans += 1;
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! The subgraphs a leader serves: when a round is complete, the window of measurements it
+//! fuses, the warm solve from the latest map, and the prior angle filter.
+
+use crate::core::*;
+use crate::Output;
+use rayon::prelude::*;
+use std::collections::{BTreeSet, HashMap};
+use swarmloc::model::geometry::{Mat3, Vec3};
+use swarmloc::model::network::Network;
+use swarmloc::protocol::wire::{Message, Plan, SubgraphSolution, WirePose};
+use swarmloc::solve::levelled::Analysis;
+use swarmloc::solve::{self, Options, PriorPose, Quiet, SolverConfig};
+
+impl LeaderCore {
+    /// Solves the subgraphs this process serves whose round is complete; returns what the
+    /// edge selection needs of each solve (see [`Self::select_edges`]).
+    pub(crate) fn solve_due(&mut self, now_us: u64, out: &mut Vec<Output>) -> Vec<Solved> {
+        let Some(plan) = self.plan.clone() else { return Vec::new() };
+        let mine: BTreeSet<u32> =
+            (0..plan.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)).collect();
+        let taken: Vec<u32> = mine.difference(&self.serving).copied().collect();
+        for k in taken {
+            tracing::info!(id = %self.id, subgraph = k, "serving subgraph");
+            // every peer until this process has selected (a cold start, or a take-over)
+            for node in &plan.core[k as usize] {
+                self.send_schedule(&plan, node, None, out);
+            }
+        }
+        self.serving = mine.clone();
+        let due: Vec<(u32, u64)> = mine
+            .iter()
+            .filter_map(|&k| {
+                let r = self.round_ready(&plan, k, now_us)?;
+                (self.solved_round.get(&k).is_none_or(|&s| r > s)).then_some((k, r))
+            })
+            .collect();
+        if due.is_empty() {
+            return Vec::new();
+        }
+        // each subgraph's solve reuses its last symbolic analysis (see `large::Analysis`)
+        let jobs: Vec<(u32, u64, Vec<String>, Analysis)> = due
+            .iter()
+            .map(|&(k, r)| {
+                let mut members = plan.core[k as usize].clone();
+                members.extend(plan.halo[k as usize].iter().cloned());
+                (k, r, members, self.analyses.remove(&k).unwrap_or_else(Analysis::for_sequence))
+            })
+            .collect();
+        let window = &self.window;
+        let first_seen = &self.first_seen;
+        let from = self.window_start();
+        let prior = &self.prior;
+        // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep;
+        // but the aggregator's own single subgraph is the whole map (see `whole_map`)
+        let sub_cfg = self.warm_cfg(self.aggregating.is_some() && plan.core.len() == 1);
+        let prior_limit = self.prior_fov_limit_rad();
+        let cfg = &sub_cfg;
+        let id = &self.id;
+        let clock = &*self.clock;
+        let solved: Vec<_> = jobs
+            .into_par_iter()
+            .map(|(k, r, members, mut analysis)| {
+                let started = clock.now_s();
+                let (mut net, oldest) = window.network(&members, from);
+                // how long the round waited before this solve began (its first batch here, its
+                // oldest batch sent): the e2e latency is that, the solve and the table
+                let waited_ms = first_seen.get(&r).map_or(f64::NAN, |&t| now_us.saturating_sub(t) as f64 / 1e3);
+                let since_sent_ms = now_us.saturating_sub(oldest) as f64 / 1e3;
+                let dropped = drop_impossible_bearings(&mut net, prior, prior_limit);
+                let built_ms = clock.ms_since(started);
+                let counted = analysis.counts();
+                let (poses, _) = solve_network(&net, prior, cfg, Some(k), Start::Warm, Some(&mut analysis));
+                tracing::debug!(
+                    subgraph = k,
+                    round = r,
+                    nodes = net.node_count(),
+                    edges = net.edges.len(),
+                    waited_ms,
+                    since_sent_ms,
+                    built_ms,
+                    solved_ms = clock.ms_since(started) - built_ms,
+                    "subgraph solved"
+                );
+                let s = SubgraphSolution {
+                    plan: plan.term.clone(),
+                    leader: id.clone(),
+                    subgraph: k,
+                    round: r,
+                    oldest_sent_unix_us: oldest,
+                    solve_us: (clock.ms_since(started) * 1e3) as u64,
+                    poses,
+                };
+                (s, net, dropped, (analysis, counted))
+            })
+            .collect();
+        let mut to_select = Vec::new();
+        for (s, net, dropped, (analysis, (reused, made))) in solved {
+            let (now_reused, now_made) = analysis.counts();
+            self.counters.analyses_reused += now_reused - reused;
+            self.counters.analyses_made += now_made - made;
+            self.analyses.insert(s.subgraph, analysis);
+            self.counters.prior_dropped_bearings += dropped as u64;
+            if self.cfg.select_edges {
+                to_select.push(Solved { subgraph: s.subgraph, round: s.round, net, poses: s.poses.clone() });
+            }
+            self.solved_round.insert(s.subgraph, s.round);
+            self.counters.subgraph_solves += 1;
+            self.counters.solve_us_total += s.solve_us;
+            self.publish(self.keys.subgraph(s.subgraph), &Message::Subgraph(s.clone()), out);
+            if self.aggregating.is_some() {
+                self.accept_solution(s, now_us);
+            }
+        }
+        to_select
+    }
+
+    /// The newest round of subgraph `k` that is complete (every member reported) or whose
+    /// collection window has passed.
+    pub(crate) fn round_ready(&self, plan: &Plan, k: u32, now_us: u64) -> Option<u64> {
+        let members = plan.core[k as usize].iter();
+        let mut newest = 0;
+        let mut complete = u64::MAX;
+        for m in members {
+            let r = self.window.newest(m).map_or(0, |b| b.round);
+            newest = newest.max(r);
+            let alive = self.agents.get(m).is_none_or(|a| a.alive && !self.silent(a));
+            if alive {
+                complete = complete.min(r);
+            }
+        }
+        if self.window.is_empty() {
+            return None;
+        }
+        if complete != u64::MAX && complete >= newest {
+            return Some(newest);
+        }
+        let t = *self.first_seen.get(&newest)?;
+        (now_us >= t + self.cfg.collect_ms * 1000).then_some(newest)
+    }
+
+    /// The prior angle filter's limit (field of view plus margin), 0 when it is off.
+    pub(crate) fn prior_fov_limit_rad(&self) -> f64 {
+        if self.cfg.prior_fov_margin_deg < 0.0 {
+            return 0.0;
+        }
+        (self.cfg.solver.measurement.fov_deg + self.cfg.prior_fov_margin_deg).to_radians()
+    }
+
+    /// Whether the next table computes each node's large-path `std_m` (see
+    /// `uncertainty_every_tables`).
+    pub(crate) fn uncertainty_due(&self) -> bool {
+        let every = self.cfg.uncertainty_every_tables;
+        every > 0 && self.counters.tables.is_multiple_of(every)
+    }
+
+    /// Solver settings of the warm solves of a live round: they start near the optimum (the
+    /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
+    /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
+    /// uncertainty, and the final map's large-path solves compute it only for every
+    /// `uncertainty_every_tables` tables.
+    pub(crate) fn warm_cfg(&self, final_map: bool) -> SolverConfig {
+        let s = &self.cfg.solver;
+        SolverConfig {
+            max_iterations: self.cfg.refine_iterations,
+            outer_rounds: 1,
+            relocation_sweeps: 0,
+            relative_tolerance: self.cfg.warm_relative_tolerance,
+            exact_std_max_nodes: if final_map { s.exact_std_max_nodes } else { 0 },
+            // where the map does not cover a component yet (cold start, joining nodes) one
+            // angle start is enough: the basin checks try them all
+            init_seeds: 1,
+            range_start_max_nodes: 0,
+            // the basin checks move misplaced nodes (as `relocation_sweeps: 0` above)
+            large: swarmloc::solve::LargeConfig {
+                warm_iterations: self.cfg.warm_large_iterations,
+                warm_relocation: false,
+                // the large path's `std_m` (a selected inversion) on the tables that compute it;
+                // the small path's exact marginals (≤ 300 nodes) are cheap, on every table
+                uncertainty_max_nodes: if final_map && self.uncertainty_due() {
+                    s.large.uncertainty_max_nodes
+                } else {
+                    0
+                },
+                ..s.large.clone()
+            },
+            ..s.clone()
+        }
+    }
+
+    /// The oldest round a solve fuses (repeated reports of an edge are averaged).
+    pub(crate) fn window_start(&self) -> u64 {
+        (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64)
+    }
+
+    pub(crate) fn silent(&self, a: &AgentSeen) -> bool {
+        a.last_round + self.cfg.silent_rounds < self.newest_round
+    }
+}
+
+/// A subgraph just solved, as the next round's edge selection needs it.
+pub(crate) struct Solved {
+    pub(crate) subgraph: u32,
+    pub(crate) round: u64,
+    pub(crate) net: Network,
+    pub(crate) poses: Vec<WirePose>,
+}
+
+/// How a solve uses its prior: as the start (cold where it covers too little), or as one
+/// more candidate among the cold starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Start {
+    Warm,
+    Candidate,
+}
+
+/// The prior angle filter of the rounds on a leader's network: a bearing of a node
+/// with known roll/pitch whose peer the previous map puts outside its array's field of view
+/// (plus a margin, `limit_rad`) is wrong; it is dropped, the range kept. Returns how many
+/// (none when `limit_rad` is 0: the filter is off).
+pub(crate) fn drop_impossible_bearings(net: &mut Network, prior: &HashMap<String, PriorPose>, limit_rad: f64) -> usize {
+    if limit_rad <= 0.0 {
+        return 0;
+    }
+    let poses: Vec<Option<(Vec3, Mat3)>> =
+        net.ids.iter().map(|id| prior.get(id).and_then(|p| Some((p.position, p.rotation?)))).collect();
+    net.drop_bearings_outside_fov(&poses, limit_rad)
+}
+
+/// Solves `net`, warm from `prior` where it covers it. Returns the poses and the final cost.
+pub(crate) fn solve_network(
+    net: &Network,
+    prior: &HashMap<String, PriorPose>,
+    cfg: &SolverConfig,
+    label: Option<u32>,
+    mode: Start,
+    analysis: Option<&mut Analysis>,
+) -> (Vec<WirePose>, f64) {
+    let warm: Vec<Option<PriorPose>> = net.ids.iter().map(|id| prior.get(id).copied()).collect();
+    let sol = match (mode, analysis) {
+        (Start::Warm, Some(a)) => solve::solve_with(net, cfg, Options::warm(&warm).reusing(a), &mut Quiet),
+        (Start::Warm, None) => solve::solve_with(net, cfg, Options::warm(&warm), &mut Quiet),
+        (Start::Candidate, _) => solve::solve_with(net, cfg, Options::candidate(&warm), &mut Quiet),
+    };
+    // a leader labels poses with its subgraph; the stitched map with its connected components
+    let poses = sol
+        .poses
+        .iter()
+        .map(|p| WirePose::from_node_pose(&net.ids[p.node], p, label.unwrap_or(p.subgraph as u32)))
+        .collect();
+    let cost = sol.report.components.iter().map(|c| c.final_cost).sum();
+    (poses, cost)
+}

@@ -1,0 +1,244 @@
+//! The zenoh [`Transport`]: one zenoh session per process, peer mode on loopback by default.
+//!
+//! Subscriber and liveliness callbacks decode what arrives on zenoh's receive threads
+//! ([`Decoded::of`]) and queue it; [`Transport::recv`] hands the queue to the process's own
+//! thread. Publishers are declared once per key and kept: a declared publisher's key goes on the
+//! wire once and is routed by id from then on, where a bare `put` sends the key with every
+//! sample and every receiver matches it against its subscriptions again (at 1,000 nodes and
+//! 20 Hz that matching alone took a fifth of a core in each receiving process).
+
+use super::{Event, Transport, TransportError};
+use crate::protocol::wire::Decoded;
+use std::any::Any;
+use std::collections::hash_map::Entry;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// How to open the zenoh session (shared by every process; the binaries take these as flags).
+#[derive(Clone, Debug)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
+pub struct ZenohArgs {
+    /// peer (default: no router needed), client (through routers) or router
+    #[cfg_attr(feature = "clap", arg(long, default_value = "peer"))]
+    pub mode: String,
+    /// Endpoints to listen on [default in peer/router mode: tcp/127.0.0.1:0]
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to (peers or routers), e.g. tcp/127.0.0.1:7447
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub connect: Vec<String>,
+    /// A zenoh JSON5 config (configs/zenoh-client.json5, configs/zenoh-tls.json5); the flags
+    /// above override it
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub zenoh_config: Option<PathBuf>,
+    /// Discover peers by UDP multicast (off: loopback runs stay on loopback)
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub multicast: bool,
+}
+
+impl Default for ZenohArgs {
+    fn default() -> Self {
+        Self { mode: "peer".into(), listen: Vec::new(), connect: Vec::new(), zenoh_config: None, multicast: false }
+    }
+}
+
+fn json_list(v: &[String]) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
+}
+
+/// The zenoh config `args` describe; lease 2 s (a hung peer is declared gone in ~2 s).
+fn config(args: &ZenohArgs) -> Result<zenoh::Config, TransportError> {
+    let open = |e: String| TransportError::Open(e);
+    let mut c = match &args.zenoh_config {
+        Some(p) => zenoh::Config::from_file(p).map_err(|e| open(format!("{}: {e}", p.display())))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
+        c.insert_json5(k, v).map_err(|e| TransportError::Open(format!("zenoh config {k} = {v}: {e}")))
+    };
+    if !matches!(args.mode.as_str(), "peer" | "client" | "router") {
+        return Err(open(format!("--mode must be peer, client or router (got '{}')", args.mode)));
+    }
+    set(&mut c, "mode", &format!("\"{}\"", args.mode))?;
+    if args.zenoh_config.is_none() || args.multicast {
+        set(&mut c, "scouting/multicast/enabled", if args.multicast { "true" } else { "false" })?;
+    }
+    let listen = if args.listen.is_empty() && args.mode != "client" && args.zenoh_config.is_none() {
+        vec!["tcp/127.0.0.1:0".to_string()]
+    } else {
+        args.listen.clone()
+    };
+    if !listen.is_empty() {
+        set(&mut c, "listen/endpoints", &json_list(&listen))?;
+    }
+    if !args.connect.is_empty() {
+        set(&mut c, "connect/endpoints", &json_list(&args.connect))?;
+    }
+    if args.zenoh_config.is_none() {
+        set(&mut c, "transport/link/tx/lease", "2000")?;
+        set(&mut c, "timestamping/enabled", "true")?;
+    }
+    Ok(c)
+}
+
+/// Checks that `path` is a zenoh JSON5 config that zenoh accepts.
+pub fn check_config_file(path: &std::path::Path) -> Result<(), TransportError> {
+    zenoh::Config::from_file(path).map(|_| ()).map_err(|e| TransportError::Open(format!("{}: {e}", path.display())))
+}
+
+/// One process's zenoh session as a [`Transport`].
+pub struct ZenohTransport {
+    session: Option<zenoh::Session>,
+    tx: mpsc::Sender<Event>,
+    rx: mpsc::Receiver<Event>,
+    /// Subscribers and liveliness watchers by pattern; dropping one undeclares it.
+    subscribers: HashMap<String, Box<dyn Any + Send>>,
+    watchers: HashMap<String, Box<dyn Any + Send>>,
+    tokens: HashMap<String, Box<dyn Any + Send>>,
+    publishers: HashMap<String, zenoh::pubsub::Publisher<'static>>,
+}
+
+impl ZenohTransport {
+    /// Opens a session as `args` say.
+    pub fn open(args: &ZenohArgs) -> Result<Self, TransportError> {
+        let session = zenoh::open(config(args)?)
+            .wait()
+            .map_err(|e| TransportError::Open(format!("zenoh session ({} mode): {e}", args.mode)))?;
+        let (tx, rx) = mpsc::channel();
+        Ok(Self {
+            session: Some(session),
+            tx,
+            rx,
+            subscribers: HashMap::new(),
+            watchers: HashMap::new(),
+            tokens: HashMap::new(),
+            publishers: HashMap::new(),
+        })
+    }
+
+    fn session(&self) -> &zenoh::Session {
+        self.session.as_ref().expect("the session is only taken on drop")
+    }
+
+    /// The endpoints the session listens on (after port 0 was resolved).
+    pub fn locators(&self) -> Vec<String> {
+        self.session().info().locators().wait().iter().map(|l| l.to_string()).collect()
+    }
+
+    /// The session's zenoh id.
+    pub fn id(&self) -> String {
+        self.session().zid().to_string()
+    }
+}
+
+impl Transport for ZenohTransport {
+    fn subscribe(&mut self, pattern: &str) -> Result<(), TransportError> {
+        if self.subscribers.contains_key(pattern) {
+            return Ok(());
+        }
+        let tx = self.tx.clone();
+        let sub = self
+            .session()
+            .declare_subscriber(pattern.to_string())
+            .callback(move |s| {
+                let message = Decoded::of(&s.payload().to_bytes());
+                let _ = tx.send(Event::Message { key: s.key_expr().as_str().to_string(), message });
+            })
+            .wait()
+            .map_err(|e| TransportError::Subscribe { pattern: pattern.into(), detail: e.to_string() })?;
+        self.subscribers.insert(pattern.to_string(), Box::new(sub));
+        Ok(())
+    }
+
+    fn unsubscribe(&mut self, pattern: &str) {
+        self.subscribers.remove(pattern);
+    }
+
+    fn watch_tokens(&mut self, pattern: &str) -> Result<(), TransportError> {
+        let tx = self.tx.clone();
+        let w = self
+            .session()
+            .liveliness()
+            .declare_subscriber(pattern.to_string())
+            .history(true)
+            .callback(move |s| {
+                let alive = s.kind() == zenoh::sample::SampleKind::Put;
+                let _ = tx.send(Event::Token { key: s.key_expr().as_str().to_string(), alive });
+            })
+            .wait()
+            .map_err(|e| TransportError::Liveliness { key: pattern.into(), detail: e.to_string() })?;
+        self.watchers.insert(pattern.to_string(), Box::new(w));
+        Ok(())
+    }
+
+    fn declare_token(&mut self, key: &str) -> Result<(), TransportError> {
+        let t = self
+            .session()
+            .liveliness()
+            .declare_token(key.to_string())
+            .wait()
+            .map_err(|e| TransportError::Liveliness { key: key.into(), detail: e.to_string() })?;
+        self.tokens.insert(key.to_string(), Box::new(t));
+        Ok(())
+    }
+
+    fn undeclare_token(&mut self, key: &str) {
+        self.tokens.remove(key);
+    }
+
+    fn publish(&mut self, key: &str, payload: Vec<u8>) {
+        let publisher = match self.publishers.entry(key.to_string()) {
+            Entry::Occupied(o) => o.into_mut(),
+            Entry::Vacant(v) => {
+                let declared = self
+                    .session
+                    .as_ref()
+                    .expect("the session is only taken on drop")
+                    .declare_publisher(v.key().clone())
+                    .congestion_control(zenoh::qos::CongestionControl::Block)
+                    .wait();
+                match declared {
+                    Ok(p) => v.insert(p),
+                    Err(e) => {
+                        tracing::warn!(key, error = %e, "publisher could not be declared");
+                        return;
+                    }
+                }
+            }
+        };
+        if let Err(e) = publisher.put(payload).wait() {
+            tracing::warn!(key, error = %e, "publish failed");
+        }
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Vec<Event> {
+        let mut out = Vec::new();
+        if let Ok(e) = self.rx.recv_timeout(timeout) {
+            out.push(e);
+            out.extend(self.rx.try_iter());
+        }
+        out
+    }
+}
+
+impl Drop for ZenohTransport {
+    /// Undeclares everything, then closes the session under a timeout (close can block under
+    /// loss).
+    fn drop(&mut self) {
+        self.publishers.clear();
+        self.subscribers.clear();
+        self.watchers.clear();
+        self.tokens.clear();
+        if let Some(session) = self.session.take() {
+            let (tx, rx) = mpsc::channel();
+            std::thread::spawn(move || {
+                let _ = session.close().wait();
+                let _ = tx.send(());
+            });
+            let _ = rx.recv_timeout(Duration::from_secs(3));
+        }
+    }
+}

@@ -1,0 +1,257 @@
+//! The whole agent → leader → aggregator pipeline in one process, over the in-memory transport
+//! with a scripted clock (`common/swarm.rs`): accuracy against the offline solver, failover,
+//! edge selection, late joiners, bad messages and lost agents.
+
+mod common;
+
+use common::swarm::Swarm;
+use std::sync::Arc;
+use swarmloc::analysis::eval::evaluate;
+use swarmloc::model::format::{Record, TruthRecord};
+use swarmloc::model::network::Network;
+use swarmloc::protocol::wire;
+use swarmloc::sim::{SimConfig, World};
+use swarmloc::solve::clock::ScriptedClock;
+use swarmloc::solve::{pose_records, solve, solve_with, Options, Quiet, Solution};
+use swarmloc_agent::{AgentConfig, AgentCore, Source};
+use swarmloc_leader::{LeaderConfig, LeaderCore};
+
+fn truth(world: &World) -> Vec<TruthRecord> {
+    world.truth().into_iter().filter_map(|r| if let Record::Truth(t) = r { Some(t) } else { None }).collect()
+}
+
+/// The building preset's 32 nodes, `leaders` leaders, agents hosting `per_agent` nodes each,
+/// 50 ms rounds; the agents in `held` join later.
+fn building(leaders: usize, per_agent: usize, held: &[usize]) -> (Swarm, Arc<World>) {
+    let world = Arc::new(World::new(&SimConfig::preset("building").unwrap()).unwrap());
+    let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
+    // each leader times its solves on a scripted clock: the counters repeat from run to run
+    let leaders = (0..leaders)
+        .map(|k| {
+            let core = LeaderCore::new(&format!("leader-{k}"), cfg.clone()).unwrap();
+            core.with_clock(Arc::new(ScriptedClock::new(1e-3)))
+        })
+        .collect();
+    let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
+    let nodes: Vec<usize> = (0..world.node_count()).collect();
+    let agents = nodes
+        .chunks(per_agent)
+        .map(|hosted| {
+            let src = Source::Sim { world: world.clone(), nodes: hosted.to_vec() };
+            AgentCore::new(acfg.clone(), hosted.iter().map(|&i| world.ids[i].clone()).collect(), src).unwrap()
+        })
+        .collect();
+    (Swarm::new_holding(leaders, agents, 1_000_000, held), world)
+}
+
+/// 1.5 s (30 rounds); the last table places every node, median under 1.6 m.
+fn run_until_settled(swarm: &mut Swarm, world: &World) {
+    for _ in 0..300 {
+        swarm.step(5_000);
+    }
+    let (_, table) = swarm.tables.last().expect("pose tables flow");
+    assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+    let (e, _) = evaluate(&truth(world), &table.poses.iter().map(|p| p.record(table.t)).collect::<Vec<_>>());
+    assert!(e.median_3d_m < 1.6, "median {} m", e.median_3d_m);
+}
+
+/// The measurements of the `window` rounds up to `round`, as the live leaders fused them.
+fn window_records(swarm: &Swarm, round: u64, window: u64) -> Vec<Record> {
+    let from = (round + 1).saturating_sub(window);
+    swarm.measured.iter().filter(|b| (from..=round).contains(&b.round)).flat_map(|b| b.records()).collect()
+}
+
+fn cost(s: &Solution) -> f64 {
+    s.report.components.iter().map(|c| c.final_cost).sum()
+}
+
+/// Agents hosting several nodes publish one bundle a round: the leader takes every batch in
+/// it; a bundle under another host's key is dropped and counted.
+#[test]
+fn bundles_of_several_nodes_feed_the_pipeline() {
+    let (mut swarm, world) = building(1, 8, &[]);
+    let first = swarm.agent(0).host_id();
+    assert_eq!(first, format!("host-{}", world.ids[0]));
+    run_until_settled(&mut swarm, &world);
+    let published: u64 = swarm.agents.iter().flatten().map(|a| a.core().published).sum();
+    let l = swarm.leader(0);
+    assert_eq!(l.counters.batches, published, "every batch of every bundle is taken");
+    let (batches, stale) = (l.counters.batches, l.stats.stale);
+    let stray = wire::Message::MeasBundle(wire::MeasBundle { host: first, batches: Vec::new() });
+    swarm.inject("swarmloc/t/meas/host-somebody-else", &wire::encode(&stray));
+    let l = swarm.leader(0);
+    assert_eq!((l.counters.batches, l.stats.stale), (batches, stale + 1));
+}
+
+#[test]
+fn the_pipeline_matches_the_offline_solver_and_survives_a_leader() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    for _ in 0..300 {
+        swarm.step(5_000); // 1.5 s: 30 rounds
+    }
+    let (_, table) = swarm.tables.last().expect("pose tables flow").clone();
+    assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+    // the round's schedule under the latency model, from that round's batches
+    assert!(
+        swarm.tables.iter().all(|(_, t)| t.edges > 0 && t.round_latency_ms > 0.0),
+        "a table without its round's edges"
+    );
+    // the same measurements solved offline: the live map is as good an optimum of the
+    // objective (cost) and as accurate
+    // (one objective for both: the cold solve's second pass, which drops the bearings its first
+    // solution disagrees with and weighs the rest by another kernel, is off)
+    let mut cfg = LeaderConfig::default().fused_solver();
+    cfg.bearings.residual_sigma = 0.0;
+    cfg.bearings.final_kernel = cfg.angle_robust;
+    let net = Network::from_records(&window_records(&swarm, table.round, 10), &cfg.measurement);
+    let offline = solve(&net, &cfg, &mut Quiet);
+    let prior: Vec<_> = net.ids.iter().map(|id| table.poses.iter().find(|p| &p.id == id).map(|p| p.prior())).collect();
+    let live_refined = solve_with(&net, &cfg, Options::warm(&prior), &mut Quiet);
+    assert!(cost(&live_refined) <= cost(&offline) * 1.05, "live {} vs offline {}", cost(&live_refined), cost(&offline));
+    let live: Vec<_> = table.poses.iter().map(|p| p.record(table.t)).collect();
+    let (e_live, _) = evaluate(&truth(&world), &live);
+    let (e_off, _) = evaluate(&truth(&world), &pose_records(&net, &offline, 0.0));
+    assert!(e_live.median_3d_m < 1.6, "live median {} m (offline {} m)", e_live.median_3d_m, e_off.median_3d_m);
+
+    // the aggregator (leader-0) dies: leader-1 takes over, every subgraph is served again
+    let before = swarm.tables.len();
+    let killed_at = swarm.now_us;
+    swarm.kill_leader(0);
+    for _ in 0..40 {
+        swarm.step(5_000);
+    }
+    let resumed = swarm.tables[before..].iter().find(|(_, t)| t.term.leader == "leader-1").expect("tables resume");
+    assert!(resumed.0 - killed_at <= 2_000_000, "resumed after {} µs", resumed.0 - killed_at);
+    let (_, last) = swarm.tables.last().unwrap();
+    assert_eq!(last.poses.len(), world.node_count());
+    let (e_after, _) = evaluate(&truth(&world), &last.poses.iter().map(|p| p.record(last.t)).collect::<Vec<_>>());
+    assert!(e_after.median_3d_m < 1.6, "after failover {} m", e_after.median_3d_m);
+}
+
+/// 100 rounds with 3 leaders, edges selected: every table from round 10 on stays within 2 m
+/// median error (near-equal minima of the NLOS-biased objective once made tables jump to
+/// 5-8 m; the aggregator keeps its map's basin unless the stitched map is 5 % cheaper).
+#[test]
+fn the_stitched_map_stays_accurate_over_many_rounds() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    for _ in 0..1000 {
+        swarm.step(5_000);
+    }
+    let truth = truth(&world);
+    let worst = swarm
+        .tables
+        .iter()
+        .filter(|(_, t)| t.round >= 10)
+        .map(|(_, t)| {
+            (evaluate(&truth, &t.poses.iter().map(|p| p.record(t.t)).collect::<Vec<_>>()).0.median_3d_m, t.round)
+        })
+        .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a });
+    assert!(swarm.tables.len() > 80, "{} tables", swarm.tables.len());
+    assert!(worst.0 < 2.0, "median {:.2} m in round {}", worst.0, worst.1);
+}
+
+/// Leaders send their nodes the edges Algorithm 1 selects: between full rounds (every
+/// `full_round_every`) nodes measure only those, rounds are far shorter under the latency
+/// model, and the map stays as accurate (`run_until_settled`).
+#[test]
+fn leaders_schedule_the_selected_edges_between_full_rounds() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    run_until_settled(&mut swarm, &world);
+    let schedules: u64 = swarm.leaders.iter().flatten().map(|l| l.core().counters.schedules).sum();
+    assert!(schedules >= world.node_count() as u64, "{schedules} schedules sent");
+    let every = LeaderConfig::default().full_round_every;
+    let reports = |r: u64| swarm.measured.iter().filter(|b| b.round == r).map(|b| b.ranges.len()).sum::<usize>();
+    let newest = swarm.tables.last().map(|(_, t)| t.round).unwrap();
+    let full = newest - newest % every;
+    assert!(full > every, "a selection ran before the last full round");
+    for r in [full - 1, full + 1] {
+        assert!(
+            2 * reports(r) < reports(full),
+            "round {r}: {} reports vs {} in full round {full}",
+            reports(r),
+            reports(full)
+        );
+    }
+    let latency = |full: bool| {
+        let v: Vec<f64> = swarm
+            .tables
+            .iter()
+            .filter(|(_, t)| t.round > every && t.round.is_multiple_of(every) == full)
+            .map(|(_, t)| t.round_latency_ms)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(
+        latency(false) < 0.5 * latency(true),
+        "tree rounds {} ms vs full rounds {} ms",
+        latency(false),
+        latency(true)
+    );
+}
+
+/// Agents that start after the first plan (processes come up at different moments) join the
+/// next plan, also when the leader is saturated: their nodes get a leader, a schedule, and the
+/// single leader's whole-map tables resume.
+#[test]
+fn nodes_that_join_after_the_plan_are_planned_and_scheduled() {
+    // the last agent process (8 nodes) is not up yet
+    let (mut swarm, world) = building(1, 8, &[3]);
+    for _ in 0..200 {
+        swarm.step(5_000); // 1 s: the plan is made over 24 nodes
+    }
+    let planned = |s: &Swarm| s.leader(0).plan().map_or(0, |p| p.core.concat().len());
+    assert_eq!(planned(&swarm), 24);
+    swarm.start_agent(3);
+    // a leader busy solving sees each round's first batch only when it ticks next (here: in
+    // the same step): the newest round always "just arrived"
+    for _ in 0..60 {
+        swarm.step(50_000); // 3 s: 60 rounds
+    }
+    assert_eq!(planned(&swarm), world.node_count(), "the late nodes are planned");
+    let a = swarm.agent(3);
+    assert!(a.nodes.iter().all(|n| a.scheduled_peers(n).is_some()), "the late nodes follow a selection");
+    let c = &swarm.leader(0).counters;
+    let (_, last) = swarm.tables.last().unwrap();
+    assert_eq!(last.poses.len(), world.node_count());
+    assert!(c.whole_map_tables * 2 > c.tables, "{c:?}");
+}
+
+/// One leader: its single subgraph over every node is the whole map, published without a
+/// second refinement (only a basin check that found another basin gets one).
+#[test]
+fn one_leader_publishes_its_whole_map_solve() {
+    let (mut swarm, world) = building(1, 1, &[]);
+    run_until_settled(&mut swarm, &world);
+    let c = &swarm.leader(0).counters;
+    assert!(c.whole_map_tables > 0 && c.whole_map_tables <= c.tables, "{c:?}");
+    assert!(c.basin_agreed + c.basin_adopted > 0, "basin checks ran: {c:?}");
+    // every table is the whole-map solve except those refining an adopted check (and the
+    // first ones, before the plan covers every node)
+    assert!(c.tables - c.whole_map_tables <= c.basin_adopted + 3, "{c:?}");
+}
+
+#[test]
+fn garbage_is_dropped_and_counted_and_lost_agents_are_reported() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    for _ in 0..60 {
+        swarm.step(5_000);
+    }
+    swarm.inject("swarmloc/t/meas/n00", b"not bincode");
+    let mut v9 = wire::encode(&wire::Message::Plan(wire::Plan {
+        term: Default::default(),
+        round: 0,
+        core: vec![],
+        halo: vec![],
+    }));
+    v9[5] = 9; // version byte
+    swarm.inject("swarmloc/t/plan", &v9);
+    let l = swarm.leader(0);
+    assert_eq!((l.stats.malformed + l.stats.bad_header, l.stats.unknown_version), (1, 1));
+    swarm.kill_agent(5);
+    for _ in 0..20 {
+        swarm.step(5_000);
+    }
+    let (_, last) = swarm.tables.last().unwrap();
+    assert!(last.lost.contains(&world.ids[5]), "lost: {:?}", last.lost);
+    assert!(last.poses.len() >= world.node_count() - 1);
+}
