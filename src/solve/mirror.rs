@@ -85,16 +85,7 @@ fn mirror_plane(positions: &[Vec3], anchors: &[Vec3]) -> Option<(Vec3, Vec3)> {
 /// [`mirrored_prior`]); returns the merged solution and how many subgraphs the mirror image won.
 pub fn cheaper_per_subgraph(first: Solution, mirrored: Solution) -> (Solution, usize) {
     // subgraphs are matched by their nodes: (lowest node, count)
-    let key_of = |s: &Solution| -> HashMap<usize, (usize, usize)> {
-        let mut k: HashMap<usize, (usize, usize)> = HashMap::new();
-        for p in &s.poses {
-            let e = k.entry(p.subgraph).or_insert((usize::MAX, 0));
-            e.0 = e.0.min(p.node);
-            e.1 += 1;
-        }
-        k
-    };
-    let (keys_first, keys_mirrored) = (key_of(&first), key_of(&mirrored));
+    let (keys_first, keys_mirrored) = (first.subgraph_keys(), mirrored.subgraph_keys());
     let by_key: HashMap<(usize, usize), usize> = keys_mirrored.iter().map(|(&id, &k)| (k, id)).collect();
     let cost = |s: &Solution, id: usize| s.report.components.iter().find(|c| c.id == id).map(|c| c.final_cost);
     let mut won: HashMap<usize, usize> = HashMap::new(); // first's id → mirrored's id

@@ -168,7 +168,11 @@ pub fn solve_with(net: &Network, cfg: &SolverConfig, opts: Options, obs: &mut dy
             }
         }
         if counts.residual > 0 || nlos_model.is_some() || again.angle_robust != cfg.angle_robust {
-            sol = solve_on_path(&checked, &again, Options::warm(&prior).with_clock(clock), obs);
+            let first = std::mem::replace(
+                &mut sol,
+                solve_on_path(&checked, &again, Options::warm(&prior).with_clock(clock), obs),
+            );
+            sol.inherit(&first);
             final_kernel = (again.angle_robust, again.angle_robust_delta);
             vetted = std::borrow::Cow::Owned(checked);
         }

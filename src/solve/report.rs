@@ -174,6 +174,36 @@ pub struct Solution {
     pub report: SolveReport,
 }
 
+impl Solution {
+    /// Each subgraph's key, by which two solves of one network are matched: (its lowest node,
+    /// its count of placed nodes), by subgraph id.
+    pub(crate) fn subgraph_keys(&self) -> std::collections::HashMap<usize, (usize, usize)> {
+        let mut k: std::collections::HashMap<usize, (usize, usize)> = std::collections::HashMap::new();
+        for p in &self.poses {
+            let e = k.entry(p.subgraph).or_insert((usize::MAX, 0));
+            e.0 = e.0.min(p.node);
+            e.1 += 1;
+        }
+        k
+    }
+
+    /// Keeps in this solve's reports what an earlier solve of the same subgraphs did to them
+    /// (the groups its basin repair moved, its mirror image's win), for a solve that continues
+    /// it.
+    pub(crate) fn inherit(&mut self, earlier: &Solution) {
+        let by_key: std::collections::HashMap<(usize, usize), usize> =
+            earlier.subgraph_keys().into_iter().map(|(id, k)| (k, id)).collect();
+        let keys = self.subgraph_keys();
+        for c in &mut self.report.components {
+            let Some(e) = keys.get(&c.id).and_then(|k| by_key.get(k)) else { continue };
+            if let Some(before) = earlier.report.components.iter().find(|b| b.id == *e) {
+                c.repaired_groups += before.repaired_groups;
+                c.mirrored |= before.mirrored;
+            }
+        }
+    }
+}
+
 /// A known earlier estimate of one node, for warm starts (previous round, stitched map).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PriorPose {
