@@ -297,7 +297,11 @@ impl LocalProblem {
     ) -> (Vec<NodePose>, ComponentReport, Vec<(usize, UnplacedReason)>) {
         let (has_angles, mut report) = self.component_report(cfg, id);
         let mut st = self.prior_state(prior, has_angles);
-        let hold = gauge(&self.hard_anchors(), &st.placed, &self.soft_anchors());
+        // the prior's frame is kept: hard anchors, else its first placed node hold the gauge,
+        // soft anchors pull by their priors only. (Their priors alone, without a held node,
+        // leave the measurement rounds' warm solves, whose carried estimates are priors of
+        // σ ≥ 1.5 m, a fifth less accurate: 1.36 m against 1.15 m, `bench ablation`.)
+        let hold = gauge(&self.hard_anchors(), &st.placed, &vec![false; st.placed.len()]);
         let before = st.placed.iter().filter(|&&p| p).count();
         obs.enter(Stage::Init);
         let weak = self.place_by_ranges(&mut st, cfg);
