@@ -115,15 +115,22 @@ pub fn solve_with(net: &Network, cfg: &SolverConfig, opts: Options, obs: &mut dy
     let cfg = &*cfg.for_network(net);
     let mut vetted = std::borrow::Cow::Borrowed(net);
     let mut counts = bearings::BearingCounts { outside_fov: net.stats.angles_outside_fov, ..Default::default() };
-    if cfg.bearings.triangles {
+    let (start, clock) = (opts.start, opts.clock);
+    let cold = matches!(start, Start::Cold | Start::Candidate(_));
+    // (not where a cold solve may go by tiles: the bearings it drops there cost the tiled
+    // 100,000-node city 16 % of its accuracy, 1.08 m against 0.93 m, where the same network
+    // solved whole, and its 10,000-node cut, lose nothing to them)
+    let may_tile = cold
+        && cfg.large.tile_nodes > 0
+        && net.node_count() >= cfg.large.tiled_min_nodes.max(2 * cfg.large.tile_nodes)
+        && cfg.takes_levelled_path(net);
+    if cfg.bearings.triangles && !may_tile {
         let mut checked = net.clone();
         counts.inconsistent = bearings::drop_inconsistent(&mut checked, &cfg.bearings);
         if counts.inconsistent > 0 {
             vetted = std::borrow::Cow::Owned(checked);
         }
     }
-    let (start, clock) = (opts.start, opts.clock);
-    let cold = matches!(start, Start::Cold | Start::Candidate(_));
     let mut sol = solve_on_path(&vetted, cfg, opts, obs);
     let mut nlos_model = None;
     // the bearings' kernel of the solve whose map is returned
