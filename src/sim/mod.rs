@@ -39,6 +39,7 @@ pub struct Scenario {
     /// The same measurements as they truly are, for a Cramér–Rao bound of what they carry:
     /// every range and angle with the σ it was drawn with (not the σ the radio reported), and
     /// no angle where the peer was out of view (its reported angle carries no information).
+    /// Filled by [`simulate_for_bound`] only.
     pub informative: Vec<Record>,
     pub los_links: usize,
     pub nlos_links: usize,
@@ -112,8 +113,18 @@ fn obstructions(cfg: &SimConfig, a: &Vec3, b: &Vec3) -> usize {
     k
 }
 
-/// Simulates one snapshot of measurements.
+/// Simulates one snapshot of measurements ([`Scenario::informative`] left empty).
 pub fn simulate(cfg: &SimConfig) -> Result<Scenario, SimError> {
+    simulate_inner(cfg, false)
+}
+
+/// [`simulate`], with [`Scenario::informative`] filled for a Cramér–Rao bound: a second copy
+/// of the log, so only on demand (at 100,000 nodes it is 130 MiB).
+pub fn simulate_for_bound(cfg: &SimConfig) -> Result<Scenario, SimError> {
+    simulate_inner(cfg, true)
+}
+
+fn simulate_inner(cfg: &SimConfig, keep_informative: bool) -> Result<Scenario, SimError> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(cfg.seed);
     let Nodes { ids, positions, rotations, ypr, is_anchor, attitude } = draw_nodes(cfg, &mut rng)?;
     let n = cfg.nodes;
@@ -123,7 +134,7 @@ pub fn simulate(cfg: &SimConfig) -> Result<Scenario, SimError> {
     let mut records = Vec::with_capacity(pairs.len() * 2 + 2 * n);
     records.extend((0..n).filter_map(|i| anchor_record(cfg, &ids, &positions, &is_anchor, i)).map(Record::Anchor));
     records.extend(attitude.iter().flatten().cloned().map(Record::Attitude));
-    let mut informative: Vec<Record> = records.clone();
+    let mut informative: Vec<Record> = if keep_informative { records.clone() } else { Vec::new() };
     let mut equivalent: std::collections::HashMap<usize, f64> = std::collections::HashMap::new();
     let (mut los_links, mut nlos_links) = (0, 0);
     let radio = Radio { cfg, ids: &ids, positions: &positions, rotations: &rotations, unit };
@@ -146,7 +157,9 @@ pub fn simulate(cfg: &SimConfig) -> Result<Scenario, SimError> {
         };
         for (i, j) in [(a, b), (b, a)] {
             if let Some(r) = radio.report(i, j, d, nlos, link_bias, k as f64 * 1e-3, &mut rng) {
-                informative.push(Record::Range(radio.informative(i, j, d, (nlos, range_std), &r)));
+                if keep_informative {
+                    informative.push(Record::Range(radio.informative(i, j, d, (nlos, range_std), &r)));
+                }
                 records.push(Record::Range(r));
             }
         }

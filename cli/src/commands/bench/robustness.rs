@@ -22,7 +22,7 @@ use swarmloc::analysis::eval::{evaluate, median};
 use swarmloc::model::format::{PoseRecord, TruthRecord};
 use swarmloc::model::network::{MeasurementDefaults, Network};
 use swarmloc::sim::scenes::{draw_scene, DrawnScene};
-use swarmloc::sim::simulate;
+use swarmloc::sim::simulate_for_bound;
 use swarmloc::solve::{pose_records, solve, solve_with, Options, PriorPose, Quiet, SolveReport, SolverConfig};
 
 #[derive(Args, Debug)]
@@ -141,7 +141,7 @@ pub fn run_scene(
     dump: Option<&std::path::Path>,
 ) -> Result<SceneRun> {
     let scene = draw_scene(seed, index);
-    let sc = simulate(&scene.sim)?;
+    let sc = simulate_for_bound(&scene.sim)?;
     if let Some(dir) = dump {
         std::fs::create_dir_all(dir)?;
         swarmloc::io::write_atomic(
