@@ -188,7 +188,7 @@ pub fn drop_by_residual(net: &mut Network, poses: &[Option<PriorPose>], checks: 
             if d.norm() < 1e-9 {
                 continue;
             }
-            let error = (ri * b.u_body).dot(&d.normalize()).clamp(-1.0, 1.0).acos();
+            let error = bearing_error(&ri, &b.u_body, &d.normalize());
             if error > (checks.residual_sigma * b.std_rad).max(floor) {
                 *slot = None;
                 dropped += 1;
@@ -196,6 +196,16 @@ pub fn drop_by_residual(net: &mut Network, poses: &[Option<PriorPose>], checks: 
         }
     }
     dropped
+}
+
+/// How far (rad) a bearing `u_body`, turned by its observer's `rotation`, is from the unit
+/// direction `toward` the peer: the residual check's and the subgraph health's measure.
+pub(crate) fn bearing_error(
+    rotation: &crate::model::geometry::Mat3,
+    u_body: &crate::model::geometry::Vec3,
+    toward: &crate::model::geometry::Vec3,
+) -> f64 {
+    (rotation * u_body).dot(toward).clamp(-1.0, 1.0).acos()
 }
 
 /// The angle at the observer of a triangle with sides `a` and `b` from it and `c` opposite,

@@ -63,7 +63,7 @@ pub fn assess(net: &Network, sol: &mut Solution, downweight_sigma: f64) -> usize
         for (p, b, toward) in [(pa, e.bearing_ab, d), (pb, e.bearing_ba, -d)] {
             let (Some(rot), Some(b)) = (p.rotation, b) else { continue };
             if b.std_rad > 0.0 {
-                let error = (rot * b.u_body).dot(&(toward / dist)).clamp(-1.0, 1.0).acos();
+                let error = crate::solve::bearings::bearing_error(&rot, &b.u_body, &(toward / dist));
                 r.push(error / b.std_rad);
                 downweighted += usize::from(error / b.std_rad > downweight_sigma);
             }

@@ -261,6 +261,31 @@ fn row(r: &SceneRun) -> Vec<String> {
     ]
 }
 
+/// A set of scenes' shares within 1.5× and 3× the bound (a map off the anchors' frame counts
+/// as outside), failures, and ratios (a NaN ratio counts as infinite).
+struct Shares {
+    within_1_5x: f64,
+    within_3x: f64,
+    failures: usize,
+    worst_ratio: f64,
+    median_ratio: f64,
+}
+
+impl Shares {
+    fn of(runs: &[&SceneRun]) -> Self {
+        let n = runs.len().max(1) as f64;
+        let share = |k: f64| runs.iter().filter(|r| r.ratio <= k && !r.off_frame).count() as f64 / n;
+        let ratios: Vec<f64> = runs.iter().map(|r| if r.ratio.is_nan() { f64::INFINITY } else { r.ratio }).collect();
+        Self {
+            within_1_5x: share(1.5),
+            within_3x: share(3.0),
+            failures: runs.iter().filter(|r| r.failure).count(),
+            worst_ratio: ratios.iter().copied().fold(0.0, f64::max),
+            median_ratio: median(&ratios),
+        }
+    }
+}
+
 /// The summary's shares and failures per class of scene: layout, what the arrays report out of
 /// view, the NLOS share, the anchors.
 fn by_class(runs: &[SceneRun]) -> String {
@@ -289,17 +314,15 @@ fn by_class(runs: &[SceneRun]) -> String {
             groups.entry(class_of(r)).or_default().push(r);
         }
         for (class, g) in groups {
-            let n = g.len() as f64;
-            let share = |k: f64| g.iter().filter(|r| r.ratio <= k && !r.off_frame).count() as f64 / n;
-            let ratios: Vec<f64> = g.iter().map(|r| if r.ratio.is_nan() { f64::INFINITY } else { r.ratio }).collect();
+            let s = Shares::of(&g);
             rows.push(vec![
                 name.to_string(),
                 class,
                 g.len().to_string(),
-                format!("{:.0} %", 100.0 * share(1.5)),
-                format!("{:.0} %", 100.0 * share(3.0)),
-                format!("{:.2}", median(&ratios)),
-                g.iter().filter(|r| r.failure).count().to_string(),
+                format!("{:.0} %", 100.0 * s.within_1_5x),
+                format!("{:.0} %", 100.0 * s.within_3x),
+                format!("{:.2}", s.median_ratio),
+                s.failures.to_string(),
             ]);
         }
     }
@@ -320,17 +343,15 @@ pub(super) fn bench_robustness(a: &RobustnessArgs) -> Result<()> {
         .collect::<Result<_>>()?;
     progress.finish_and_clear();
     runs.sort_by_key(|r| r.scene.index);
-    let n = runs.len().max(1) as f64;
-    let share = |k: f64| runs.iter().filter(|r| r.ratio <= k && !r.off_frame).count() as f64 / n;
-    let ratios: Vec<f64> = runs.iter().map(|r| if r.ratio.is_nan() { f64::INFINITY } else { r.ratio }).collect();
+    let s = Shares::of(&runs.iter().collect::<Vec<_>>());
     let summary = Summary {
         scenes: runs.len(),
         seed: a.seed,
-        within_1_5x: share(1.5),
-        within_3x: share(3.0),
-        failures: runs.iter().filter(|r| r.failure).count(),
-        worst_ratio: ratios.iter().copied().fold(0.0, f64::max),
-        median_ratio: median(&ratios),
+        within_1_5x: s.within_1_5x,
+        within_3x: s.within_3x,
+        failures: s.failures,
+        worst_ratio: s.worst_ratio,
+        median_ratio: s.median_ratio,
         runs: &runs,
     };
     if a.json {
