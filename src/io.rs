@@ -24,6 +24,8 @@ pub struct LoadedLog {
     pub ignored_unknown_type: usize,
     /// Angles rounded just past their interval, clamped ([`crate::model::format::ANGLE_ROUNDING_RAD`]).
     pub clamped_angles: usize,
+    /// A last line cut short (its writer was killed mid-line), left out.
+    pub torn_last_line: Option<usize>,
 }
 
 pub fn read_log(path: &Path, skip_bad: bool) -> Result<LoadedLog, LogError> {
@@ -33,7 +35,10 @@ pub fn read_log(path: &Path, skip_bad: bool) -> Result<LoadedLog, LogError> {
 
 /// [`read_log`] for bytes already read (`name` is used in error messages).
 pub fn parse_log(name: &str, bytes: &[u8], skip_bad: bool) -> Result<LoadedLog, LogError> {
-    let ParsedFile { records, errors, ignored_unknown_type, clamped_angles } = parse_bytes(name, bytes);
+    let ParsedFile { records, errors, ignored_unknown_type, clamped_angles, torn_last_line } = parse_bytes(name, bytes);
+    if let Some(line) = torn_last_line {
+        tracing::warn!(file = name, line, "the last line is cut short (its writer stopped mid-line): left out");
+    }
     let mut skipped = BTreeMap::new();
     if !errors.is_empty() {
         if !skip_bad {
@@ -49,6 +54,7 @@ pub fn parse_log(name: &str, bytes: &[u8], skip_bad: bool) -> Result<LoadedLog, 
         skipped,
         ignored_unknown_type,
         clamped_angles,
+        torn_last_line,
     })
 }
 

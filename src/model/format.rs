@@ -9,7 +9,6 @@
 use serde::Serialize;
 use serde_json::{Map, Value};
 use std::collections::BTreeMap;
-use std::f64::consts::{FRAC_PI_2, PI};
 use std::fmt;
 
 /// One two-way exchange as reported by node `from`.
@@ -131,6 +130,12 @@ pub enum RecordErrorKind {
     SelfLoop(String),
     #[error("outside {interval} (got {value})")]
     OutOfInterval { interval: &'static str, value: f64 },
+    #[error("must be >= {min} (got {value})")]
+    TooSmall { min: f64, value: f64 },
+    #[error("must be at most {max} in magnitude (got {value})")]
+    TooLarge { max: f64, value: f64 },
+    #[error("anchor '{id}' defined again with another position (first on line {first_line})")]
+    DuplicateAnchor { id: String, first_line: usize },
 }
 
 impl RecordErrorKind {
@@ -147,6 +152,9 @@ impl RecordErrorKind {
             Self::Negative(_) => "negative value",
             Self::SelfLoop(_) => "from == to",
             Self::OutOfInterval { .. } => "angle out of interval",
+            Self::TooSmall { .. } => "value too small",
+            Self::TooLarge { .. } => "value too large",
+            Self::DuplicateAnchor { .. } => "conflicting anchor",
         }
     }
 }
@@ -181,11 +189,13 @@ pub struct ParsedFile {
     /// Angles a device rounded just past their interval (within [`ANGLE_ROUNDING_RAD`]),
     /// clamped back into it.
     pub clamped_angles: usize,
+    /// The file ended in a line without its newline that did not parse: the writer was killed
+    /// mid-line. It is left out, not counted as an error.
+    pub torn_last_line: Option<usize>,
 }
 
-/// How far past ±π/2 an elevation may be and still be read, clamped (a device rounding ±π/2 to
-/// ±1.5708); beyond, it is an error.
-pub const ANGLE_ROUNDING_RAD: f64 = 1e-5;
+use super::rules;
+pub use super::rules::ANGLE_ROUNDING_RAD;
 
 thread_local! {
     /// Angles clamped while the current line was parsed.
@@ -206,6 +216,10 @@ impl ParsedFile {
 /// Reads a whole file's bytes. Never panics on any input.
 pub fn parse_bytes(file: &str, bytes: &[u8]) -> ParsedFile {
     let mut out = ParsedFile::default();
+    // each anchor's first definition: a later one that moves it is an error, not a silent
+    // replacement (the same definition again is kept)
+    let mut anchors: BTreeMap<String, (usize, AnchorRecord)> = BTreeMap::new();
+    let lines = bytes.split(|&b| b == b'\n').count();
     for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
         let line_no = i + 1;
         let err = |field: Option<&str>, kind| RecordError {
@@ -237,12 +251,33 @@ pub fn parse_bytes(file: &str, bytes: &[u8]) -> ParsedFile {
         let parsed = parse_object(&obj);
         match parsed {
             Ok(Some(r)) => {
+                if let Record::Anchor(a) = &r {
+                    match anchors.get(&a.id) {
+                        Some((first, b)) if b != a => {
+                            let kind = RecordErrorKind::DuplicateAnchor { id: a.id.clone(), first_line: *first };
+                            out.errors.push(err(Some("id"), kind));
+                            continue;
+                        }
+                        Some(_) => {}
+                        None => {
+                            anchors.insert(a.id.clone(), (line_no, a.clone()));
+                        }
+                    }
+                }
                 out.clamped_angles += CLAMPED.with(|c| c.get());
                 out.records.push((line_no, r))
             }
             Ok(None) => out.ignored_unknown_type += 1,
             Err((field, kind)) => out.errors.push(err(field, kind)),
         }
+    }
+    // the last piece has no newline (it is empty when the file ends with one): a writer killed
+    // mid-line, when it does not parse
+    let unterminated = !bytes.is_empty() && !bytes.ends_with(b"\n");
+    let cut = |e: &RecordError| matches!(e.kind, RecordErrorKind::MalformedJson(_) | RecordErrorKind::InvalidUtf8);
+    if unterminated && out.errors.last().is_some_and(|e| e.line == lines && cut(e)) {
+        out.errors.pop();
+        out.torn_last_line = Some(lines);
     }
     out
 }
@@ -266,11 +301,16 @@ impl Fields<'_> {
     fn num(&self, k: &'static str) -> FieldResult<f64> {
         self.opt_num(k)?.ok_or((Some(k), RecordErrorKind::Missing))
     }
-    fn positive(&self, k: &'static str) -> FieldResult<Option<f64>> {
-        match self.opt_num(k)? {
-            Some(x) if x <= 0.0 => Err((Some(k), RecordErrorKind::NotPositive(x))),
-            v => Ok(v),
-        }
+    /// A field that must obey `rule` when present.
+    fn checked(&self, k: &'static str, rule: fn(f64) -> Result<f64, RecordErrorKind>) -> FieldResult<Option<f64>> {
+        self.opt_num(k)?.map(rule).transpose().map_err(|e| (Some(k), e))
+    }
+    fn std(&self, k: &'static str) -> FieldResult<Option<f64>> {
+        self.checked(k, rules::std)
+    }
+    /// A coordinate (see [`rules::coordinate`]), required.
+    fn coord(&self, k: &'static str) -> FieldResult<f64> {
+        self.checked(k, rules::coordinate)?.ok_or((Some(k), RecordErrorKind::Missing))
     }
     fn string(&self, k: &'static str) -> FieldResult<String> {
         match self.0.get(k) {
@@ -298,23 +338,13 @@ fn clamped(v: f64) -> f64 {
 }
 
 fn azimuth(k: &'static str, v: Option<f64>) -> FieldResult<Option<f64>> {
-    match v {
-        Some(a) if !(a > -PI && a <= PI) => {
-            Err((Some(k), RecordErrorKind::OutOfInterval { interval: "(-pi, pi]", value: a }))
-        }
-        v => Ok(v),
-    }
+    v.map(rules::azimuth).transpose().map_err(|e| (Some(k), e))
 }
 
 fn elevation(k: &'static str, v: Option<f64>) -> FieldResult<Option<f64>> {
-    match v {
-        Some(a) if a.abs() > FRAC_PI_2 && a.abs() <= FRAC_PI_2 + ANGLE_ROUNDING_RAD => {
-            Ok(Some(clamped(a.signum() * FRAC_PI_2)))
-        }
-        Some(a) if !(-FRAC_PI_2..=FRAC_PI_2).contains(&a) => {
-            Err((Some(k), RecordErrorKind::OutOfInterval { interval: "[-pi/2, pi/2]", value: a }))
-        }
-        v => Ok(v),
+    match v.map(rules::elevation).transpose().map_err(|e| (Some(k), e))? {
+        Some((a, true)) => Ok(Some(clamped(a))),
+        other => Ok(other.map(|(a, _)| a)),
     }
 }
 
@@ -330,33 +360,31 @@ fn parse_object(obj: &Map<String, Value>) -> FieldResult<Option<Record>> {
             let from = f.string("from")?;
             let to = f.string("to")?;
             let t = f.num("t")?;
-            let range_m = f.num("range_m")?;
-            if range_m <= 0.0 {
-                return Err((Some("range_m"), RecordErrorKind::NotPositive(range_m)));
-            }
+            let range_m = rules::range_m(f.num("range_m")?).map_err(|e| (Some("range_m"), e))?;
             if from == to {
                 return Err((Some("to"), RecordErrorKind::SelfLoop(from)));
             }
             Record::Range(RangeRecord {
                 t,
                 range_m,
-                range_std_m: f.positive("range_std_m")?,
+                range_std_m: f.std("range_std_m")?,
                 azimuth_rad: azimuth("azimuth_rad", f.opt_num("azimuth_rad")?)?,
                 elevation_rad: elevation("elevation_rad", f.opt_num("elevation_rad")?)?,
-                angle_std_rad: f.positive("angle_std_rad")?,
+                angle_std_rad: f.std("angle_std_rad")?,
                 los: f.opt_bool("los")?,
                 from,
                 to,
             })
         }
         "anchor" => {
-            let std_m = f.opt_num("std_m")?;
-            if let Some(s) = std_m {
-                if s < 0.0 {
-                    return Err((Some("std_m"), RecordErrorKind::Negative(s)));
-                }
-            }
-            Record::Anchor(AnchorRecord { id: f.string("id")?, x: f.num("x")?, y: f.num("y")?, z: f.num("z")?, std_m })
+            let std_m = f.checked("std_m", rules::anchor_std)?;
+            Record::Anchor(AnchorRecord {
+                id: f.string("id")?,
+                x: f.coord("x")?,
+                y: f.coord("y")?,
+                z: f.coord("z")?,
+                std_m,
+            })
         }
         "attitude" => Record::Attitude(AttitudeRecord {
             t: f.num("t")?,
@@ -368,16 +396,16 @@ fn parse_object(obj: &Map<String, Value>) -> FieldResult<Option<Record>> {
         "camera_track" => Record::CameraTrack(CameraTrackRecord {
             t: f.num("t")?,
             track: f.string("track")?,
-            x: f.num("x")?,
-            y: f.num("y")?,
-            z: f.num("z")?,
+            x: f.coord("x")?,
+            y: f.coord("y")?,
+            z: f.coord("z")?,
         }),
         "pose" => Record::Pose(PoseRecord {
             t: f.num("t")?,
             id: f.string("id")?,
-            x: f.num("x")?,
-            y: f.num("y")?,
-            z: f.num("z")?,
+            x: f.coord("x")?,
+            y: f.coord("y")?,
+            z: f.coord("z")?,
             roll_rad: f.opt_num("roll_rad")?,
             pitch_rad: f.opt_num("pitch_rad")?,
             yaw_rad: f.opt_num("yaw_rad")?,
@@ -392,9 +420,9 @@ fn parse_object(obj: &Map<String, Value>) -> FieldResult<Option<Record>> {
         }),
         "truth" => Record::Truth(TruthRecord {
             id: f.string("id")?,
-            x: f.num("x")?,
-            y: f.num("y")?,
-            z: f.num("z")?,
+            x: f.coord("x")?,
+            y: f.coord("y")?,
+            z: f.coord("z")?,
             roll_rad: f.opt_num("roll_rad")?.unwrap_or(0.0),
             pitch_rad: f.opt_num("pitch_rad")?.unwrap_or(0.0),
             yaw_rad: f.opt_num("yaw_rad")?.unwrap_or(0.0),
@@ -440,9 +468,10 @@ pub fn to_jsonl<'a>(recs: impl IntoIterator<Item = &'a Record>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::FRAC_PI_2;
 
     fn one(line: &str) -> Result<Record, RecordError> {
-        let p = parse_bytes("m.jsonl", line.as_bytes());
+        let p = parse_bytes("m.jsonl", format!("{line}\n").as_bytes());
         if let Some(e) = p.errors.into_iter().next() {
             return Err(e);
         }
@@ -517,6 +546,10 @@ mod tests {
             (format!("{{{base},\"range_m\":2,\"elevation_rad\":1.6}}"), Some("elevation_rad"), "angle out of interval"),
             (format!("{{{base},\"range_m\":2,\"range_std_m\":0}}"), Some("range_std_m"), "non-positive value"),
             (r#"{"type":"range","t":0,"from":"a","to":"a","range_m":1}"#.into(), Some("to"), "from == to"),
+            (format!("{{{base},\"range_m\":2,\"range_std_m\":1e-200}}"), Some("range_std_m"), "value too small"),
+            (format!("{{{base},\"range_m\":2,\"angle_std_rad\":1e-9}}"), Some("angle_std_rad"), "value too small"),
+            (r#"{"type":"anchor","id":"a","x":1e12,"y":0,"z":0}"#.into(), Some("x"), "value too large"),
+            (r#"{"type":"anchor","id":"a","x":1,"y":0,"z":0,"std_m":1e-300}"#.into(), Some("std_m"), "value too small"),
             (r#"{"type":"range","t":0,"from":7,"to":"a","range_m":1}"#.into(), Some("from"), "wrong type"),
             (r#"{"type":"range","t":0,"from":"a","to":"b","range_m":1"#.into(), None, "malformed json"),
             ("# comment".into(), None, "malformed json"),
@@ -530,6 +563,34 @@ mod tests {
             assert_eq!(r, reason, "{line} -> {msg}");
             assert!(msg.starts_with("m.jsonl:1:"), "{msg}");
         }
+    }
+
+    #[test]
+    fn an_anchor_moved_by_a_later_line_is_an_error_and_the_first_is_kept() {
+        let text = concat!(
+            r#"{"type":"anchor","id":"a","x":1,"y":2,"z":3}"#,
+            "\n",
+            r#"{"type":"anchor","id":"a","x":1,"y":2,"z":3}"#,
+            "\n",
+            r#"{"type":"anchor","id":"a","x":9,"y":2,"z":3}"#,
+            "\n"
+        );
+        let p = parse_bytes("a.jsonl", text.as_bytes());
+        assert_eq!(p.records.len(), 2, "the same definition again is kept");
+        assert!(p.records.iter().all(|(_, r)| matches!(r, Record::Anchor(a) if a.x == 1.0)));
+        assert_eq!(p.errors.len(), 1);
+        assert_eq!(p.errors[0].line, 3);
+        assert!(p.errors[0].to_string().contains("first on line 1"), "{}", p.errors[0]);
+    }
+
+    #[test]
+    fn a_torn_last_line_is_left_out_and_said() {
+        let text = "{\"type\":\"anchor\",\"id\":\"a\",\"x\":1,\"y\":2,\"z\":3}\n{\"type\":\"ran";
+        let p = parse_bytes("m.jsonl", text.as_bytes());
+        assert_eq!((p.records.len(), p.errors.len(), p.torn_last_line), (1, 0, Some(2)));
+        // a bad line that ends with its newline is an error as ever
+        let p = parse_bytes("m.jsonl", format!("{text}\n").as_bytes());
+        assert_eq!((p.errors.len(), p.torn_last_line), (1, None));
     }
 
     #[test]

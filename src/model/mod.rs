@@ -5,3 +5,4 @@ pub mod format;
 pub mod geometry;
 pub mod network;
 pub mod robust;
+pub mod rules;
