@@ -80,7 +80,8 @@ fn bundles_of_several_nodes_feed_the_pipeline() {
     let stray = wire::Message::MeasBundle(wire::MeasBundle { host: first, batches: Vec::new() });
     swarm.inject("swarmloc/t/meas/host-somebody-else", &wire::encode(&stray));
     let l = swarm.leader(0);
-    assert_eq!((l.counters.batches, l.stats.stale), (batches, stale + 1));
+    assert_eq!((l.counters.batches, l.stats.stale), (batches, stale));
+    assert_eq!(l.stats.refused.get("bundle under another host's key"), Some(&1), "{:?}", l.stats.refused);
 }
 
 #[test]

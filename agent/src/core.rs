@@ -6,7 +6,7 @@ use crate::Output;
 use std::collections::{BTreeMap, HashMap};
 use swarmloc::model::format::{RangeRecord, Record};
 use swarmloc::protocol::keys::{check_chunk, KeyError, Keys};
-use swarmloc::protocol::wire::{self, Decoded, MeasBatch, MeasBundle, Message, WireRange, WireStats};
+use swarmloc::protocol::wire::{self, Decoded, MeasBatch, MeasBundle, Message, Term, WireRange, WireStats};
 use swarmloc::sim::World;
 
 /// Where a node's measurements come from.
@@ -51,7 +51,18 @@ pub struct AgentCore {
     first_round: Option<u64>,
     pub stats: WireStats,
     pub published: u64,
+    /// The newest term of a schedule or table taken (see [`AgentCore::current_term`]), and the
+    /// round it last spoke in.
+    term: Term,
+    term_round: u64,
 }
+
+/// Rounds after which a term that has said nothing gives way to an older one.
+pub const TERM_LAPSE_ROUNDS: u64 = 100;
+
+/// How far beyond the newest epoch seen a schedule's or table's epoch may be (epochs grow by
+/// one per take-over of the aggregator; a forged `u64::MAX` would lock every later one out).
+pub const EPOCH_STEP: u64 = 1024;
 
 impl AgentCore {
     pub fn new(cfg: AgentConfig, nodes: Vec<String>, source: Source) -> Result<Self, KeyError> {
@@ -72,6 +83,8 @@ impl AgentCore {
             first_round: None,
             stats: WireStats::default(),
             published: 0,
+            term: Term::default(),
+            term_round: 0,
         })
     }
 
@@ -105,13 +118,26 @@ impl AgentCore {
         let Some(msg) = self.stats.count(key, d) else { return Vec::new() };
         match msg {
             Message::Schedule(s) if self.nodes.contains(&s.node) => {
-                match s.peers {
-                    Some(p) => self.schedules.insert(s.node, (p, s.full_every_rounds)),
-                    None => self.schedules.remove(&s.node),
-                };
+                if Keys::last_chunk(key) != s.node {
+                    self.stats.refuse("schedule under another node's key");
+                } else if !self.current_term(&s.term) {
+                    self.stats.refuse("schedule from an older term, or at a far epoch");
+                } else if s.peers.as_ref().is_some_and(Vec::is_empty) {
+                    // a leader always leaves a node at least one edge; none would silence it
+                    self.stats.refuse("schedule of no peer");
+                } else {
+                    match s.peers {
+                        Some(p) => self.schedules.insert(s.node, (p, s.full_every_rounds)),
+                        None => self.schedules.remove(&s.node),
+                    };
+                }
                 Vec::new()
             }
             Message::Poses(t) => {
+                if !self.current_term(&t.term) {
+                    self.stats.refuse("table from an older term, or at a far epoch");
+                    return Vec::new();
+                }
                 t.poses.iter().filter(|p| self.nodes.contains(&p.id)).map(|p| Output::OwnPose(p.record(t.t))).collect()
             }
             _ => {
@@ -119,6 +145,22 @@ impl AgentCore {
                 Vec::new()
             }
         }
+    }
+
+    /// Whether `term` is at least the newest seen, at most [`EPOCH_STEP`] epochs beyond it
+    /// (then it is the newest). A newest term that has said nothing for [`TERM_LAPSE_ROUNDS`]
+    /// lapses: leaders restarted all at once begin again at epoch 1.
+    fn current_term(&mut self, term: &Term) -> bool {
+        let round = self.last_round.unwrap_or(0);
+        let lapsed = round > self.term_round.saturating_add(TERM_LAPSE_ROUNDS);
+        if (*term < self.term && !lapsed) || term.epoch > self.term.epoch.saturating_add(EPOCH_STEP) {
+            return false;
+        }
+        if *term != self.term {
+            self.term = term.clone();
+        }
+        self.term_round = round;
+        true
     }
 
     /// Microseconds from `now_us` to the start of the next round.
@@ -317,7 +359,7 @@ mod tests {
         let at = |round: u64| 1_000_000 + round * 50_000 + 10;
         assert_eq!(told(&a.tick(at(1))), [(1, None)]);
         let s = Schedule {
-            term: Term::default(),
+            term: Term { epoch: 1, leader: "l".into() },
             round: 2,
             node: "dev".into(),
             peers: Some(vec!["p1".into()]),

@@ -26,7 +26,10 @@ impl LeaderCore {
             return;
         }
         let all_in = (0..plan.core.len() as u32).all(|k| self.solutions.get(&k).is_some_and(|s| s.round >= newest));
-        let waited = self.first_solution_us.get(&newest).is_some_and(|&t| now_us >= t + 2 * self.cfg.collect_ms * 1000);
+        let waited = self
+            .first_solution_us
+            .get(&newest)
+            .is_some_and(|&t| now_us >= t.saturating_add(2 * self.cfg.collect_ms * 1000));
         if !all_in && !waited {
             return;
         }
@@ -140,7 +143,7 @@ impl LeaderCore {
             }
         }
         let interval = self.basin_interval.max(self.cfg.basin_check_rounds);
-        let check_due = self.basin_round.is_none_or(|r| newest >= r + interval);
+        let check_due = self.basin_round.is_none_or(|r| newest >= r.saturating_add(interval));
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);

@@ -16,6 +16,25 @@ pub struct LeaderConfig {
     pub silent_rounds: u64,
     /// Round period of the agents (ms); used to turn silence into rounds.
     pub round_period_ms: u64,
+    /// Start of the agents' round 0 (µs since the Unix epoch); 0 = taken from the first batch.
+    pub epoch_unix_us: u64,
+    /// A node's rounds within this much of the leader's clock (ms) are taken as they are;
+    /// beyond, a single batch is refused and a clock that stays off is re-stamped (see
+    /// `admission::RoundClock`).
+    pub clock_window_ms: u64,
+    /// Batches count only from nodes whose agent holds a liveliness token (a node nobody
+    /// announced is not one of the swarm's).
+    pub require_tokens: bool,
+    /// A node neither heard from for this many rounds nor holding a token is forgotten.
+    pub forget_after_rounds: u64,
+    /// The most nodes a leader holds; batches of further new nodes are refused.
+    pub max_nodes: usize,
+    /// An aggregator that holds its token but publishes no table for this long (ms), after
+    /// tables have come, is passed over: the next leader takes over.
+    pub stalled_aggregator_ms: u64,
+    /// A leader that starts while other leaders are alive listens this long (ms) before it takes
+    /// over as aggregator, so that a restarted one learns the swarm's epoch from their tables.
+    pub join_ms: u64,
     /// Exchange slot of the latency model (ms).
     pub slot_ms: f64,
     /// The aggregator re-issues its plan this often (rounds), for leaders that join late, and
@@ -97,6 +116,13 @@ impl Default for LeaderConfig {
             collect_ms: 20,
             silent_rounds: 20,
             round_period_ms: 50,
+            epoch_unix_us: 0,
+            clock_window_ms: 1000,
+            require_tokens: true,
+            forget_after_rounds: 200,
+            max_nodes: 200_000,
+            stalled_aggregator_ms: 1500,
+            join_ms: 300,
             slot_ms: 50.0,
             replan_every_rounds: 20,
             settle_rounds: 5,

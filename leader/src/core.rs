@@ -3,12 +3,13 @@
 //! modules beside this one: [`crate::election`], [`crate::solving`], [`crate::aggregation`],
 //! [`crate::selection`].
 
+use crate::admission::{Claims, RoundClock};
 use crate::config::LeaderConfig;
 use crate::links::LinkBook;
 use crate::window::{Intake, MeasWindow};
 use crate::Output;
 use serde::Serialize;
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::sync::Arc;
 use swarmloc::protocol::keys::{Keys, Role};
 use swarmloc::protocol::wire::{self, Decoded, MeasBatch, Message, Plan, SubgraphSolution, Term, WireStats};
@@ -16,6 +17,9 @@ use swarmloc::protocol::Liveliness;
 use swarmloc::solve::clock::{Clock, WallClock};
 use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::PriorPose;
+
+/// How far beyond the highest epoch a leader has seen a term's epoch may be.
+pub const EPOCH_STEP: u64 = 1024;
 
 /// What a leader did, for reports and tests.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -54,6 +58,19 @@ pub struct LeaderCore {
     pub(crate) keys: Keys,
     pub(crate) leaders: BTreeSet<String>,
     pub(crate) agents: BTreeMap<String, AgentSeen>,
+    /// Leaders alive but passed over: an aggregator that stalled (no table while it held its
+    /// token), or this process once another took over while it was stopped.
+    pub(crate) passed_over: BTreeSet<String>,
+    /// The elected aggregator as this process last saw it, and since when it waits for its
+    /// table: the later of its election and its last table (µs).
+    pub(crate) awaited: Option<(String, u64)>,
+    /// When this process first ticked (µs).
+    pub(crate) started_us: Option<u64>,
+    /// Rounds read against this process's clock, and which host speaks for each node (see
+    /// [`crate::admission`]).
+    pub(crate) round_clock: RoundClock,
+    pub(crate) claims: Claims,
+    pub(crate) forgotten_round: u64,
     /// The last `window_rounds` batches of each node.
     pub(crate) window: MeasWindow,
     /// Local arrival time of each recent round's first batch.
@@ -113,6 +130,7 @@ impl LeaderCore {
         cfg.solver = cfg.fused_solver();
         let keys = Keys::new(&cfg.swarm)?;
         let window = MeasWindow::new(cfg.window_rounds, cfg.solver.measurement.clone());
+        let round_clock = RoundClock::new(cfg.round_period_ms, cfg.epoch_unix_us, cfg.clock_window_ms);
         let mut leaders = BTreeSet::new();
         leaders.insert(id.to_string());
         Ok(Self {
@@ -121,6 +139,12 @@ impl LeaderCore {
             keys,
             leaders,
             agents: BTreeMap::new(),
+            passed_over: BTreeSet::new(),
+            awaited: None,
+            started_us: None,
+            round_clock,
+            claims: Claims::default(),
+            forgotten_round: 0,
             window,
             first_seen: BTreeMap::new(),
             newest_round: 0,
@@ -169,8 +193,25 @@ impl LeaderCore {
         vec![self.keys.meas_all(), self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
     }
 
+    /// The leaders that serve: live, not passed over, in id order.
+    pub(crate) fn serving_leaders(&self) -> impl Iterator<Item = &String> + '_ {
+        self.leaders.iter().filter(|l| !self.passed_over.contains(*l))
+    }
+
+    /// The aggregator: the lowest serving leader's id.
+    pub fn elected(&self) -> Option<&String> {
+        self.serving_leaders().next()
+    }
+
     pub fn is_aggregator(&self) -> bool {
-        self.leaders.first() == Some(&self.id)
+        self.elected() == Some(&self.id)
+    }
+
+    /// Whether `term` may come from this swarm: issued by a live leader, at an epoch at most
+    /// [`EPOCH_STEP`] beyond the highest seen (epochs grow by one per take-over; a forged epoch
+    /// of `u64::MAX` would outrank every later aggregator).
+    pub(crate) fn plausible_term(&self, term: &Term) -> bool {
+        self.leaders.contains(&term.leader) && term.epoch <= self.max_epoch.saturating_add(EPOCH_STEP)
     }
 
     pub fn plan(&self) -> Option<&Plan> {
@@ -179,8 +220,8 @@ impl LeaderCore {
 
     /// The live leader serving subgraph `k` (the rule every process evaluates alike).
     pub fn leader_of(&self, k: u32) -> Option<&String> {
-        let n = self.leaders.len();
-        (n > 0).then(|| self.leaders.iter().nth(k as usize % n)).flatten()
+        let n = self.serving_leaders().count();
+        (n > 0).then(|| self.serving_leaders().nth(k as usize % n)).flatten()
     }
 
     pub fn on_liveliness(&mut self, l: &Liveliness) {
@@ -190,6 +231,9 @@ impl LeaderCore {
                     self.leaders.insert(l.id.clone());
                 } else if l.id != self.id {
                     self.leaders.remove(&l.id);
+                    // whoever was passed over may serve again (a stalled one is passed over
+                    // again if it still publishes nothing)
+                    self.passed_over.clear();
                     tracing::info!(leader = %l.id, "leader left");
                 }
             }
@@ -217,31 +261,22 @@ impl LeaderCore {
         match msg {
             Message::Measurements(b) => {
                 if Keys::last_chunk(key) != b.node {
-                    self.stats.stale += 1;
-                    tracing::warn!(key, node = %b.node, "batch published under another node's key: dropped");
+                    self.stats.refuse("batch under another node's key");
                     return Vec::new();
                 }
-                self.accept_batch(b, now_us).into_iter().collect()
+                let host = b.node.clone();
+                self.accept_batch(b, &host, now_us).into_iter().collect()
             }
             Message::MeasBundle(bundle) => {
                 if Keys::last_chunk(key) != bundle.host {
-                    self.stats.stale += 1;
-                    tracing::warn!(key, host = %bundle.host, "bundle published under another host's key: dropped");
+                    self.stats.refuse("bundle under another host's key");
                     return Vec::new();
                 }
-                bundle.batches.into_iter().filter_map(|b| self.accept_batch(b, now_us)).collect()
+                let host = bundle.host;
+                bundle.batches.into_iter().filter_map(|b| self.accept_batch(b, &host, now_us)).collect()
             }
             Message::Plan(p) => {
-                self.max_epoch = self.max_epoch.max(p.term.epoch);
-                let newer = self.plan.as_ref().is_none_or(|q| (&p.term, p.round) > (&q.term, q.round));
-                if newer && self.aggregating.as_ref().is_none_or(|t| p.term > *t) {
-                    if self.aggregating.take().is_some() {
-                        tracing::info!(term = ?p.term, "a newer aggregator took over");
-                    }
-                    self.plan = Some(Arc::new(p));
-                } else if !newer {
-                    self.stats.stale += 1;
-                }
+                self.accept_plan(p);
                 Vec::new()
             }
             Message::Subgraph(s) => {
@@ -249,7 +284,14 @@ impl LeaderCore {
                 Vec::new()
             }
             Message::Poses(t) => {
+                if !self.plausible_term(&t.term) {
+                    self.stats.refuse("table from no live leader, or at a far epoch");
+                    return Vec::new();
+                }
                 self.max_epoch = self.max_epoch.max(t.term.epoch);
+                if self.awaited.as_ref().is_some_and(|(a, _)| *a == t.term.leader) {
+                    self.awaited = Some((t.term.leader.clone(), now_us));
+                }
                 if t.term >= self.prior_term {
                     self.prior_term = t.term.clone();
                     self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
@@ -262,8 +304,29 @@ impl LeaderCore {
         }
     }
 
-    /// A node's batch into the window; returned for recording when that is asked for.
-    pub(crate) fn accept_batch(&mut self, b: MeasBatch, now_us: u64) -> Option<Output> {
+    /// A node's batch into the window, as `host` published it; returned for recording when that
+    /// is asked for.
+    pub(crate) fn accept_batch(&mut self, mut b: MeasBatch, host: &str, now_us: u64) -> Option<Output> {
+        if self.cfg.require_tokens && !self.agents.get(&b.node).is_some_and(|a| a.alive) {
+            self.stats.refuse("node without a liveliness token");
+            return None;
+        }
+        let round = match self.round_clock.admit(&b.node, b.round, now_us) {
+            Ok(r) => r,
+            Err(cause) => {
+                self.stats.refuse(cause);
+                return None;
+            }
+        };
+        if !self.claims.allow(&b.node, host, round, self.cfg.silent_rounds) {
+            self.stats.refuse("node spoken for by another host");
+            return None;
+        }
+        if self.window.newest(&b.node).is_none() && self.window.heard_count() >= self.cfg.max_nodes {
+            self.stats.refuse("more nodes than max_nodes");
+            return None;
+        }
+        b.round = round;
         self.counters.batches += 1;
         self.first_seen.entry(b.round).or_insert(now_us);
         self.newest_round = self.newest_round.max(b.round);
@@ -277,10 +340,88 @@ impl LeaderCore {
         self.emit_handled.then_some(Output::Handled(b))
     }
 
+    /// A plan: the current one when the elected aggregator issued it under a newer term. An
+    /// aggregator that finds another issuing a newer term (it was stopped, and passed over)
+    /// yields to it.
+    pub(crate) fn accept_plan(&mut self, p: Plan) {
+        if !self.plausible_term(&p.term) {
+            self.stats.refuse("plan from no live leader, or at a far epoch");
+            return;
+        }
+        if p.term.leader == self.id {
+            // this process's own plan, delivered back; any other in its name is forged
+            if !self.plan.as_ref().is_some_and(|q| q.term == p.term && q.round == p.round) {
+                self.stats.refuse("plan in this leader's name");
+            }
+            return;
+        }
+        self.max_epoch = self.max_epoch.max(p.term.epoch);
+        if self.elected() != Some(&p.term.leader) {
+            let yields = self.aggregating.as_ref().is_some_and(|t| p.term > *t);
+            if !yields {
+                self.stats.refuse("plan not from the elected aggregator");
+                return;
+            }
+            tracing::warn!(id = %self.id, by = %p.term.leader, "another aggregator took over while this one was stopped: passed over");
+            self.passed_over.insert(self.id.clone());
+        }
+        let newer = self.plan.as_ref().is_none_or(|q| (&p.term, p.round) > (&q.term, q.round));
+        if newer && self.aggregating.as_ref().is_none_or(|t| p.term > *t) {
+            if self.aggregating.take().is_some() {
+                tracing::info!(term = ?p.term, "a newer aggregator took over");
+            }
+            self.plan = Some(Arc::new(p));
+        } else if !newer {
+            self.stats.stale += 1;
+        }
+    }
+
+    /// Forgets nodes neither heard from for `forget_after_rounds` nor holding a token (checked
+    /// every 20 rounds).
+    pub(crate) fn forget_quiet_nodes(&mut self) {
+        if self.newest_round < self.forgotten_round.saturating_add(20) {
+            return;
+        }
+        self.forgotten_round = self.newest_round;
+        let before = self.newest_round.saturating_sub(self.cfg.forget_after_rounds);
+        let gone: HashSet<String> = self
+            .window
+            .quiet_since(before)
+            .into_iter()
+            .filter(|n| !self.agents.get(n).is_some_and(|a| a.alive))
+            .collect();
+        if gone.is_empty() {
+            return;
+        }
+        tracing::info!(nodes = gone.len(), "forgot nodes long silent and without a token");
+        self.window.forget(&gone);
+        for n in &gone {
+            self.agents.remove(n);
+            self.claims.forget(n);
+            self.round_clock.forget(n);
+            self.last_std.remove(n);
+            self.scheduled.remove(n);
+        }
+    }
+
     pub(crate) fn accept_solution(&mut self, s: SubgraphSolution, now_us: u64) {
         let Some(plan) = &self.plan else { return };
         if self.aggregating.is_none() || s.plan != plan.term || s.subgraph as usize >= plan.core.len() {
             self.stats.stale += 1;
+            return;
+        }
+        if self.leader_of(s.subgraph) != Some(&s.leader) {
+            self.stats.refuse("solution from a leader not serving its subgraph");
+            return;
+        }
+        if s.round > self.newest_round.saturating_add(self.cfg.clock_window_ms / self.cfg.round_period_ms.max(1)) {
+            self.stats.refuse("solution of a round ahead of the leader's clock");
+            return;
+        }
+        let k = s.subgraph as usize;
+        let members: HashSet<&str> = plan.core[k].iter().chain(&plan.halo[k]).map(String::as_str).collect();
+        if !s.poses.iter().all(|p| members.contains(p.id.as_str())) {
+            self.stats.refuse("solution places nodes outside its subgraph");
             return;
         }
         if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
@@ -303,6 +444,8 @@ impl LeaderCore {
     /// the map without waiting for schedules that are due a round later.
     pub fn tick_into(&mut self, now_us: u64, emit: &mut dyn FnMut(Output)) {
         let mut out = Vec::new();
+        self.started_us.get_or_insert(now_us);
+        self.forget_quiet_nodes();
         self.elect(now_us, &mut out);
         let mut solved = Vec::new();
         let to_select = self.solve_due(now_us, &mut solved);

@@ -9,8 +9,33 @@ use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, Plan, Term};
 
 impl LeaderCore {
+    /// Progress, not liveness: an elected aggregator other than this process that publishes no
+    /// table for `stalled_aggregator_ms` after tables have come (stopped, or hung) is passed
+    /// over, and the next leader takes over.
+    fn watch_aggregator(&mut self, now_us: u64) {
+        let Some(agg) = self.elected().cloned() else { return };
+        if agg == self.id {
+            self.awaited = None;
+            return;
+        }
+        let since = match &self.awaited {
+            Some((a, t)) if *a == agg => *t,
+            _ => {
+                self.awaited = Some((agg, now_us));
+                return;
+            }
+        };
+        let tables_came = self.prior_term.epoch > 0;
+        if tables_came && now_us > since.saturating_add(self.cfg.stalled_aggregator_ms * 1000) {
+            tracing::warn!(aggregator = %agg, silent_ms = (now_us - since) / 1000, "aggregator alive but publishing no table: passed over");
+            self.passed_over.insert(agg);
+            self.awaited = None;
+        }
+    }
+
     /// Aggregator election and the plan.
     pub(crate) fn elect(&mut self, now_us: u64, out: &mut Vec<Output>) {
+        self.watch_aggregator(now_us);
         if !self.is_aggregator() {
             if self.aggregating.take().is_some() {
                 tracing::info!(id = %self.id, "no longer the aggregator");
@@ -18,7 +43,13 @@ impl LeaderCore {
             return;
         }
         if self.aggregating.is_none() {
-            self.max_epoch += 1;
+            // a process that just started among other leaders listens first: a restarted
+            // aggregator learns the swarm's epoch from their tables before it issues a term
+            let others = self.leaders.len() > 1;
+            if others && self.started_us.is_some_and(|s| now_us < s.saturating_add(self.cfg.join_ms * 1000)) {
+                return;
+            }
+            self.max_epoch = self.max_epoch.saturating_add(1);
             let term = Term { epoch: self.max_epoch, leader: self.id.clone() };
             tracing::info!(id = %self.id, epoch = term.epoch, "elected aggregator");
             self.counters.takeovers += 1;
@@ -43,18 +74,18 @@ impl LeaderCore {
         // in just before it ticks, so the newest round has always "just arrived" — waiting for
         // it would never replan a saturated leader (late nodes left unplanned, measuring every
         // peer in every round)
-        let collected = self.first_seen.values().any(|&t| now_us >= t + self.cfg.collect_ms * 1000);
+        let collected = self.first_seen.values().any(|&t| now_us >= t.saturating_add(self.cfg.collect_ms * 1000));
         if !collected {
             return;
         }
         // a plan once no new node has appeared for `settle_rounds` (agents start at different
         // moments), later ones at most every `replan_every_rounds` (a joining node waits until
         // then; the aggregator's refinement places it meanwhile)
-        let settled = self.newest_round >= self.last_new_node_round + self.cfg.settle_rounds;
+        let settled = self.newest_round >= self.last_new_node_round.saturating_add(self.cfg.settle_rounds);
         let replan_due = settled
             && match &self.plan {
                 None => true,
-                Some(p) => self.newest_round >= p.round + self.cfg.replan_every_rounds,
+                Some(p) => self.newest_round >= p.round.saturating_add(self.cfg.replan_every_rounds),
             };
         let unplanned = if replan_due {
             let planned: HashSet<&str> =
@@ -72,7 +103,7 @@ impl LeaderCore {
             self.solutions.clear();
             self.basin_round = None;
             self.basin_interval = self.cfg.basin_check_rounds;
-        } else if self.newest_round < self.plan_published_round + self.cfg.replan_every_rounds {
+        } else if self.newest_round < self.plan_published_round.saturating_add(self.cfg.replan_every_rounds) {
             return;
         }
         self.plan_published_round = self.newest_round;

@@ -17,6 +17,7 @@
 // Numeric kernels index several parallel arrays by node; iterator chains would hide that.
 #![allow(clippy::needless_range_loop)]
 
+pub mod admission;
 mod aggregation;
 pub mod basin;
 pub mod config;

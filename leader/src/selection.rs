@@ -15,7 +15,7 @@ impl LeaderCore {
             return;
         }
         // a restarted agent, or a lost message, gets its schedule back
-        if self.newest_round >= self.schedules_resent_round + self.cfg.replan_every_rounds.max(1) {
+        if self.newest_round >= self.schedules_resent_round.saturating_add(self.cfg.replan_every_rounds.max(1)) {
             self.schedules_resent_round = self.newest_round;
             self.scheduled.clear();
         }
@@ -44,7 +44,7 @@ impl LeaderCore {
         let peers = peers.cloned();
         let s = Schedule {
             term: plan.term.clone(),
-            round: self.newest_round + 1,
+            round: self.newest_round.saturating_add(1),
             node: node.to_string(),
             peers: peers.clone(),
             full_every_rounds: self.cfg.full_round_every,

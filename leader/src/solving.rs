@@ -135,7 +135,7 @@ impl LeaderCore {
             return Some(newest);
         }
         let t = *self.first_seen.get(&newest)?;
-        (now_us >= t + self.cfg.collect_ms * 1000).then_some(newest)
+        (now_us >= t.saturating_add(self.cfg.collect_ms * 1000)).then_some(newest)
     }
 
     /// The prior angle filter's limit (field of view plus margin), 0 when it is off.
@@ -189,11 +189,11 @@ impl LeaderCore {
 
     /// The oldest round a solve fuses (repeated reports of an edge are averaged).
     pub(crate) fn window_start(&self) -> u64 {
-        (self.newest_round + 1).saturating_sub(self.cfg.window_rounds.max(1) as u64)
+        self.newest_round.saturating_add(1).saturating_sub(self.cfg.window_rounds.max(1) as u64)
     }
 
     pub(crate) fn silent(&self, a: &AgentSeen) -> bool {
-        a.last_round + self.cfg.silent_rounds < self.newest_round
+        a.last_round.saturating_add(self.cfg.silent_rounds) < self.newest_round
     }
 }
 

@@ -6,7 +6,7 @@ use crate::solving::*;
 use std::collections::HashMap;
 use swarmloc::model::geometry::{Mat3, Vec3};
 use swarmloc::model::network::Network;
-use swarmloc::protocol::wire::{MeasBatch, Message, Term, WirePose};
+use swarmloc::protocol::wire::{MeasBatch, MeasBundle, Message, Plan, PoseTable, Term, WirePose};
 use swarmloc::solve::PriorPose;
 
 use swarmloc::protocol::wire::{encode, WireRange};
@@ -154,6 +154,7 @@ fn the_final_maps_std_is_computed_every_few_tables_and_carried_between() {
 fn round_edges_are_those_of_the_round_asked_for() {
     let mut l = LeaderCore::new("leader-0", LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() }).unwrap();
     let keys = l.keys().clone();
+    announce(&mut l, &["a", "b", "c"]);
     for round in 1..=3 {
         for (a, b) in [("a", "b"), ("b", "c"), ("c", "b")] {
             l.on_message(&keys.meas(a), &encode(&Message::Measurements(batch(a, b, round))), 0);
@@ -163,4 +164,92 @@ fn round_edges_are_those_of_the_round_asked_for() {
     l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 4))), 0);
     assert_eq!(l.round_edges(2).0, 2, "round 2 had a–b and b–c");
     assert_eq!(l.round_edges(4).0, 1);
+}
+
+/// The agents' tokens, as the transport reports them.
+fn announce(l: &mut LeaderCore, nodes: &[&str]) {
+    for n in nodes {
+        l.on_liveliness(&swarmloc::protocol::Liveliness {
+            role: swarmloc::protocol::keys::Role::Agent,
+            id: n.to_string(),
+            alive: true,
+        });
+    }
+}
+
+/// What a stranger on the network can send a leader, each refused and counted, none of it
+/// reaching the state: a plan whose halo is shorter than its core (it indexed out of bounds),
+/// plans and tables at epoch `u64::MAX` or from no live leader, rounds far ahead of the clock,
+/// NaNs, a node spoken for by a second host, a node without a token.
+#[test]
+fn hostile_messages_are_refused_and_counted() {
+    let mut l = LeaderCore::new("leader-0", LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() }).unwrap();
+    let keys = l.keys().clone();
+    announce(&mut l, &["a", "b"]);
+    l.on_liveliness(&swarmloc::protocol::Liveliness {
+        role: swarmloc::protocol::keys::Role::Leader,
+        id: "leader-1".into(),
+        alive: true,
+    });
+    let t0 = 1_000_000_000u64;
+    let at = |r: u64| t0 + r * 50_000;
+    for r in 0..5 {
+        l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", r))), at(r));
+    }
+    assert_eq!((l.counters.batches, l.newest_round), (5, 4));
+    let plan = |epoch: u64, leader: &str, core: usize, halo: usize| {
+        let v = |n: usize| vec![vec!["a".to_string()]; n];
+        Message::Plan(Plan { term: Term { epoch, leader: leader.into() }, round: 4, core: v(core), halo: v(halo) })
+    };
+    let before = l.stats.dropped();
+    l.on_message(&keys.plan(), &encode(&plan(9, "leader-0", 3, 1)), at(5));
+    assert_eq!(l.stats.dropped(), before + 1, "a short halo is invalid");
+    l.on_message(&keys.plan(), &encode(&plan(u64::MAX, "leader-1", 1, 1)), at(5));
+    l.on_message(&keys.plan(), &encode(&plan(3, "leader-x", 1, 1)), at(5));
+    l.on_message(&keys.plan(), &encode(&plan(3, "leader-0", 1, 1)), at(5));
+    assert!(l.plan().is_none(), "no forged plan became the plan");
+    // a round far ahead (u64::MAX) and a NaN: neither moves the rounds or the window
+    l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", u64::MAX))), at(5));
+    let mut nan = batch("a", "b", 5);
+    nan.ranges[0].report.range_m = f64::NAN;
+    l.on_message(&keys.meas("a"), &encode(&Message::Measurements(nan)), at(5));
+    assert_eq!(l.newest_round, 4);
+    // a second host speaking for a, and a node nobody announced
+    let bundle = |host: &str, node: &str| {
+        Message::MeasBundle(MeasBundle { host: host.into(), batches: vec![batch(node, "b", 5)] })
+    };
+    l.on_message(&keys.meas("host-evil"), &encode(&bundle("host-evil", "a")), at(5));
+    l.on_message(&keys.meas("host-evil"), &encode(&bundle("host-evil", "ghost")), at(5));
+    assert_eq!(l.counters.batches, 5);
+    let table = |epoch: u64| {
+        Message::Poses(PoseTable {
+            term: Term { epoch, leader: "leader-0".into() },
+            round: 4,
+            t: 0.2,
+            oldest_sent_unix_us: 0,
+            published_unix_us: 0,
+            poses: vec![],
+            lost: vec![],
+            round_latency_ms: 0.0,
+            edges: 0,
+        })
+    };
+    l.on_message(&keys.poses(), &encode(&table(u64::MAX)), at(5));
+    assert_eq!(l.max_epoch, 0, "a far epoch is not learned");
+    let r = &l.stats.refused;
+    for cause in [
+        "plan from no live leader, or at a far epoch",
+        "plan in this leader's name",
+        "round ahead of the leader's clock",
+        "node spoken for by another host",
+        "node without a liveliness token",
+        "table from no live leader, or at a far epoch",
+    ] {
+        assert!(r.get(cause).is_some_and(|&n| n >= 1), "{cause}: {r:?}");
+    }
+    assert!(l.stats.invalid.contains_key("measurements.range_m: non-finite number"), "{:?}", l.stats.invalid);
+    // the leader goes on: the next real batch is taken, and a tick does not panic
+    l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 5))), at(5));
+    assert_eq!(l.counters.batches, 6);
+    let _ = l.tick(at(6));
 }

@@ -88,6 +88,52 @@ impl MeasWindow {
         }
     }
 
+    /// Nodes heard from.
+    pub fn heard_count(&self) -> usize {
+        self.heard
+    }
+
+    /// The nodes heard from whose newest batch is older than `round`.
+    pub fn quiet_since(&self, round: u64) -> Vec<String> {
+        self.names
+            .iter()
+            .zip(&self.batches)
+            .filter(|(_, h)| h.back().is_some_and(|b| b.round < round))
+            .map(|(n, _)| n.clone())
+            .collect()
+    }
+
+    /// Forgets `gone`: their batches, their names, and their reports in other nodes' batches.
+    pub fn forget(&mut self, gone: &std::collections::HashSet<String>) {
+        if gone.is_empty() {
+            return;
+        }
+        let old_names = std::mem::take(&mut self.names);
+        let old_batches = std::mem::take(&mut self.batches);
+        self.index.clear();
+        let mut map = vec![u32::MAX; old_names.len()];
+        for (i, n) in old_names.into_iter().enumerate() {
+            if !gone.contains(&n) {
+                map[i] = self.names.len() as u32;
+                self.index.insert(n.clone(), self.names.len() as u32);
+                self.names.push(n);
+            }
+        }
+        for (i, mut h) in old_batches.into_iter().enumerate() {
+            if map[i] == u32::MAX {
+                continue;
+            }
+            for b in &mut h {
+                b.ranges.retain_mut(|(peer, _)| {
+                    *peer = map[*peer as usize];
+                    *peer != u32::MAX
+                });
+            }
+            self.batches.push(h);
+        }
+        self.heard = self.batches.iter().filter(|h| !h.is_empty()).count();
+    }
+
     /// Whether no batch was accepted yet.
     pub fn is_empty(&self) -> bool {
         self.heard == 0

@@ -1,7 +1,7 @@
 //! What the runtime's processes say to each other: the key expressions ([`keys`]), the wire
 //! messages in files named by who sends them to whom ([`agent_to_leader`], [`leader_to_agent`],
 //! [`leader_to_leader`], [`poses`]), their encoding ([`wire`]: versioned bincode, checked on
-//! receipt), conversions to and from the interchange records ([`convert`]), and membership
+//! receipt by [`validate`]), conversions to and from the interchange records ([`convert`]), and membership
 //! ([`Liveliness`]).
 
 pub mod agent_to_leader;
@@ -11,6 +11,7 @@ pub mod leader_to_agent;
 pub mod leader_to_leader;
 pub mod poses;
 pub mod term;
+pub mod validate;
 pub mod wire;
 
 /// A liveliness change seen by a process: a leader candidate or an agent's node came or went.

@@ -2,8 +2,9 @@
 //! bincode 2 (standard config, size-limited).
 //!
 //! Every message starts with a [`Header`] (`magic`, `version`). A message whose header is
-//! wrong, whose version is unknown, or whose body does not decode is rejected with a
-//! [`WireError`]; receivers drop and count it ([`WireStats`]), never crash. Bytes left over
+//! wrong, whose version is unknown, whose body does not decode, or whose values break the
+//! rules of [`super::validate`] is rejected with a [`WireError`]; receivers drop and count it
+//! by cause ([`WireStats`]), never crash. Bytes left over
 //! after a body are counted too (a newer writer that appended fields). Fields are only ever
 //! appended, and a change of meaning is a new version.
 
@@ -12,12 +13,15 @@ pub use super::leader_to_agent::Schedule;
 pub use super::leader_to_leader::{Plan, SubgraphSolution, Term};
 pub use super::poses::{PoseTable, WirePose};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// "SLOC".
 pub const MAGIC: u32 = 0x534C_4F43;
 pub const VERSION: u16 = 1;
-/// The largest message a receiver accepts (a 100,000-node pose table fits).
-pub const MAX_MESSAGE_BYTES: usize = 64 << 20;
+/// The largest message a receiver accepts (a 100,000-node pose table, ~10 MiB, fits); each
+/// type has its own smaller cap ([`super::validate::max_bytes`]), and zenoh sessions drop larger
+/// messages before they are reassembled (`transport/link/rx/max_message_size`).
+pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
 fn config() -> impl bincode::config::Config {
     bincode::config::standard().with_limit::<MAX_MESSAGE_BYTES>()
@@ -50,6 +54,8 @@ pub enum WireError {
     UnknownVersion(u16),
     #[error("malformed message: {0}")]
     Malformed(String),
+    #[error("invalid message: {0}")]
+    Invalid(super::validate::Invalid),
 }
 
 pub fn encode(msg: &Message) -> Vec<u8> {
@@ -71,6 +77,7 @@ pub fn decode(bytes: &[u8]) -> Result<(Message, usize), WireError> {
     }
     let (m, body): (Message, usize) =
         bincode::serde::decode_from_slice(&bytes[used..], config()).map_err(|e| WireError::Malformed(e.to_string()))?;
+    super::validate::check(&m, bytes.len()).map_err(WireError::Invalid)?;
     Ok((m, bytes.len() - used - body))
 }
 
@@ -84,6 +91,12 @@ pub struct WireStats {
     pub trailing_bytes: u64,
     /// Decoded but from an older term, an unknown subgraph or a round already handled.
     pub stale: u64,
+    /// Decoded but breaking a rule of [`super::validate`], by cause (`message.field: rule`).
+    pub invalid: BTreeMap<String, u64>,
+    /// Well-formed but refused by the receiver's state (a plan not from the elected
+    /// aggregator, a round outside the receiver's clock window, a node another host speaks
+    /// for, …), by cause.
+    pub refused: BTreeMap<&'static str, u64>,
 }
 
 /// A received message decoded where it arrived (a transport's receive thread), so that the
@@ -120,10 +133,11 @@ impl WireStats {
                 Some(m)
             }
             Err(e) => {
-                match e {
+                match &e {
                     WireError::BadHeader => self.bad_header += 1,
                     WireError::UnknownVersion(_) => self.unknown_version += 1,
                     WireError::Malformed(_) => self.malformed += 1,
+                    WireError::Invalid(i) => *self.invalid.entry(i.cause()).or_insert(0) += 1,
                 }
                 tracing::warn!(key, error = %e, len = bytes_len, "dropped a message");
                 None
@@ -131,8 +145,19 @@ impl WireStats {
         }
     }
 
+    /// A well-formed message refused by the receiver's state, counted under `cause`.
+    pub fn refuse(&mut self, cause: &'static str) {
+        *self.refused.entry(cause).or_insert(0) += 1;
+    }
+
+    /// Messages dropped for what they were (not for being stale or refused by state).
     pub fn dropped(&self) -> u64 {
-        self.bad_header + self.unknown_version + self.malformed
+        self.bad_header + self.unknown_version + self.malformed + self.invalid.values().sum::<u64>()
+    }
+
+    /// Messages refused by the receiver's state.
+    pub fn refused_total(&self) -> u64 {
+        self.refused.values().sum()
     }
 }
 

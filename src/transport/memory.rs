@@ -167,7 +167,7 @@ mod tests {
 
     fn schedule() -> Vec<u8> {
         encode(&Message::Schedule(Schedule {
-            term: Term::default(),
+            term: Term { epoch: 1, leader: "l".into() },
             round: 3,
             node: "n1".into(),
             peers: None,
