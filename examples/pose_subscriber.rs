@@ -17,7 +17,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let endpoint = args.next();
     // a client of the swarm's peers (or a router) when given an endpoint, else a peer on loopback
     let zenoh = ZenohArgs {
-        mode: if endpoint.is_some() { "client".into() } else { "peer".into() },
+        mode: Some(if endpoint.is_some() { "client" } else { "peer" }.into()),
         connect: endpoint.into_iter().collect(),
         ..ZenohArgs::default()
     };

@@ -270,7 +270,7 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     // garbage on a measurement key, from a plain zenoh client: dropped and counted
     use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
     use swarmloc::transport::Transport;
-    let z = ZenohArgs { mode: "client".into(), connect: vec![ep.clone()], ..Default::default() };
+    let z = ZenohArgs { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
     let mut client = ZenohTransport::open(&z).expect("client session");
     for _ in 0..3 {
         client.publish(&format!("swarmloc/{swarm}/meas/n00"), b"not a swarmloc message".to_vec());

@@ -48,6 +48,11 @@ impl<T: Transport> LeaderProcess<T> {
         &mut self.core
     }
 
+    /// Messages the transport dropped because this process did not take them in time.
+    pub fn queue_drops(&self) -> u64 {
+        self.transport.queue_drops()
+    }
+
     /// Hands the core what has arrived (waiting at most `wait` for it) and the basin checks
     /// that finished, each stamped by `clock` (µs since the Unix epoch); returns how many
     /// events there were. Outputs other than publications go to `sink`.

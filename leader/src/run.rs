@@ -45,31 +45,75 @@ pub struct LeaderArgs {
     pub zenoh: ZenohArgs,
 }
 
-/// Writes what a process handled as interchange logs (SPEC): `meas.jsonl`, `poses.jsonl`.
+/// Writes what a process handled as interchange logs (SPEC): `meas.jsonl`, `poses.jsonl`, in a
+/// directory of their own: an earlier recording is never overwritten (a second run records
+/// into `<dir>-2`, and so on). Written data is synced with every [`Recorder::flush`]; a write
+/// that fails is reported once and counted, and recording stops while the process goes on.
 pub struct Recorder {
+    pub dir: PathBuf,
     meas: std::io::BufWriter<std::fs::File>,
     poses: std::io::BufWriter<std::fs::File>,
+    /// Writes that failed (the first is logged with its error).
+    pub errors: u64,
 }
 
 impl Recorder {
+    /// Records into `dir`, or the first of `dir-2`, `dir-3`, … that holds no recording.
     pub fn create(dir: &Path) -> Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let free = (1..1000)
+            .map(|k| if k == 1 { dir.to_path_buf() } else { dir.with_file_name(format!("{name}-{k}")) })
+            .find(|d| !d.join("meas.jsonl").exists() && !d.join("poses.jsonl").exists())
+            .with_context(|| format!("no free recording directory beside {}", dir.display()))?;
+        std::fs::create_dir_all(&free).with_context(|| format!("creating {}", free.display()))?;
         let open = |n: &str| -> Result<std::io::BufWriter<std::fs::File>> {
-            let p = dir.join(n);
-            Ok(std::io::BufWriter::new(std::fs::File::create(&p).with_context(|| format!("creating {}", p.display()))?))
+            let p = free.join(n);
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&p)
+                .with_context(|| format!("creating {}", p.display()))?;
+            Ok(std::io::BufWriter::new(f))
         };
-        Ok(Self { meas: open("meas.jsonl")?, poses: open("poses.jsonl")? })
+        let (meas, poses) = (open("meas.jsonl")?, open("poses.jsonl")?);
+        tracing::info!(dir = %free.display(), "recording");
+        Ok(Self { dir: free, meas, poses, errors: 0 })
     }
 
-    fn write(w: &mut impl Write, recs: impl IntoIterator<Item = Record>) {
+    fn write(&mut self, poses: bool, recs: impl IntoIterator<Item = Record>) {
+        if self.errors > 0 {
+            return;
+        }
+        let w = if poses { &mut self.poses } else { &mut self.meas };
         for r in recs {
-            let _ = writeln!(w, "{}", to_line(&r));
+            if let Err(e) = writeln!(w, "{}", to_line(&r)) {
+                self.failed(&e);
+                return;
+            }
         }
     }
 
+    fn failed(&mut self, e: &std::io::Error) {
+        if self.errors == 0 {
+            tracing::error!(dir = %self.dir.display(), error = %e, "recording failed: stopped (the leader goes on)");
+        }
+        self.errors += 1;
+    }
+
+    /// Flushes and syncs both logs to disk.
     pub fn flush(&mut self) {
-        let _ = self.meas.flush();
-        let _ = self.poses.flush();
+        if self.errors > 0 {
+            return;
+        }
+        for w in [&mut self.meas, &mut self.poses] {
+            if let Err(e) = w.flush().and_then(|_| w.get_ref().sync_data()) {
+                if self.errors == 0 {
+                    tracing::error!(dir = %self.dir.display(), error = %e, "recording failed: stopped (the leader goes on)");
+                }
+                self.errors += 1;
+                return;
+            }
+        }
     }
 }
 
@@ -89,12 +133,12 @@ impl Outputs {
                     }
                 }
                 if let Some(r) = self.record.as_mut() {
-                    Recorder::write(&mut r.poses, t.poses.iter().map(|p| Record::Pose(p.record(t.t))));
+                    r.write(true, t.poses.iter().map(|p| Record::Pose(p.record(t.t))));
                 }
             }
             Output::Handled(b) => {
                 if let Some(r) = self.record.as_mut() {
-                    Recorder::write(&mut r.meas, b.records());
+                    r.write(false, b.records());
                 }
             }
             Output::Publish { .. } | Output::Job(_) => {}
@@ -142,6 +186,8 @@ pub fn run(a: LeaderArgs) -> Result<()> {
                 solves = c.subgraph_solves,
                 tables = c.tables,
                 dropped = core.stats.dropped(),
+                refused = core.stats.refused_total(),
+                queue_drops = leader.queue_drops(),
                 "status"
             );
             if let Some(r) = outputs.record.as_mut() {
@@ -152,9 +198,14 @@ pub fn run(a: LeaderArgs) -> Result<()> {
     if let Some(r) = outputs.record.as_mut() {
         r.flush();
     }
+    let queue_drops = leader.queue_drops();
     let core = leader.core();
     let counters = serde_json::to_string(&core.counters).unwrap_or_default();
     let wire = serde_json::to_string(&core.stats).unwrap_or_default();
-    tracing::info!(id = %core.id, %counters, %wire, "leader stopped");
+    let record_errors = outputs.record.as_ref().map_or(0, |r| r.errors);
+    tracing::info!(id = %core.id, %counters, %wire, queue_drops, record_errors, "leader stopped");
+    if record_errors > 0 {
+        anyhow::bail!("{record_errors} recording writes failed (see the log)");
+    }
     Ok(())
 }

@@ -59,6 +59,11 @@ pub trait Transport {
     /// What has arrived, waiting at most `timeout` for the first event (an in-memory transport
     /// never waits: its clock is scripted).
     fn recv(&mut self, timeout: Duration) -> Vec<Event>;
+    /// Messages dropped because the process did not take them in time (its receive queue was
+    /// full): a process that stalls loses the oldest news, never blocks its publishers.
+    fn queue_drops(&self) -> u64 {
+        0
+    }
 }
 
 /// Does `key` match the key expression `pattern` (`*` one chunk, `**` any number)?

@@ -13,17 +13,19 @@ use std::any::Any;
 use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
 use std::time::Duration;
 use zenoh::Wait;
 
 /// How to open the zenoh session (shared by every process; the binaries take these as flags).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct ZenohArgs {
-    /// peer (default: no router needed), client (through routers) or router
-    #[cfg_attr(feature = "clap", arg(long, default_value = "peer"))]
-    pub mode: String,
+    /// peer (no router needed), client (through routers) or router [default: the
+    /// --zenoh-config file's mode, else peer]
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub mode: Option<String>,
     /// Endpoints to listen on [default in peer/router mode: tcp/127.0.0.1:0]
     #[cfg_attr(feature = "clap", arg(long))]
     pub listen: Vec<String>,
@@ -39,11 +41,6 @@ pub struct ZenohArgs {
     pub multicast: bool,
 }
 
-impl Default for ZenohArgs {
-    fn default() -> Self {
-        Self { mode: "peer".into(), listen: Vec::new(), connect: Vec::new(), zenoh_config: None, multicast: false }
-    }
-}
 
 fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
@@ -59,14 +56,20 @@ fn config(args: &ZenohArgs) -> Result<zenoh::Config, TransportError> {
     let set = |c: &mut zenoh::Config, k: &str, v: &str| {
         c.insert_json5(k, v).map_err(|e| TransportError::Open(format!("zenoh config {k} = {v}: {e}")))
     };
-    if !matches!(args.mode.as_str(), "peer" | "client" | "router") {
-        return Err(open(format!("--mode must be peer, client or router (got '{}')", args.mode)));
+    // the flag, else the file's mode (a TLS client config stays a client), else peer
+    if let Some(m) = &args.mode {
+        if !matches!(m.as_str(), "peer" | "client" | "router") {
+            return Err(open(format!("--mode must be peer, client or router (got '{m}')")));
+        }
+        set(&mut c, "mode", &format!("\"{m}\""))?;
+    } else if args.zenoh_config.is_none() {
+        set(&mut c, "mode", "\"peer\"")?;
     }
-    set(&mut c, "mode", &format!("\"{}\"", args.mode))?;
+    let mode = c.get_json("mode").unwrap_or_default().trim_matches('"').to_string();
     if args.zenoh_config.is_none() || args.multicast {
         set(&mut c, "scouting/multicast/enabled", if args.multicast { "true" } else { "false" })?;
     }
-    let listen = if args.listen.is_empty() && args.mode != "client" && args.zenoh_config.is_none() {
+    let listen = if args.listen.is_empty() && mode != "client" && args.zenoh_config.is_none() {
         vec!["tcp/127.0.0.1:0".to_string()]
     } else {
         args.listen.clone()
@@ -81,6 +84,8 @@ fn config(args: &ZenohArgs) -> Result<zenoh::Config, TransportError> {
         set(&mut c, "transport/link/tx/lease", "2000")?;
         set(&mut c, "timestamping/enabled", "true")?;
     }
+    // no message larger than a receiver accepts is reassembled
+    set(&mut c, "transport/link/rx/max_message_size", &crate::protocol::wire::MAX_MESSAGE_BYTES.to_string())?;
     Ok(c)
 }
 
@@ -89,11 +94,19 @@ pub fn check_config_file(path: &std::path::Path) -> Result<(), TransportError> {
     zenoh::Config::from_file(path).map(|_| ()).map_err(|e| TransportError::Open(format!("{}: {e}", path.display())))
 }
 
+/// Messages a process's receive queue holds; beyond, new ones are dropped and counted.
+pub const QUEUE_MESSAGES: usize = 16_384;
+
 /// One process's zenoh session as a [`Transport`].
 pub struct ZenohTransport {
     session: Option<zenoh::Session>,
-    tx: mpsc::Sender<Event>,
+    /// Messages, bounded (see [`QUEUE_MESSAGES`]); tokens, on their own channel, are never
+    /// dropped.
+    tx: mpsc::SyncSender<Event>,
     rx: mpsc::Receiver<Event>,
+    tokens_tx: mpsc::Sender<Event>,
+    tokens_rx: mpsc::Receiver<Event>,
+    drops: Arc<AtomicU64>,
     /// Subscribers and liveliness watchers by pattern; dropping one undeclares it.
     subscribers: HashMap<String, Box<dyn Any + Send>>,
     watchers: HashMap<String, Box<dyn Any + Send>>,
@@ -104,14 +117,18 @@ pub struct ZenohTransport {
 impl ZenohTransport {
     /// Opens a session as `args` say.
     pub fn open(args: &ZenohArgs) -> Result<Self, TransportError> {
-        let session = zenoh::open(config(args)?)
-            .wait()
-            .map_err(|e| TransportError::Open(format!("zenoh session ({} mode): {e}", args.mode)))?;
-        let (tx, rx) = mpsc::channel();
+        let session = zenoh::open(config(args)?).wait().map_err(|e| {
+            TransportError::Open(format!("zenoh session ({} mode): {e}", args.mode.as_deref().unwrap_or("configured")))
+        })?;
+        let (tx, rx) = mpsc::sync_channel(QUEUE_MESSAGES);
+        let (tokens_tx, tokens_rx) = mpsc::channel();
         Ok(Self {
             session: Some(session),
             tx,
             rx,
+            tokens_tx,
+            tokens_rx,
+            drops: Arc::new(AtomicU64::new(0)),
             subscribers: HashMap::new(),
             watchers: HashMap::new(),
             tokens: HashMap::new(),
@@ -140,12 +157,19 @@ impl Transport for ZenohTransport {
             return Ok(());
         }
         let tx = self.tx.clone();
+        let drops = self.drops.clone();
         let sub = self
             .session()
             .declare_subscriber(pattern.to_string())
             .callback(move |s| {
                 let message = Decoded::of(&s.payload().to_bytes());
-                let _ = tx.send(Event::Message { key: s.key_expr().as_str().to_string(), message });
+                let event = Event::Message { key: s.key_expr().as_str().to_string(), message };
+                if let Err(mpsc::TrySendError::Full(_)) = tx.try_send(event) {
+                    let n = drops.fetch_add(1, Ordering::Relaxed);
+                    if n.is_power_of_two() {
+                        tracing::warn!(dropped = n + 1, "receive queue full: messages dropped");
+                    }
+                }
             })
             .wait()
             .map_err(|e| TransportError::Subscribe { pattern: pattern.into(), detail: e.to_string() })?;
@@ -158,7 +182,7 @@ impl Transport for ZenohTransport {
     }
 
     fn watch_tokens(&mut self, pattern: &str) -> Result<(), TransportError> {
-        let tx = self.tx.clone();
+        let tx = self.tokens_tx.clone();
         let w = self
             .session()
             .liveliness()
@@ -198,7 +222,8 @@ impl Transport for ZenohTransport {
                     .as_ref()
                     .expect("the session is only taken on drop")
                     .declare_publisher(v.key().clone())
-                    .congestion_control(zenoh::qos::CongestionControl::Block)
+                    // a slow or stopped reader loses samples; it never blocks this process
+                    .congestion_control(zenoh::qos::CongestionControl::Drop)
                     .wait();
                 match declared {
                     Ok(p) => v.insert(p),
@@ -215,12 +240,21 @@ impl Transport for ZenohTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Vec<Event> {
-        let mut out = Vec::new();
+        let mut out: Vec<Event> = self.tokens_rx.try_iter().collect();
+        if !out.is_empty() {
+            out.extend(self.rx.try_iter());
+            return out;
+        }
         if let Ok(e) = self.rx.recv_timeout(timeout) {
             out.push(e);
+            out.extend(self.tokens_rx.try_iter());
             out.extend(self.rx.try_iter());
         }
         out
+    }
+
+    fn queue_drops(&self) -> u64 {
+        self.drops.load(Ordering::Relaxed)
     }
 }
 

@@ -10,8 +10,8 @@ use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
 
 #[derive(Args, Debug)]
 pub struct RouterArgs {
-    /// Endpoints to listen on
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    /// Endpoints to listen on [default: the --zenoh-config file's, else tcp/127.0.0.1:7447]
+    #[arg(long)]
     pub listen: Vec<String>,
     /// A zenoh JSON5 config (e.g. configs/zenoh-tls.json5 with your certificates)
     #[arg(long)]
@@ -19,9 +19,14 @@ pub struct RouterArgs {
 }
 
 pub fn run(a: RouterArgs) -> Result<()> {
+    let listen = if a.listen.is_empty() && a.zenoh_config.is_none() {
+        vec!["tcp/127.0.0.1:7447".to_string()]
+    } else {
+        a.listen.clone()
+    };
     let z = ZenohArgs {
-        mode: "router".into(),
-        listen: a.listen.clone(),
+        mode: Some("router".into()),
+        listen,
         connect: Vec::new(),
         zenoh_config: a.zenoh_config.clone(),
         multicast: false,
