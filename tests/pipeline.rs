@@ -23,6 +23,16 @@ fn truth(world: &World) -> Vec<TruthRecord> {
 /// The building preset's 32 nodes, `leaders` leaders, agents hosting `per_agent` nodes each,
 /// 50 ms rounds; the agents in `held` join later.
 fn building(leaders: usize, per_agent: usize, held: &[usize]) -> (Swarm, Arc<World>) {
+    building_with(leaders, per_agent, held, |_| 0)
+}
+
+/// [`building`], the clock of agent `k` running `offset_us(k)` ahead of the others'.
+fn building_with(
+    leaders: usize,
+    per_agent: usize,
+    held: &[usize],
+    offset_us: impl Fn(usize) -> u64,
+) -> (Swarm, Arc<World>) {
     let world = Arc::new(World::new(&SimConfig::preset("building").unwrap()).unwrap());
     let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
     // each leader times its solves on a scripted clock: the counters repeat from run to run
@@ -32,16 +42,19 @@ fn building(leaders: usize, per_agent: usize, held: &[usize]) -> (Swarm, Arc<Wor
             core.with_clock(Arc::new(ScriptedClock::new(1e-3)))
         })
         .collect();
-    let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
+    let acfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 3_000_000 };
     let nodes: Vec<usize> = (0..world.node_count()).collect();
     let agents = nodes
         .chunks(per_agent)
-        .map(|hosted| {
+        .enumerate()
+        .map(|(k, hosted)| {
             let src = Source::Sim { world: world.clone(), nodes: hosted.to_vec() };
-            AgentCore::new(acfg.clone(), hosted.iter().map(|&i| world.ids[i].clone()).collect(), src).unwrap()
+            // an agent whose clock is ahead began its rounds earlier
+            let cfg = AgentConfig { epoch_unix_us: acfg.epoch_unix_us - offset_us(k), ..acfg.clone() };
+            AgentCore::new(cfg, hosted.iter().map(|&i| world.ids[i].clone()).collect(), src).unwrap()
         })
         .collect();
-    (Swarm::new_holding(leaders, agents, 1_000_000, held), world)
+    (Swarm::new_holding(leaders, agents, 3_000_000, held), world)
 }
 
 /// 1.5 s (30 rounds); the last table places every node, median under 1.6 m.
@@ -255,4 +268,273 @@ fn garbage_is_dropped_and_counted_and_lost_agents_are_reported() {
     let (_, last) = swarm.tables.last().unwrap();
     assert!(last.lost.contains(&world.ids[5]), "lost: {:?}", last.lost);
     assert!(last.poses.len() >= world.node_count() - 1);
+}
+
+/// The leader whose term the last table carries.
+fn aggregator(swarm: &Swarm) -> String {
+    swarm.tables.last().expect("pose tables flow").1.term.leader.clone()
+}
+
+/// The longest wait between two tables from `from_us` on (µs), up to now.
+fn longest_gap_us(swarm: &Swarm, from_us: u64) -> u64 {
+    let mut times: Vec<u64> = swarm.tables.iter().map(|(t, _)| *t).filter(|&t| t >= from_us).collect();
+    times.insert(0, from_us);
+    times.push(swarm.now_us);
+    times.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0)
+}
+
+/// An aggregator stopped while it holds its token (SIGSTOP) is passed over within 3 s; resumed,
+/// it finds the newer term and yields instead of fighting for the map.
+#[test]
+fn a_stopped_aggregator_is_passed_over_and_yields_when_it_resumes() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    run_until_settled(&mut swarm, &world);
+    let stopped = aggregator(&swarm);
+    let k: usize = stopped.trim_start_matches("leader-").parse().unwrap();
+    let at = swarm.now_us;
+    swarm.pause_leader(k, true);
+    for _ in 0..800 {
+        swarm.step(5_000);
+    }
+    let took_over = swarm.tables.iter().find(|(t, tab)| *t > at && tab.term.leader != stopped).map(|(t, _)| t - at);
+    let took_over = took_over.expect("another leader took over");
+    assert!(took_over <= 3_000_000, "take-over after {} ms", took_over / 1000);
+    swarm.pause_leader(k, false);
+    for _ in 0..200 {
+        swarm.step(5_000);
+    }
+    let (_, last) = swarm.tables.last().unwrap();
+    assert_ne!(last.term.leader, stopped, "the resumed aggregator yielded");
+    assert_eq!(last.poses.len(), world.node_count());
+    assert!(!swarm.leader(k).is_aggregator());
+}
+
+/// A killed aggregator restarted under its id listens first: it takes over again at an epoch
+/// above its successor's, which every leader accepts, and the tables go on.
+#[test]
+fn a_restarted_aggregator_learns_the_epoch_before_it_takes_over() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    run_until_settled(&mut swarm, &world);
+    assert_eq!(aggregator(&swarm), "leader-0");
+    swarm.kill_leader(0);
+    for _ in 0..200 {
+        swarm.step(5_000);
+    }
+    let successor = swarm.tables.last().unwrap().1.term.clone();
+    assert_eq!(successor.leader, "leader-1");
+    let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
+    swarm.restart_leader(0, LeaderCore::new("leader-0", cfg).unwrap());
+    let at = swarm.now_us;
+    for _ in 0..300 {
+        swarm.step(5_000);
+    }
+    let last = &swarm.tables.last().unwrap().1;
+    assert_eq!(last.term.leader, "leader-0");
+    assert!(last.term.epoch > successor.epoch, "{:?} after {successor:?}", last.term);
+    assert_eq!(last.poses.len(), world.node_count());
+    assert!(longest_gap_us(&swarm, at) <= 1_000_000, "gap {} ms", longest_gap_us(&swarm, at) / 1000);
+}
+
+/// One agent whose clock runs 2 s ahead: its rounds are re-stamped to the leaders' and its
+/// node is localized like the rest, not lost.
+#[test]
+fn an_agent_whose_clock_is_2_s_off_loses_no_node() {
+    let (mut swarm, world) = building_with(1, 1, &[], |k| if k == 7 { 2_000_000 } else { 0 });
+    run_until_settled(&mut swarm, &world);
+    let (_, last) = swarm.tables.last().unwrap();
+    assert!(last.lost.is_empty(), "lost: {:?}", last.lost);
+    let l = swarm.leader(0);
+    assert!(l.stats.refused.get("round ahead of the leader's clock").is_some_and(|&n| n <= 5), "{:?}", l.stats.refused);
+}
+
+mod hostile {
+    use super::*;
+    use proptest::prelude::*;
+    use swarmloc::model::network::RangeReport;
+    use swarmloc::protocol::wire::{
+        MeasBatch, MeasBundle, Message, Plan, PoseTable, Schedule, SubgraphSolution, Term, WirePose, WireRange,
+    };
+
+    /// One hostile message: raw bytes, or a valid encoding with extreme fields, on a key of
+    /// the type it claims.
+    #[derive(Clone, Debug)]
+    enum Attack {
+        Garbage(String, Vec<u8>),
+        Batch { node: usize, round: u64, range_m: f64 },
+        Bundle { host: usize, nodes: Vec<usize>, round: u64 },
+        Plan { leader: usize, epoch: u64, cores: usize, halos: usize },
+        Table { leader: usize, epoch: u64, x: f64 },
+        Solution { leader: usize, epoch: u64, subgraph: u32, round: u64 },
+        Schedule { node: usize, epoch: u64 },
+    }
+
+    fn extreme_u64() -> impl Strategy<Value = u64> {
+        prop_oneof![Just(0u64), Just(u64::MAX), Just(u64::MAX / 2), 0u64..2000, any::<u64>()]
+    }
+
+    fn extreme_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(-1.0), Just(1e-300), Just(1e300), 0.1f64..100.0]
+    }
+
+    fn attack() -> impl Strategy<Value = Attack> {
+        let key = prop_oneof![
+            Just("swarmloc/t/meas/n00".to_string()),
+            Just("swarmloc/t/plan".to_string()),
+            Just("swarmloc/t/poses".to_string()),
+            Just("swarmloc/t/subgraph/0000".to_string()),
+            Just("swarmloc/t/schedule/n01".to_string())
+        ];
+        prop_oneof![
+            (key, proptest::collection::vec(any::<u8>(), 0..64)).prop_map(|(k, b)| Attack::Garbage(k, b)),
+            (0usize..40, extreme_u64(), extreme_f64()).prop_map(|(node, round, range_m)| Attack::Batch {
+                node,
+                round,
+                range_m
+            }),
+            (0usize..40, proptest::collection::vec(0usize..40, 0..6), extreme_u64())
+                .prop_map(|(host, nodes, round)| Attack::Bundle { host, nodes, round }),
+            (0usize..4, extreme_u64(), 0usize..4, 0usize..4).prop_map(|(leader, epoch, cores, halos)| Attack::Plan {
+                leader,
+                epoch,
+                cores,
+                halos
+            }),
+            (0usize..4, extreme_u64(), extreme_f64()).prop_map(|(leader, epoch, x)| Attack::Table { leader, epoch, x }),
+            (0usize..4, extreme_u64(), 0u32..5, extreme_u64())
+                .prop_map(|(leader, epoch, subgraph, round)| Attack::Solution { leader, epoch, subgraph, round }),
+            (0usize..40, extreme_u64()).prop_map(|(node, epoch)| Attack::Schedule { node, epoch }),
+        ]
+    }
+
+    fn node(world: &World, i: usize) -> String {
+        world.ids.get(i).cloned().unwrap_or_else(|| format!("ghost{i}"))
+    }
+
+    fn pose(id: String, x: f64) -> WirePose {
+        WirePose {
+            id,
+            position: [x, 0.0, 0.0],
+            rotation: None,
+            roll_pitch: None,
+            std_m: None,
+            subgraph: 0,
+            anchored: false,
+        }
+    }
+
+    fn message(world: &World, a: &Attack) -> (String, Vec<u8>) {
+        let leader = |k: usize| format!("leader-{k}");
+        let term = |k: usize, epoch: u64| Term { epoch, leader: leader(k) };
+        let batch = |n: String, round: u64, range_m: f64| MeasBatch {
+            ranges: vec![WireRange {
+                to: node(world, 0),
+                report: RangeReport {
+                    range_m,
+                    range_std_m: None,
+                    azimuth_rad: Some(0.1),
+                    elevation_rad: None,
+                    angle_std_rad: None,
+                    los: None,
+                },
+            }],
+            node: n,
+            round,
+            t: 1.0,
+            sent_unix_us: 0,
+            attitude: None,
+            anchor: None,
+        };
+        let k = |topic: &str, last: &str| format!("swarmloc/t/{topic}/{last}");
+        let (key, m) = match a.clone() {
+            Attack::Garbage(key, bytes) => return (key, bytes),
+            Attack::Batch { node: i, round, range_m } => {
+                (k("meas", &node(world, i)), Message::Measurements(batch(node(world, i), round, range_m)))
+            }
+            Attack::Bundle { host, nodes, round } => {
+                let host = format!("host-{}", node(world, host));
+                let batches = nodes.iter().map(|&i| batch(node(world, i), round, 2.0)).collect();
+                (k("meas", &host), Message::MeasBundle(MeasBundle { host, batches }))
+            }
+            Attack::Plan { leader: l, epoch, cores, halos } => {
+                let ids = |n: usize| (0..n).map(|c| vec![node(world, c)]).collect();
+                let plan = Plan { term: term(l, epoch), round: epoch, core: ids(cores), halo: ids(halos) };
+                ("swarmloc/t/plan".into(), Message::Plan(plan))
+            }
+            Attack::Table { leader: l, epoch, x } => {
+                let t = PoseTable {
+                    term: term(l, epoch),
+                    round: epoch,
+                    t: 1.0,
+                    oldest_sent_unix_us: 0,
+                    published_unix_us: 0,
+                    poses: (0..world.node_count()).map(|i| pose(node(world, i), x)).collect(),
+                    lost: vec![],
+                    round_latency_ms: 0.0,
+                    edges: 0,
+                };
+                ("swarmloc/t/poses".into(), Message::Poses(t))
+            }
+            Attack::Solution { leader: l, epoch, subgraph, round } => {
+                let s = SubgraphSolution {
+                    plan: term(l, epoch),
+                    leader: leader(l),
+                    subgraph,
+                    round,
+                    oldest_sent_unix_us: 0,
+                    solve_us: 0,
+                    poses: (0..world.node_count()).map(|i| pose(node(world, i), 1e6)).collect(),
+                };
+                (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(s))
+            }
+            Attack::Schedule { node: i, epoch } => {
+                let s = Schedule {
+                    term: term(0, epoch),
+                    round: epoch,
+                    node: node(world, i),
+                    peers: Some(vec![]),
+                    full_every_rounds: 0,
+                };
+                (k("schedule", &node(world, i)), Message::Schedule(s))
+            }
+        };
+        (key, wire::encode(&m))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            cases: 6,
+            failure_persistence: None,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(
+                std::env::var("HOSTILE_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(20261222),
+            ),
+            ..ProptestConfig::default()
+        })]
+
+        /// Arbitrary and adversarial messages, two per 5 ms for 1.5 s, into a running building
+        /// swarm of three leaders: no panic, the tables keep coming, every pose is finite.
+        #[test]
+        fn hostile_messages_never_stop_the_tables(attacks in proptest::collection::vec(attack(), 600)) {
+            let (mut swarm, world) = building(3, 1, &[]);
+            for _ in 0..200 {
+                swarm.step(5_000);
+            }
+            prop_assert!(!swarm.tables.is_empty());
+            let at = swarm.now_us;
+            for pair in attacks.chunks(2) {
+                for a in pair {
+                    let (key, bytes) = message(&world, a);
+                    swarm.inject(&key, &bytes);
+                }
+                swarm.step(5_000);
+            }
+            let gap = longest_gap_us(&swarm, at);
+            prop_assert!(gap <= 500_000, "no table for {} ms", gap / 1000);
+            for (_, t) in &swarm.tables {
+                prop_assert!(!t.poses.is_empty(), "an empty table at round {}", t.round);
+                prop_assert!(t.poses.iter().all(|p| p.position.iter().all(|v| v.is_finite())));
+            }
+            let (_, last) = swarm.tables.last().unwrap();
+            prop_assert_eq!(last.poses.len(), world.node_count());
+        }
+    }
 }

@@ -120,11 +120,11 @@ impl AgentCore {
             Message::Schedule(s) if self.nodes.contains(&s.node) => {
                 if Keys::last_chunk(key) != s.node {
                     self.stats.refuse("schedule under another node's key");
-                } else if !self.current_term(&s.term) {
-                    self.stats.refuse("schedule from an older term, or at a far epoch");
                 } else if s.peers.as_ref().is_some_and(Vec::is_empty) {
                     // a leader always leaves a node at least one edge; none would silence it
                     self.stats.refuse("schedule of no peer");
+                } else if !self.current_term(&s.term) {
+                    self.stats.refuse("schedule from an older term, or at a far epoch");
                 } else {
                     match s.peers {
                         Some(p) => self.schedules.insert(s.node, (p, s.full_every_rounds)),

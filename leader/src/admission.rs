@@ -2,18 +2,23 @@
 //! `swarmloc::protocol::validate`): rounds read against its own clock ([`RoundClock`]), the
 //! host that speaks for each node ([`Claims`]), and the nodes it forgets.
 //!
-//! Rounds come from each agent's wall clock. A round far ahead of the leader's clock — an
-//! attacker, or an agent whose clock jumped — would otherwise make every real node look silent
-//! and no subgraph ready again. A node whose rounds stay within `clock_window_ms` of the
-//! leader's clock is taken as it is; one whose rounds are off by more, consistently while the
-//! clock advances (an agent whose clock runs 2 s off), is re-stamped into the leader's rounds by
-//! that offset; a single batch out of the window is refused.
+//! Rounds come from each agent's wall clock. A round ahead of the leader's clock — an
+//! attacker, or an agent whose clock jumped — would otherwise move the leader's newest round
+//! with it: every real node would look silent, and every window would be empty of their
+//! batches. A node whose rounds are at most [`AHEAD_ROUNDS`] ahead of the leader's clock and at
+//! most `clock_window_ms` behind it (a leader busy solving takes batches late) is taken as it
+//! is; one whose rounds are off by more, consistently while the clock advances (an agent whose
+//! clock runs 2 s off), is re-stamped into the leader's rounds by that offset; a single batch
+//! out of the window is refused.
 
 use std::collections::HashMap;
 
 /// Batches out of the window that must agree on one offset, and the leader's rounds they must
 /// span, before a node's rounds are re-stamped by it.
 const RESTAMP_AFTER_ROUNDS: i64 = 3;
+/// How far ahead of the leader's clock a round may be (rounds): its batch was sent at the start
+/// of its round, and clocks of one swarm agree to well under a round.
+pub const AHEAD_ROUNDS: i64 = 2;
 
 #[derive(Clone, Debug, Default)]
 struct NodeClock {
@@ -62,7 +67,8 @@ impl RoundClock {
         let w = self.window_rounds;
         let n = self.nodes.entry(node.to_string()).or_default();
         let local = round.saturating_sub(n.offset);
-        if (local - clock).abs() <= w {
+        let within = |d: i64| (-w..=AHEAD_ROUNDS).contains(&d);
+        if within(local - clock) {
             n.pending = None;
             return u64::try_from(local).map_err(|_| "round before the swarm's epoch");
         }
@@ -73,8 +79,8 @@ impl RoundClock {
             Some((first, since, best)) if (seen - first).abs() <= 1 => {
                 let best = best.max(seen);
                 if clock - since >= RESTAMP_AFTER_ROUNDS {
-                    // an offset within the window of 0 is no offset (lag, not a clock)
-                    n.offset = if best.abs() <= w { 0 } else { best };
+                    // an offset within the window is no offset (lag, not a clock)
+                    n.offset = if within(best) { 0 } else { best };
                     n.pending = None;
                     tracing::warn!(node, offset_rounds = n.offset, "node's rounds re-stamped to the leader's clock");
                     return u64::try_from(round.saturating_sub(n.offset)).map_err(|_| "round before the swarm's epoch");
@@ -132,6 +138,7 @@ mod tests {
         let at = |r: u64| 1_000_000 + r * P + 3_000;
         assert_eq!(c.admit("a", 10, at(10)), Ok(10));
         assert_eq!(c.admit("a", 11, at(14)), Ok(11), "a leader late by a few rounds");
+        assert!(c.admit("a", 20, at(15)).is_err(), "five rounds ahead of the clock");
         // one forged round far ahead: refused, and it does not move the node's rounds
         assert!(c.admit("a", u64::MAX, at(15)).is_err());
         assert_eq!(c.admit("a", 16, at(16)), Ok(16));

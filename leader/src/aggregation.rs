@@ -104,9 +104,17 @@ impl LeaderCore {
             if had_prior && with_stitched {
                 refined[0].1 *= 1.0 + self.cfg.stitch_switch_margin;
             }
-            let Some((poses, _)) = refined.into_iter().min_by(|a, b| a.1.total_cmp(&b.1)) else { return };
+            // a NaN cost never wins
+            let key = |c: f64| if c.is_nan() { f64::INFINITY } else { c };
+            let Some((poses, _)) = refined.into_iter().min_by(|a, b| key(a.1).total_cmp(&key(b.1))) else { return };
             poses
         };
+        // no pose that is not finite leaves this process (every receiver would drop the table)
+        let before = poses.len();
+        poses.retain(|p| p.position.iter().all(|v| v.is_finite()));
+        if poses.len() < before {
+            tracing::warn!(dropped = before - poses.len(), "poses that are not finite left out of the table");
+        }
         poses.sort_by(|a, b| a.id.cmp(&b.id));
         carry_std(&mut poses, &mut self.last_std);
         let lost: Vec<String> =

@@ -12,7 +12,7 @@ use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::sync::Arc;
 use swarmloc::protocol::keys::{Keys, Role};
-use swarmloc::protocol::wire::{self, Decoded, MeasBatch, Message, Plan, SubgraphSolution, Term, WireStats};
+use swarmloc::protocol::wire::{self, Decoded, MeasBatch, Message, Plan, PoseTable, SubgraphSolution, Term, WireStats};
 use swarmloc::protocol::Liveliness;
 use swarmloc::solve::clock::{Clock, WallClock};
 use swarmloc::solve::levelled::Analysis;
@@ -66,6 +66,12 @@ pub struct LeaderCore {
     pub(crate) awaited: Option<(String, u64)>,
     /// When this process first ticked (µs).
     pub(crate) started_us: Option<u64>,
+    /// A term in this aggregator's name outranks its own: issue a newer one.
+    pub(crate) reassert: bool,
+    /// The last tick (µs), and when a tick last came after a stop longer than
+    /// `stalled_aggregator_ms` (the process was stopped, or hung).
+    pub(crate) last_tick_us: Option<u64>,
+    pub(crate) resumed_us: Option<u64>,
     /// Rounds read against this process's clock, and which host speaks for each node (see
     /// [`crate::admission`]).
     pub(crate) round_clock: RoundClock,
@@ -142,6 +148,9 @@ impl LeaderCore {
             passed_over: BTreeSet::new(),
             awaited: None,
             started_us: None,
+            reassert: false,
+            last_tick_us: None,
+            resumed_us: None,
             round_clock,
             claims: Claims::default(),
             forgotten_round: 0,
@@ -276,7 +285,7 @@ impl LeaderCore {
                 bundle.batches.into_iter().filter_map(|b| self.accept_batch(b, &host, now_us)).collect()
             }
             Message::Plan(p) => {
-                self.accept_plan(p);
+                self.accept_plan(p, now_us);
                 Vec::new()
             }
             Message::Subgraph(s) => {
@@ -284,20 +293,7 @@ impl LeaderCore {
                 Vec::new()
             }
             Message::Poses(t) => {
-                if !self.plausible_term(&t.term) {
-                    self.stats.refuse("table from no live leader, or at a far epoch");
-                    return Vec::new();
-                }
-                self.max_epoch = self.max_epoch.max(t.term.epoch);
-                if self.awaited.as_ref().is_some_and(|(a, _)| *a == t.term.leader) {
-                    self.awaited = Some((t.term.leader.clone(), now_us));
-                }
-                if t.term >= self.prior_term {
-                    self.prior_term = t.term.clone();
-                    self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
-                } else {
-                    self.stats.stale += 1;
-                }
+                self.accept_table(t, now_us);
                 Vec::new()
             }
             Message::Schedule(_) => Vec::new(),
@@ -341,9 +337,10 @@ impl LeaderCore {
     }
 
     /// A plan: the current one when the elected aggregator issued it under a newer term. An
-    /// aggregator that finds another issuing a newer term (it was stopped, and passed over)
-    /// yields to it.
-    pub(crate) fn accept_plan(&mut self, p: Plan) {
+    /// aggregator that was stopped and finds another issuing a newer term (it was passed over)
+    /// yields to it; one that was not outbids it (a forged plan in another leader's name, or a
+    /// leader that passed it over wrongly, would otherwise split the swarm).
+    pub(crate) fn accept_plan(&mut self, p: Plan, now_us: u64) {
         if !self.plausible_term(&p.term) {
             self.stats.refuse("plan from no live leader, or at a far epoch");
             return;
@@ -352,14 +349,18 @@ impl LeaderCore {
             // this process's own plan, delivered back; any other in its name is forged
             if !self.plan.as_ref().is_some_and(|q| q.term == p.term && q.round == p.round) {
                 self.stats.refuse("plan in this leader's name");
+                self.outbid(&p.term);
             }
             return;
         }
         self.max_epoch = self.max_epoch.max(p.term.epoch);
         if self.elected() != Some(&p.term.leader) {
-            let yields = self.aggregating.as_ref().is_some_and(|t| p.term > *t);
-            if !yields {
+            let outranked = self.aggregating.as_ref().is_some_and(|t| p.term > *t);
+            let was_stopped =
+                self.resumed_us.is_some_and(|r| now_us < r.saturating_add(5 * self.cfg.stalled_aggregator_ms * 1000));
+            if !(outranked && was_stopped) {
                 self.stats.refuse("plan not from the elected aggregator");
+                self.outbid(&p.term);
                 return;
             }
             tracing::warn!(id = %self.id, by = %p.term.leader, "another aggregator took over while this one was stopped: passed over");
@@ -373,6 +374,48 @@ impl LeaderCore {
             self.plan = Some(Arc::new(p));
         } else if !newer {
             self.stats.stale += 1;
+        }
+    }
+
+    /// A pose table: the start of the next solves when the elected aggregator published it under
+    /// the newest term; any plausible one teaches the epoch.
+    pub(crate) fn accept_table(&mut self, t: PoseTable, now_us: u64) {
+        if !self.plausible_term(&t.term) {
+            self.stats.refuse("table from no live leader, or at a far epoch");
+            return;
+        }
+        if t.term.leader == self.id {
+            // this process's own table, delivered back; any other in its name is forged
+            if self.aggregating.as_ref() != Some(&t.term) {
+                self.stats.refuse("table in this leader's name");
+                self.outbid(&t.term);
+            }
+            return;
+        }
+        self.max_epoch = self.max_epoch.max(t.term.epoch);
+        if self.passed_over.remove(&t.term.leader) {
+            // it publishes again: it serves again (and is passed over again if it stops)
+            tracing::info!(leader = %t.term.leader, "a passed-over aggregator publishes again");
+        }
+        if self.awaited.as_ref().is_some_and(|(a, _)| *a == t.term.leader) {
+            self.awaited = Some((t.term.leader.clone(), now_us));
+        }
+        if self.elected() != Some(&t.term.leader) {
+            self.stats.refuse("table not from the elected aggregator");
+        } else if t.term >= self.prior_term {
+            self.prior_term = t.term.clone();
+            self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();
+        } else {
+            self.stats.stale += 1;
+        }
+    }
+
+    /// A term in this aggregator's name that it did not issue: when it outranks its own, the
+    /// next tick issues a newer one (others would follow the forged one).
+    fn outbid(&mut self, forged: &Term) {
+        if self.aggregating.as_ref().is_some_and(|t| forged > t) {
+            self.max_epoch = self.max_epoch.max(forged.epoch);
+            self.reassert = true;
         }
     }
 
@@ -445,6 +488,11 @@ impl LeaderCore {
     pub fn tick_into(&mut self, now_us: u64, emit: &mut dyn FnMut(Output)) {
         let mut out = Vec::new();
         self.started_us.get_or_insert(now_us);
+        if self.last_tick_us.is_some_and(|t| now_us > t.saturating_add(self.cfg.stalled_aggregator_ms * 1000)) {
+            tracing::warn!(id = %self.id, "this process was stopped or hung; it resumes");
+            self.resumed_us = Some(now_us);
+        }
+        self.last_tick_us = Some(now_us);
         self.forget_quiet_nodes();
         self.elect(now_us, &mut out);
         let mut solved = Vec::new();

@@ -36,12 +36,16 @@ impl LeaderCore {
     /// Aggregator election and the plan.
     pub(crate) fn elect(&mut self, now_us: u64, out: &mut Vec<Output>) {
         self.watch_aggregator(now_us);
-        if !self.is_aggregator() {
-            if self.aggregating.take().is_some() {
-                tracing::info!(id = %self.id, "no longer the aggregator");
-            }
+        // an aggregator that another now outranks by id goes on until that one issues a newer
+        // term (see `accept_plan`): one that just (re)started listens first, and the tables
+        // it learns the epoch from must not stop meanwhile
+        if !self.is_aggregator() && self.aggregating.is_none() {
             return;
         }
+        if self.reassert && self.aggregating.take().is_some() {
+            tracing::warn!(id = %self.id, "a term in this aggregator's name that it did not issue: issuing a newer one");
+        }
+        self.reassert = false;
         if self.aggregating.is_none() {
             // a process that just started among other leaders listens first: a restarted
             // aggregator learns the swarm's epoch from their tables before it issues a term

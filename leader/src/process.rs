@@ -48,6 +48,10 @@ impl<T: Transport> LeaderProcess<T> {
         &mut self.core
     }
 
+    pub fn transport(&self) -> &T {
+        &self.transport
+    }
+
     /// Messages the transport dropped because this process did not take them in time.
     pub fn queue_drops(&self) -> u64 {
         self.transport.queue_drops()

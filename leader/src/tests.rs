@@ -157,11 +157,11 @@ fn round_edges_are_those_of_the_round_asked_for() {
     announce(&mut l, &["a", "b", "c"]);
     for round in 1..=3 {
         for (a, b) in [("a", "b"), ("b", "c"), ("c", "b")] {
-            l.on_message(&keys.meas(a), &encode(&Message::Measurements(batch(a, b, round))), 0);
+            l.on_message(&keys.meas(a), &encode(&Message::Measurements(batch(a, b, round))), round * 50_000);
         }
     }
     // round 4 measures only a–b
-    l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 4))), 0);
+    l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 4))), 4 * 50_000);
     assert_eq!(l.round_edges(2).0, 2, "round 2 had a–b and b–c");
     assert_eq!(l.round_edges(4).0, 1);
 }
@@ -252,4 +252,30 @@ fn hostile_messages_are_refused_and_counted() {
     l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 5))), at(5));
     assert_eq!(l.counters.batches, 6);
     let _ = l.tick(at(6));
+}
+
+/// A map that put every node on one point (a forged table) is no start: the solves place the
+/// nodes as if it were absent, and every pose and cost is finite.
+#[test]
+fn a_map_collapsed_to_one_point_does_not_poison_the_solves() {
+    let world = swarmloc::sim::World::new(&swarmloc::sim::SimConfig::preset("building").unwrap()).unwrap();
+    let mut recs: Vec<swarmloc::model::format::Record> = world.truth();
+    recs.retain(|r| !matches!(r, swarmloc::model::format::Record::Truth(_)));
+    for i in 0..world.node_count() {
+        recs.extend(world.measure(i, 0, 0.0, None).into_iter().map(swarmloc::model::format::Record::Range));
+    }
+    let cfg = LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() };
+    let l = LeaderCore::new("leader-0", cfg).unwrap();
+    let net = Network::from_records(&recs, &l.cfg.solver.measurement);
+    let prior: HashMap<String, PriorPose> = net
+        .ids
+        .iter()
+        .map(|id| (id.clone(), PriorPose { position: Vec3::new(97.8, 0.0, 0.0), rotation: None }))
+        .collect();
+    for final_map in [false, true] {
+        let c = l.warm_cfg(final_map);
+        let (poses, cost) = solve_network(&net, &prior, &c, Some(0), Start::Warm, None);
+        assert_eq!(poses.len(), net.node_count());
+        assert!(cost.is_finite() && poses.iter().all(|p| p.position.iter().all(|v| v.is_finite())), "cost {cost}");
+    }
 }

@@ -111,7 +111,43 @@ pub fn solve(net: &Network, cfg: &SolverConfig, obs: &mut dyn StageObserver) -> 
 /// off) on the path its size calls for (module docs), with the bearings the checks of
 /// [`bearings`] believe: the triangle test first, and after a cold solve the residual check,
 /// which solves again from the first solution without the bearings it drops.
+/// `prior` without the entries a solve cannot start from, or `None` when every entry is usable:
+/// a position or rotation that is not finite, or a node at the same point as a peer it measured
+/// (a warm start has no direction between two coincident nodes: a map that put a swarm on one
+/// point made every cost NaN). Those nodes are placed as if the prior lacked them.
+pub fn usable_prior(net: &Network, prior: &[Option<PriorPose>]) -> Option<Vec<Option<PriorPose>>> {
+    let finite = |p: &PriorPose| {
+        p.position.iter().all(|v| v.is_finite()) && p.rotation.is_none_or(|r| r.iter().all(|v| v.is_finite()))
+    };
+    let mut bad: Vec<bool> = prior.iter().map(|p| p.as_ref().is_some_and(|p| !finite(p))).collect();
+    for e in &net.edges {
+        if let (Some(Some(a)), Some(Some(b))) = (prior.get(e.a), prior.get(e.b)) {
+            if (a.position - b.position).norm() < 1e-6 {
+                bad[e.a] = true;
+                bad[e.b] = true;
+            }
+        }
+    }
+    bad.iter().any(|&b| b).then(|| prior.iter().zip(&bad).map(|(p, &b)| if b { None } else { *p }).collect())
+}
+
 pub fn solve_with(net: &Network, cfg: &SolverConfig, opts: Options, obs: &mut dyn StageObserver) -> Solution {
+    let cleaned;
+    let opts = match opts.start {
+        Start::Warm(p) | Start::Candidate(p) => match usable_prior(net, p) {
+            Some(c) => {
+                cleaned = c;
+                let start = if matches!(opts.start, Start::Warm(_)) {
+                    Start::Warm(&cleaned)
+                } else {
+                    Start::Candidate(&cleaned)
+                };
+                Options { start, clock: opts.clock, analysis: opts.analysis }
+            }
+            None => opts,
+        },
+        Start::Cold => opts,
+    };
     let cfg = &*cfg.for_network(net);
     let mut vetted = std::borrow::Cow::Borrowed(net);
     let mut counts = bearings::BearingCounts { outside_fov: net.stats.angles_outside_fov, ..Default::default() };

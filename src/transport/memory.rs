@@ -16,6 +16,8 @@ use std::time::Duration;
 #[derive(Default)]
 struct Endpoint {
     open: bool,
+    /// A stopped process (SIGSTOP): its inbox fills, its tokens stay, it takes nothing.
+    paused: bool,
     subscriptions: Vec<String>,
     watches: Vec<String>,
     inbox: VecDeque<Event>,
@@ -76,7 +78,7 @@ impl MemoryBus {
 
     /// Whether some open endpoint has events it has not received.
     pub fn pending(&self) -> bool {
-        self.bus.borrow().endpoints.iter().any(|e| e.open && !e.inbox.is_empty())
+        self.bus.borrow().endpoints.iter().any(|e| e.open && !e.paused && !e.inbox.is_empty())
     }
 
     /// From now on, keep every publication (see [`MemoryBus::published`]).
@@ -99,6 +101,12 @@ pub struct MemoryTransport {
 impl MemoryTransport {
     fn with<R>(&self, f: impl FnOnce(&mut Endpoint) -> R) -> R {
         f(&mut self.bus.borrow_mut().endpoints[self.id])
+    }
+
+    /// Stops (or resumes) this endpoint's process as SIGSTOP would: what arrives queues, its
+    /// tokens stay, and [`MemoryBus::pending`] does not wait for it.
+    pub fn set_paused(&self, paused: bool) {
+        self.with(|e| e.paused = paused);
     }
 }
 

@@ -41,7 +41,6 @@ pub struct ZenohArgs {
     pub multicast: bool,
 }
 
-
 fn json_list(v: &[String]) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "[]".into())
 }

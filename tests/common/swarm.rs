@@ -16,6 +16,8 @@ pub struct Swarm {
     pub now_us: u64,
     /// `None` once killed.
     pub leaders: Vec<Option<LeaderProcess<MemoryTransport>>>,
+    /// Leaders stopped (see [`Swarm::pause_leader`]).
+    pub paused: Vec<bool>,
     pub agents: Vec<Option<AgentProcess<MemoryTransport>>>,
     /// Agents not started yet (see [`Swarm::start_agent`]).
     pub waiting: Vec<Option<AgentCore>>,
@@ -38,15 +40,17 @@ impl Swarm {
     pub fn new_holding(leaders: Vec<LeaderCore>, agents: Vec<AgentCore>, start_us: u64, held: &[usize]) -> Self {
         let bus = MemoryBus::new();
         bus.record();
-        let leaders = leaders
+        let leaders: Vec<_> = leaders
             .into_iter()
             .map(|core| Some(LeaderProcess::start(core, bus.endpoint(), Jobs::Inline).expect("leader starts")))
             .collect();
+        let paused = vec![false; leaders.len()];
         let waiting: Vec<Option<AgentCore>> = agents.into_iter().map(Some).collect();
         let mut swarm = Self {
             bus,
             now_us: start_us,
             leaders,
+            paused,
             agents: waiting.iter().map(|_| None).collect(),
             waiting,
             tables: Vec::new(),
@@ -64,6 +68,22 @@ impl Swarm {
 
     pub fn agent(&self, i: usize) -> &AgentCore {
         self.agents[i].as_ref().expect("a live agent").core()
+    }
+
+    /// Stops (SIGSTOP) or resumes leader `i`: while stopped it neither receives nor ticks, and
+    /// its token stays.
+    pub fn pause_leader(&mut self, i: usize, paused: bool) {
+        if let Some(l) = self.leaders[i].as_ref() {
+            l.transport().set_paused(paused);
+        }
+        self.paused[i] = paused;
+    }
+
+    /// Starts `core` as leader `i` again (a restarted process, on a new endpoint).
+    pub fn restart_leader(&mut self, i: usize, core: LeaderCore) {
+        self.leaders[i] = Some(LeaderProcess::start(core, self.bus.endpoint(), Jobs::Inline).expect("leader starts"));
+        self.paused[i] = false;
+        self.settle();
     }
 
     /// Kills leader `i`: its endpoint, and with it its token, disappears.
@@ -88,7 +108,8 @@ impl Swarm {
     fn settle(&mut self) {
         let now = self.now_us;
         while self.bus.pending() {
-            for l in self.leaders.iter_mut().flatten() {
+            for (l, _) in self.leaders.iter_mut().zip(&self.paused).filter(|(_, p)| !**p) {
+                let Some(l) = l.as_mut() else { continue };
                 let tables = &mut self.tables;
                 l.receive(&|| now, Duration::ZERO, &mut |o| {
                     if let Output::Table(t) = o {
@@ -121,6 +142,9 @@ impl Swarm {
         }
         self.settle();
         for k in 0..self.leaders.len() {
+            if self.paused[k] {
+                continue;
+            }
             if let Some(l) = self.leaders[k].as_mut() {
                 let tables = &mut self.tables;
                 l.tick(now, &mut |o| {
