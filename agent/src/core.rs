@@ -181,6 +181,10 @@ impl AgentCore {
         if self.cfg.epoch_unix_us == 0 {
             self.cfg.epoch_unix_us = now_us;
         }
+        if now_us < self.cfg.epoch_unix_us {
+            // the swarm's round 0 has not begun: a batch now would claim it early
+            return Vec::new();
+        }
         let round = self.round_at(now_us);
         if self.last_round.is_some_and(|r| r >= round) {
             return Vec::new();

@@ -51,6 +51,9 @@ pub enum Command {
     Watch(watch::WatchArgs),
     /// A zenoh router (for swarms that span networks: agents and leaders in client mode).
     Router(router::RouterArgs),
+    /// A rogue peer for drills: floods a swarm with hostile messages (garbage, replays,
+    /// extreme rounds and epochs, NaNs, forged plans and tables) under its members' names.
+    Rogue(rogue::RogueArgs),
     /// A leader candidate (the same as the `swarmloc-leader` binary).
     Leader(swarmloc_leader::run::LeaderArgs),
     /// An agent (the same as the `swarmloc-agent` binary).
@@ -107,6 +110,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Launch(a) => launch::run(a),
         Command::Watch(a) => watch::run(a),
         Command::Router(a) => router::run(a),
+        Command::Rogue(a) => rogue::run(a),
         Command::Leader(a) => swarmloc_leader::run::run(a),
         Command::Agent(a) => swarmloc_agent::run::run(a),
     }

@@ -388,7 +388,6 @@ impl LeaderCore {
             // this process's own table, delivered back; any other in its name is forged
             if self.aggregating.as_ref() != Some(&t.term) {
                 self.stats.refuse("table in this leader's name");
-                self.outbid(&t.term);
             }
             return;
         }
@@ -402,6 +401,9 @@ impl LeaderCore {
         }
         if self.elected() != Some(&t.term.leader) {
             self.stats.refuse("table not from the elected aggregator");
+        } else if self.plan.as_ref().is_some_and(|p| p.term != t.term) {
+            // an aggregator's tables carry the term of the plan it issued first
+            self.stats.refuse("table under another term than the plan's");
         } else if t.term >= self.prior_term {
             self.prior_term = t.term.clone();
             self.prior = t.poses.iter().map(|p| (p.id.clone(), p.prior())).collect();

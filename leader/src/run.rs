@@ -29,6 +29,10 @@ pub struct LeaderArgs {
     /// Subgraphs in a plan (0 = one per live leader)
     #[arg(long)]
     pub subgraphs: Option<usize>,
+    /// Start of the agents' round 0 (µs since the Unix epoch; default: the config's, else
+    /// taken from the first batch)
+    #[arg(long)]
+    pub epoch_us: Option<u64>,
     /// Write every measurement and pose handled as interchange logs in DIR
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -156,6 +160,9 @@ pub fn run(a: LeaderArgs) -> Result<()> {
     }
     if let Some(k) = a.subgraphs {
         cfg.subgraphs = k;
+    }
+    if let Some(e) = a.epoch_us {
+        cfg.epoch_unix_us = e;
     }
     let mut core = LeaderCore::new(&a.id, cfg)?;
     let stop = stop_signal(a.stop_on_stdin_eof);

@@ -99,6 +99,12 @@ pub struct WireStats {
     pub refused: BTreeMap<&'static str, u64>,
 }
 
+/// Adds one to a counter; the new count.
+fn bump(c: &mut u64) -> u64 {
+    *c += 1;
+    *c
+}
+
 /// A received message decoded where it arrived (a transport's receive thread), so that the
 /// state machine's thread, busy solving, only counts and handles it.
 #[derive(Clone, Debug)]
@@ -133,21 +139,28 @@ impl WireStats {
                 Some(m)
             }
             Err(e) => {
-                match &e {
-                    WireError::BadHeader => self.bad_header += 1,
-                    WireError::UnknownVersion(_) => self.unknown_version += 1,
-                    WireError::Malformed(_) => self.malformed += 1,
-                    WireError::Invalid(i) => *self.invalid.entry(i.cause()).or_insert(0) += 1,
+                let n = match &e {
+                    WireError::BadHeader => bump(&mut self.bad_header),
+                    WireError::UnknownVersion(_) => bump(&mut self.unknown_version),
+                    WireError::Malformed(_) => bump(&mut self.malformed),
+                    WireError::Invalid(i) => bump(self.invalid.entry(i.cause()).or_insert(0)),
+                };
+                // the 1st, 2nd, 4th, 8th, … of each cause: a flood is said, not written out
+                if n.is_power_of_two() {
+                    tracing::warn!(key, error = %e, len = bytes_len, of_this_cause = n, "dropped a message");
                 }
-                tracing::warn!(key, error = %e, len = bytes_len, "dropped a message");
                 None
             }
         }
     }
 
-    /// A well-formed message refused by the receiver's state, counted under `cause`.
+    /// A well-formed message refused by the receiver's state, counted under `cause` (logged
+    /// as [`WireStats::count`] logs drops).
     pub fn refuse(&mut self, cause: &'static str) {
-        *self.refused.entry(cause).or_insert(0) += 1;
+        let n = bump(self.refused.entry(cause).or_insert(0));
+        if n.is_power_of_two() {
+            tracing::warn!(cause, of_this_cause = n, "refused a message");
+        }
     }
 
     /// Messages dropped for what they were (not for being stale or refused by state).

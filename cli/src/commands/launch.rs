@@ -47,6 +47,12 @@ pub struct LaunchArgs {
     /// Kill the aggregator (SIGKILL) at this time and measure the failover
     #[arg(long, value_parser = parse_duration)]
     pub kill_leader_at: Option<Duration>,
+    /// Stop the aggregator (SIGSTOP) at this time for --stop-for, and measure until another
+    /// leader's tables come
+    #[arg(long, value_parser = parse_duration)]
+    pub stop_leader_at: Option<Duration>,
+    #[arg(long, default_value = "10s", value_parser = parse_duration)]
+    pub stop_for: Duration,
     /// Kill one agent process at this time and measure until its node is reported lost
     #[arg(long, value_parser = parse_duration)]
     pub kill_agent_at: Option<Duration>,
@@ -63,6 +69,16 @@ pub struct LaunchArgs {
     /// Draw the last map the aggregator shared against the truth (SVG, as `eval --plot`)
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Attack the swarm while it runs: this many hostile messages per second from the launch's
+    /// own session (garbage, truncations, replays, valid encodings with extreme rounds, epochs,
+    /// counts and NaNs under the real nodes' and leaders' names), from --hostile-from on
+    #[arg(long, default_value_t = 0.0)]
+    pub hostile: f64,
+    #[arg(long, default_value = "5s", value_parser = parse_duration)]
+    pub hostile_from: Duration,
+    /// The run fails when no table comes for this long after the first one
+    #[arg(long, default_value = "5s", value_parser = parse_duration)]
+    pub max_table_gap: Duration,
 }
 
 fn truth_of(world: &World) -> Vec<TruthRecord> {
@@ -72,6 +88,55 @@ fn truth_of(world: &World) -> Vec<TruthRecord> {
 struct Proc {
     name: String,
     child: Child,
+    /// Killed by the launch itself (a drill), not a fault.
+    killed: bool,
+    /// Seen exited (with its status) or stopped (SIGSTOP) by the supervision.
+    exited: Option<String>,
+    stopped: bool,
+}
+
+impl Proc {
+    /// Its resident memory (MiB), from `/proc` (Linux).
+    fn rss_mib(&self) -> Option<f64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        let kb: f64 = status.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kb / 1024.0)
+    }
+
+    /// Whether it is stopped (SIGSTOP, or traced), from `/proc` (Linux).
+    fn is_stopped(&self) -> bool {
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{}/stat", self.child.id())) else { return false };
+        // the state follows the command's closing parenthesis
+        stat.rsplit_once(')').and_then(|(_, rest)| rest.split_whitespace().next()).is_some_and(|s| s == "T" || s == "t")
+    }
+}
+
+/// Sends `sig` (STOP, CONT) to `pid` with kill(1).
+fn signal(pid: u32, sig: &str) {
+    if let Err(e) = Command::new("kill").arg(format!("-{sig}")).arg(pid.to_string()).status() {
+        tracing::warn!(pid, sig, error = %e, "could not signal the process");
+    }
+}
+
+/// The supervision of a launch's processes: each that exited without being told to, or stopped,
+/// is reported as it happens and in the summary.
+fn supervise(procs: &mut Procs, elapsed: Duration) {
+    for p in procs.0.iter_mut().filter(|p| !p.killed) {
+        if p.exited.is_none() {
+            if let Ok(Some(status)) = p.child.try_wait() {
+                eprintln!("launch: {} exited ({status}) at {:.1} s", p.name, elapsed.as_secs_f64());
+                p.exited = Some(status.to_string());
+                continue;
+            }
+            let stopped = p.is_stopped();
+            if stopped && !p.stopped {
+                eprintln!("launch: {} is stopped (SIGSTOP) at {:.1} s", p.name, elapsed.as_secs_f64());
+            } else if !stopped && p.stopped {
+                eprintln!("launch: {} runs again at {:.1} s", p.name, elapsed.as_secs_f64());
+            }
+            p.stopped = stopped;
+        }
+    }
 }
 
 /// The children of a launch; every one is stopped (stdin closed, then killed) on drop.
@@ -102,15 +167,16 @@ impl Drop for Procs {
 
 fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path::Path) -> Result<Proc> {
     let log = std::fs::File::create(log_dir.join(format!("{name}.log")))?;
+    let out = std::fs::File::create(log_dir.join(format!("{name}.out")))?;
     let child = Command::new(exe)
         .args(args)
         .stdin(Stdio::piped())
-        .stdout(Stdio::null())
+        .stdout(out)
         .stderr(log)
         .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
         .spawn()
         .with_context(|| format!("starting {name}"))?;
-    Ok(Proc { name: name.into(), child })
+    Ok(Proc { name: name.into(), child, killed: false, exited: None, stopped: false })
 }
 
 /// Rounds of measurements kept beyond the window, per node.
@@ -208,9 +274,12 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         v
     };
     let mut procs = Procs(Vec::new());
+    // round 0 starts once every process had time to join
+    let epoch = now_us() + 1_500_000;
     for k in 0..a.leaders {
         let id = format!("leader-{k}");
         let mut args = vec!["leader".to_string(), "--id".into(), id.clone(), "--shm-prefix".into(), prefix.clone()];
+        args.extend(["--epoch-us".into(), epoch.to_string()]);
         if let Some(c) = &a.leader_config {
             args.extend(["--config".into(), c.display().to_string()]);
         }
@@ -219,8 +288,6 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         }
         procs.0.push(spawn(&exe, &id, &common(&args), &log_dir)?);
     }
-    // round 0 starts once every process had time to join
-    let epoch = now_us() + 1_500_000;
     let mut agent_of_node = HashMap::new();
     for (k, start) in (0..n).step_by(per).enumerate() {
         let end = (start + per).min(n);
@@ -261,9 +328,22 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let mut first_pose_s = None;
     let mut leader_killed: Option<(Instant, u64)> = None;
     let mut failover_s = None;
+    // the aggregator stopped: when, its process, the epoch then; and when another took over
+    let mut leader_stopped: Option<(Instant, usize, u64)> = None;
+    let mut resumed = false;
+    let mut stop_failover_s = None;
     let mut agent_killed: Option<(Instant, String)> = None;
     let mut lost_s = None;
     let mut tables = 0usize;
+    // when each table was read, the longest wait between two, and poses that were not finite
+    let mut table_times: Vec<Instant> = Vec::new();
+    let mut nonfinite_poses = 0usize;
+    let mut last_supervised = Instant::now();
+    // the rogue peer (`swarmloc rogue`), started at --hostile-from; each leader's resident
+    // memory when the attack began, and its largest since
+    let mut rogue: Option<Proc> = None;
+    let mut rss_at_attack: Vec<Option<f64>> = Vec::new();
+    let mut rss_max: Vec<f64> = vec![0.0; a.leaders];
     // (median, p90) of the current map, once a second
     let mut samples: Vec<(f64, f64)> = Vec::new();
     // the measurements some of those maps were solved from, to be solved offline afterwards:
@@ -276,12 +356,52 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 observed.take(&key, message, window);
             }
         }
+        // the rogue listens a second before it attacks
+        let rogue_start = a.hostile_from.saturating_sub(Duration::from_secs(1));
+        if a.hostile > 0.0 && rogue.is_none() && started.elapsed() >= rogue_start {
+            let attack = a.duration.saturating_sub(a.hostile_from);
+            let args = vec![
+                "rogue".to_string(),
+                "--rate".into(),
+                a.hostile.to_string(),
+                "--duration".into(),
+                format!("{}ms", attack.as_millis()),
+                "--swarm".into(),
+                swarm.clone(),
+                "--connect".into(),
+                hub.clone(),
+                "--stop-on-stdin-eof".into(),
+            ];
+            eprintln!(
+                "launch: a rogue peer attacks with {:.0} hostile messages per second from {:.0} s",
+                a.hostile,
+                a.hostile_from.as_secs_f64()
+            );
+            let mut p = spawn(&exe, "rogue", &args, &log_dir)?;
+            p.killed = true; // it ends by itself
+            rogue = Some(p);
+        }
+        if rogue.is_some() && rss_at_attack.is_empty() && started.elapsed() >= a.hostile_from {
+            rss_at_attack = procs.0[..a.leaders].iter().map(Proc::rss_mib).collect();
+        }
+        if last_supervised.elapsed() >= Duration::from_millis(250) {
+            last_supervised = Instant::now();
+            supervise(&mut procs, started.elapsed());
+            if !rss_at_attack.is_empty() {
+                for (m, p) in rss_max.iter_mut().zip(&procs.0[..a.leaders]) {
+                    *m = m.max(p.rss_mib().unwrap_or(0.0));
+                }
+            }
+        }
         if let Some(t) = reader.latest()? {
             if last_round != Some(t.header.round)
                 || last_table.as_ref().is_none_or(|l| l.header.epoch != t.header.epoch)
             {
                 last_round = Some(t.header.round);
                 tables += 1;
+                table_times.push(Instant::now());
+                nonfinite_poses +=
+                    t.records().iter().filter(|p| ![p.x, p.y, p.z].iter().all(|v| v.is_finite())).count();
                 first_pose_s.get_or_insert(started.elapsed().as_secs_f64());
                 if t.header.oldest_sent_unix_us > 0 {
                     let e2e = t.read_unix_us.saturating_sub(t.header.oldest_sent_unix_us) as f64 / 1000.0;
@@ -295,6 +415,11 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                         failover_s = Some(at.elapsed().as_secs_f64());
                     }
                 }
+                if let Some((at, _, epoch)) = leader_stopped {
+                    if stop_failover_s.is_none() && t.header.epoch > epoch {
+                        stop_failover_s = Some(at.elapsed().as_secs_f64());
+                    }
+                }
                 last_table = Some(t);
             }
         }
@@ -305,6 +430,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 let g = &observed;
                 let name = if g.term_leader.is_empty() { "leader-0".to_string() } else { g.term_leader.clone() };
                 if let Some(p) = procs.0.iter_mut().find(|p| p.name == name) {
+                    p.killed = true;
                     let _ = p.child.kill();
                     let _ = p.child.wait();
                     eprintln!("launch: killed the aggregator {name} (SIGKILL) at {:.1} s", elapsed.as_secs_f64());
@@ -312,10 +438,30 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 leader_killed = Some((Instant::now(), epoch));
             }
         }
+        if let (Some(k), None) = (a.stop_leader_at, leader_stopped) {
+            if elapsed >= k {
+                let epoch = last_table.as_ref().map_or(0, |t| t.header.epoch);
+                let name =
+                    if observed.term_leader.is_empty() { "leader-0".to_string() } else { observed.term_leader.clone() };
+                if let Some(i) = procs.0.iter().position(|p| p.name == name) {
+                    signal(procs.0[i].child.id(), "STOP");
+                    eprintln!("launch: stopped the aggregator {name} (SIGSTOP) at {:.1} s", elapsed.as_secs_f64());
+                    leader_stopped = Some((Instant::now(), i, epoch));
+                }
+            }
+        }
+        if let (Some((at, i, _)), false) = (leader_stopped, resumed) {
+            if at.elapsed() >= a.stop_for {
+                signal(procs.0[i].child.id(), "CONT");
+                eprintln!("launch: resumed {} (SIGCONT) at {:.1} s", procs.0[i].name, elapsed.as_secs_f64());
+                resumed = true;
+            }
+        }
         if let (Some(k), None) = (a.kill_agent_at, &agent_killed) {
             if elapsed >= k {
                 let victim = world.ids[n / 2].clone();
                 if let Some(&pi) = agent_of_node.get(&victim) {
+                    procs.0[pi].killed = true;
                     let _ = procs.0[pi].child.kill();
                     let _ = procs.0[pi].child.wait();
                     eprintln!(
@@ -355,7 +501,40 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         }
     }
     let interrupted = stop.load(Ordering::Relaxed);
+    supervise(&mut procs, started.elapsed());
+    let exited: Vec<String> =
+        procs.0.iter().filter_map(|p| p.exited.as_ref().map(|s| format!("{} ({s})", p.name))).collect();
+    let stopped: Vec<String> = procs.0.iter().filter(|p| p.stopped).map(|p| p.name.clone()).collect();
+    // the longest wait for a table after the first one, the end of the run included
+    let run_end = started + a.duration.min(started.elapsed());
+    let mut gaps: Vec<Instant> = table_times.clone();
+    gaps.push(run_end.max(table_times.last().copied().unwrap_or(run_end)));
+    let longest_gap_s = gaps.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).fold(0.0, f64::max);
+    // tables per second under attack: the fewest in any whole second of it
+    let attack_from = started + a.hostile_from;
+    let attack_seconds = a.duration.saturating_sub(a.hostile_from).as_secs();
+    let tables_per_s_min = (a.hostile > 0.0 && attack_seconds > 1).then(|| {
+        (1..attack_seconds)
+            .map(|k| {
+                let (from, to) = (attack_from + Duration::from_secs(k - 1), attack_from + Duration::from_secs(k));
+                table_times.iter().filter(|&&t| t >= from && t < to).count()
+            })
+            .min()
+            .unwrap_or(0)
+    });
+    let rss_growth_mib =
+        rss_at_attack.iter().zip(&rss_max).filter_map(|(a, m)| a.map(|a| m - a)).fold(f64::NAN, f64::max);
     drop(procs);
+    let attacked = rogue.is_some();
+    // the rogue's own count, from its output
+    let hostile_sent = rogue.take().map_or(0, |mut r| {
+        drop(r.child.stdin.take());
+        let _ = r.child.wait();
+        std::fs::read_to_string(log_dir.join("rogue.out"))
+            .ok()
+            .and_then(|o| o.split_whitespace().find_map(|w| w.strip_prefix("sent=")?.parse::<u64>().ok()))
+            .unwrap_or(0)
+    });
     // the same measurements, solved offline
     let g = &observed;
     let (localized, last, last_errors) = summary(&truth, last_table.as_ref());
@@ -405,7 +584,8 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
     // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
     let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
-    if !interrupted && tables > 0 && !a.keep_logs {
+    let healthy = exited.is_empty() && longest_gap_s <= a.max_table_gap.as_secs_f64() && nonfinite_poses == 0;
+    if !interrupted && tables > 0 && healthy && !a.keep_logs {
         let _ = std::fs::remove_dir_all(&log_dir);
     }
     let e2e50 = pct(&e2e_ms, 0.5);
@@ -452,9 +632,32 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         }],
         vec!["first pose after".into(), first_pose_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["leader failover".into(), failover_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec![
+            "take-over after the aggregator stopped".into(),
+            stop_failover_s.map_or("-".into(), |s| format!("{s:.2} s")),
+        ],
         vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
         vec!["messages dropped (bad)".into(), dropped.to_string()],
+        vec!["longest wait for a table".into(), format!("{longest_gap_s:.2} s")],
+        vec![
+            "processes that exited / stopped unasked".into(),
+            format!(
+                "{} / {}",
+                if exited.is_empty() { "none".into() } else { exited.join(", ") },
+                if stopped.is_empty() { "none".into() } else { stopped.join(", ") }
+            ),
+        ],
     ];
+    let mut rows = rows;
+    if attacked {
+        rows.push(vec!["hostile messages sent".into(), hostile_sent.to_string()]);
+        rows.push(vec![
+            "tables per second under attack (fewest in a second)".into(),
+            tables_per_s_min.map_or("-".into(), |n| n.to_string()),
+        ]);
+        rows.push(vec!["leader memory growth under attack (largest)".into(), format!("{rss_growth_mib:.1} MiB")]);
+        rows.push(vec!["poses not finite".into(), nonfinite_poses.to_string()]);
+    }
     print!("{}", crate::table::table(&["", "value"], &rows));
     if a.json {
         let j = serde_json::json!({
@@ -479,13 +682,35 @@ pub fn run(a: LaunchArgs) -> Result<()> {
             "e2e_steady_p50_ms": steady50,
             "e2e_steady_p99_ms": steady99,
             "failover_s": failover_s,
+            "stopped_failover_s": stop_failover_s,
             "agent_lost_s": lost_s,
             "dropped_messages": dropped,
+            "longest_table_gap_s": longest_gap_s,
+            "exited": exited,
+            "stopped": stopped,
+            "hostile_sent": hostile_sent,
+            "tables_per_s_min_under_attack": tables_per_s_min,
+            "leader_rss_growth_mib": rss_growth_mib,
+            "nonfinite_poses": nonfinite_poses,
         });
         println!("{j}");
     }
     if tables == 0 {
         bail!("no pose table was read in {:.0} s (see the process logs)", a.duration.as_secs_f64());
+    }
+    if !interrupted {
+        if !exited.is_empty() {
+            bail!("processes exited while the swarm ran: {} (logs: {})", exited.join(", "), log_dir.display());
+        }
+        if longest_gap_s > a.max_table_gap.as_secs_f64() {
+            bail!(
+                "the swarm stopped producing tables for {longest_gap_s:.1} s (more than --max-table-gap; logs: {})",
+                log_dir.display()
+            );
+        }
+        if nonfinite_poses > 0 {
+            bail!("{nonfinite_poses} published poses were not finite");
+        }
     }
     plotted
 }

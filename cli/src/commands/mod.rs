@@ -6,6 +6,7 @@ pub mod crlb;
 pub mod demo;
 pub mod eval;
 pub mod launch;
+pub mod rogue;
 pub mod router;
 pub mod selfloc;
 pub mod sim;
