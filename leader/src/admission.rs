@@ -97,11 +97,37 @@ impl RoundClock {
     }
 }
 
+/// Who may publish measurements, as the transport's receive threads see it before they decode
+/// a message (see [`Senders::admits`]): the nodes that hold a token and the hosts that speak for
+/// them. Shared between the leader's state machine, which keeps it, and those threads.
+#[derive(Debug, Default)]
+pub struct Senders {
+    pub tokens: std::collections::HashSet<String>,
+    pub claims: Claims,
+}
+
+impl Senders {
+    /// Whether a message on `…/meas/<chunk>` is worth decoding: `chunk` is a node with a token
+    /// (single batches), a host that speaks for nodes, or `host-<node>` for a node with a token
+    /// that no other host speaks for (a bundle's first). A bundle of thousands of made-up nodes
+    /// under a stranger's host is dropped before it costs a decode.
+    pub fn admits(&self, chunk: &str) -> bool {
+        if self.tokens.contains(chunk) || self.claims.is_host(chunk) {
+            return true;
+        }
+        chunk
+            .strip_prefix("host-")
+            .is_some_and(|n| self.tokens.contains(n) && self.claims.host_of(n).is_none_or(|h| h == chunk))
+    }
+}
+
 /// Which agent process (its bundle's host, or the node itself for single batches) speaks for
 /// each node: the first to do so, until the node goes silent.
 #[derive(Clone, Debug, Default)]
 pub struct Claims {
     host: HashMap<String, (String, u64)>,
+    /// Nodes each host speaks for.
+    hosts: HashMap<String, usize>,
 }
 
 impl Claims {
@@ -115,14 +141,31 @@ impl Claims {
             }
             Some((_, last)) if last.saturating_add(lapse_rounds) >= round => false,
             _ => {
+                self.forget(node);
                 self.host.insert(node.to_string(), (host.to_string(), round));
+                *self.hosts.entry(host.to_string()).or_insert(0) += 1;
                 true
             }
         }
     }
 
     pub fn forget(&mut self, node: &str) {
-        self.host.remove(node);
+        if let Some((h, _)) = self.host.remove(node) {
+            if let Some(n) = self.hosts.get_mut(&h) {
+                *n -= 1;
+                if *n == 0 {
+                    self.hosts.remove(&h);
+                }
+            }
+        }
+    }
+
+    pub fn host_of(&self, node: &str) -> Option<&str> {
+        self.host.get(node).map(|(h, _)| h.as_str())
+    }
+
+    pub fn is_host(&self, host: &str) -> bool {
+        self.hosts.contains_key(host)
     }
 }
 
@@ -164,5 +207,20 @@ mod tests {
         assert!(!c.allow("n1", "host-evil", 6, 20));
         assert!(c.allow("n1", "host-n1", 7, 20));
         assert!(c.allow("n1", "host-new", 40, 20), "the first host went silent");
+        assert!(c.is_host("host-new") && !c.is_host("host-n1"));
+    }
+
+    #[test]
+    fn only_known_senders_are_decoded() {
+        let mut s = Senders::default();
+        s.tokens.extend(["n1".to_string(), "n2".to_string(), "n3".to_string()]);
+        assert!(s.admits("n1") && s.admits("host-n1"), "a node, or the first bundle of its host");
+        assert!(!s.admits("ghost7") && !s.admits("host-ghost7"));
+        s.claims.allow("n1", "n1", 1, 20);
+        s.claims.allow("n2", "host-n3", 1, 20);
+        s.claims.allow("n3", "host-n3", 1, 20);
+        assert!(!s.admits("host-n1"), "n1 publishes its own batches");
+        assert!(!s.admits("host-n2"), "n2 is spoken for by host-n3");
+        assert!(s.admits("host-n3"));
     }
 }

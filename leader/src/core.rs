@@ -3,14 +3,14 @@
 //! modules beside this one: [`crate::election`], [`crate::solving`], [`crate::aggregation`],
 //! [`crate::selection`].
 
-use crate::admission::{Claims, RoundClock};
+use crate::admission::{RoundClock, Senders};
 use crate::config::LeaderConfig;
 use crate::links::LinkBook;
 use crate::window::{Intake, MeasWindow};
 use crate::Output;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 use swarmloc::protocol::keys::{Keys, Role};
 use swarmloc::protocol::wire::{self, Decoded, MeasBatch, Message, Plan, PoseTable, SubgraphSolution, Term, WireStats};
 use swarmloc::protocol::Liveliness;
@@ -75,7 +75,8 @@ pub struct LeaderCore {
     /// Rounds read against this process's clock, and which host speaks for each node (see
     /// [`crate::admission`]).
     pub(crate) round_clock: RoundClock,
-    pub(crate) claims: Claims,
+    /// Tokens and claims, shared with the receive threads' gate (see [`LeaderCore::gate`]).
+    pub(crate) senders: Arc<RwLock<Senders>>,
     pub(crate) forgotten_round: u64,
     /// The last `window_rounds` batches of each node.
     pub(crate) window: MeasWindow,
@@ -152,7 +153,7 @@ impl LeaderCore {
             last_tick_us: None,
             resumed_us: None,
             round_clock,
-            claims: Claims::default(),
+            senders: Arc::default(),
             forgotten_round: 0,
             window,
             first_seen: BTreeMap::new(),
@@ -195,6 +196,18 @@ impl LeaderCore {
 
     pub fn keys(&self) -> &Keys {
         &self.keys
+    }
+
+    /// Whether a message on `key` is worth decoding (see [`Senders::admits`]): with
+    /// `require_tokens`, measurements only from known nodes and hosts; everything else is.
+    pub fn gate(&self) -> swarmloc::transport::Gate {
+        let senders = self.senders.clone();
+        let meas = self.keys.meas("");
+        let on = self.cfg.require_tokens;
+        Arc::new(move |key: &str| {
+            let Some(chunk) = key.strip_prefix(&meas) else { return true };
+            !on || senders.read().is_ok_and(|s| s.admits(chunk))
+        })
     }
 
     /// The key expressions this process subscribes to.
@@ -252,6 +265,13 @@ impl LeaderCore {
                     .entry(l.id.clone())
                     .or_insert(AgentSeen { alive: l.alive, last_round: self.newest_round });
                 a.alive = l.alive;
+                if let Ok(mut s) = self.senders.write() {
+                    if l.alive {
+                        s.tokens.insert(l.id.clone());
+                    } else {
+                        s.tokens.remove(&l.id);
+                    }
+                }
                 if !l.alive {
                     tracing::warn!(node = %l.id, "agent left: node lost");
                 }
@@ -314,7 +334,9 @@ impl LeaderCore {
                 return None;
             }
         };
-        if !self.claims.allow(&b.node, host, round, self.cfg.silent_rounds) {
+        let allowed =
+            self.senders.write().is_ok_and(|mut s| s.claims.allow(&b.node, host, round, self.cfg.silent_rounds));
+        if !allowed {
             self.stats.refuse("node spoken for by another host");
             return None;
         }
@@ -442,7 +464,9 @@ impl LeaderCore {
         self.window.forget(&gone);
         for n in &gone {
             self.agents.remove(n);
-            self.claims.forget(n);
+            if let Ok(mut s) = self.senders.write() {
+                s.claims.forget(n);
+            }
             self.round_clock.forget(n);
             self.last_std.remove(n);
             self.scheduled.remove(n);

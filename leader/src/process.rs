@@ -31,8 +31,9 @@ impl<T: Transport> LeaderProcess<T> {
     /// Subscribes what the core listens to and the swarm's liveliness, then declares this
     /// leader's token (last: others see it once it can receive).
     pub fn start(core: LeaderCore, mut transport: T, jobs: Jobs) -> Result<Self, TransportError> {
+        // measurements are decoded only from known nodes and hosts (see `LeaderCore::gate`)
         for pattern in core.subscriptions() {
-            transport.subscribe(&pattern)?;
+            transport.subscribe_gated(&pattern, core.gate())?;
         }
         transport.watch_tokens(&core.keys().alive_all())?;
         transport.declare_token(&core.keys().alive(Role::Leader, &core.id))?;

@@ -56,6 +56,10 @@ pub enum WireError {
     Malformed(String),
     #[error("invalid message: {0}")]
     Invalid(super::validate::Invalid),
+    /// Not decoded: the receiver does not take messages on this key from this sender (see
+    /// `transport::Gate`).
+    #[error("not decoded: no known sender publishes on this key")]
+    NotAdmitted,
 }
 
 pub fn encode(msg: &Message) -> Vec<u8> {
@@ -118,6 +122,11 @@ impl Decoded {
     pub fn of(bytes: &[u8]) -> Self {
         Self { result: decode(bytes), len: bytes.len() }
     }
+
+    /// A message of `len` bytes the receiver's gate kept from being decoded.
+    pub fn not_admitted(len: usize) -> Self {
+        Self { result: Err(WireError::NotAdmitted), len }
+    }
 }
 
 impl WireStats {
@@ -144,6 +153,9 @@ impl WireStats {
                     WireError::UnknownVersion(_) => bump(&mut self.unknown_version),
                     WireError::Malformed(_) => bump(&mut self.malformed),
                     WireError::Invalid(i) => bump(self.invalid.entry(i.cause()).or_insert(0)),
+                    WireError::NotAdmitted => {
+                        bump(self.refused.entry("measurements from no known node or host").or_insert(0))
+                    }
                 };
                 // the 1st, 2nd, 4th, 8th, … of each cause: a flood is said, not written out
                 if n.is_power_of_two() {

@@ -25,6 +25,10 @@ pub enum Event {
     Token { key: String, alive: bool },
 }
 
+/// A receiver's choice, on its receive thread, of what is worth decoding: `false` for a key
+/// drops its message undecoded (delivered as [`crate::protocol::wire::WireError::NotAdmitted`]).
+pub type Gate = std::sync::Arc<dyn Fn(&str) -> bool + Send + Sync>;
+
 /// A transport that could not do what was asked.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TransportError {
@@ -46,6 +50,12 @@ pub enum TransportError {
 pub trait Transport {
     /// Delivers what matches `pattern` from now on (see [`Transport::recv`]).
     fn subscribe(&mut self, pattern: &str) -> Result<(), TransportError>;
+    /// [`Transport::subscribe`], decoding only what `admit` lets through (transports that decode
+    /// on the caller's thread may ignore it: the receiver's own checks still apply).
+    fn subscribe_gated(&mut self, pattern: &str, admit: Gate) -> Result<(), TransportError> {
+        let _ = admit;
+        self.subscribe(pattern)
+    }
     /// Stops delivering what only `pattern` matched.
     fn unsubscribe(&mut self, pattern: &str);
     /// Reports the tokens under `pattern`: those present now, then each change.

@@ -152,6 +152,10 @@ impl ZenohTransport {
 
 impl Transport for ZenohTransport {
     fn subscribe(&mut self, pattern: &str) -> Result<(), TransportError> {
+        self.subscribe_gated(pattern, Arc::new(|_: &str| true))
+    }
+
+    fn subscribe_gated(&mut self, pattern: &str, admit: super::Gate) -> Result<(), TransportError> {
         if self.subscribers.contains_key(pattern) {
             return Ok(());
         }
@@ -161,8 +165,13 @@ impl Transport for ZenohTransport {
             .session()
             .declare_subscriber(pattern.to_string())
             .callback(move |s| {
-                let message = Decoded::of(&s.payload().to_bytes());
-                let event = Event::Message { key: s.key_expr().as_str().to_string(), message };
+                let key = s.key_expr().as_str();
+                let message = if admit(key) {
+                    Decoded::of(&s.payload().to_bytes())
+                } else {
+                    Decoded::not_admitted(s.payload().len())
+                };
+                let event = Event::Message { key: key.to_string(), message };
                 if let Err(mpsc::TrySendError::Full(_)) = tx.try_send(event) {
                     let n = drops.fetch_add(1, Ordering::Relaxed);
                     if n.is_power_of_two() {

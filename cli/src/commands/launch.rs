@@ -266,7 +266,17 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let mut observed = Observed::default();
     let leader_cfg = config_or_default::<LeaderConfig>(a.leader_config.as_deref())?;
     let window = leader_cfg.window_rounds;
-    transport.subscribe(&keys.meas_all())?;
+    // the measurements of the swarm's own nodes (single batches) and hosts (bundles), the only
+    // ones worth decoding for the offline comparison (a rogue peer's are not)
+    let senders: std::collections::HashSet<String> = (0..n)
+        .map(|i| world.ids[i].clone())
+        .chain((0..n).step_by(per).map(|start| format!("host-{}", world.ids[start])))
+        .collect();
+    let meas_prefix = keys.meas("");
+    transport.subscribe_gated(
+        &keys.meas_all(),
+        Arc::new(move |key: &str| key.strip_prefix(&meas_prefix).is_none_or(|c| senders.contains(c))),
+    )?;
     transport.subscribe(&keys.poses())?;
     let common = |extra: &[String]| -> Vec<String> {
         let mut v = extra.to_vec();
