@@ -411,15 +411,7 @@ mod hostile {
     }
 
     fn pose(id: String, x: f64) -> WirePose {
-        WirePose {
-            id,
-            position: [x, 0.0, 0.0],
-            rotation: None,
-            roll_pitch: None,
-            std_m: None,
-            subgraph: 0,
-            anchored: false,
-        }
+        WirePose::at(id, [x, 0.0, 0.0])
     }
 
     fn message(world: &World, a: &Attack) -> (String, Vec<u8>) {

@@ -267,13 +267,18 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     let v: serde_json::Value = serde_json::from_str(&told).unwrap();
     assert_eq!((v["node"].as_str(), v["peers"].is_null()), (Some("dev-1"), true), "{told}");
 
-    // garbage on a measurement key, from a plain zenoh client: dropped and counted
+    // garbage on measurement keys, from a plain zenoh client: dropped and counted
     use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
     use swarmloc::transport::Transport;
     let z = ZenohArgs { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
     let mut client = ZenohTransport::open(&z).expect("client session");
+    // under a node of the swarm it is decoded (and fails); under a name no node or host holds
+    // it is not even decoded
     for _ in 0..3 {
-        client.publish(&format!("swarmloc/{swarm}/meas/n00"), b"not a swarmloc message".to_vec());
+        client.publish(&format!("swarmloc/{swarm}/meas/n1"), b"not a swarmloc message".to_vec());
+    }
+    for _ in 0..2 {
+        client.publish(&format!("swarmloc/{swarm}/meas/stranger"), b"not a swarmloc message".to_vec());
     }
     std::thread::sleep(Duration::from_millis(500));
     drop(client);
@@ -284,5 +289,8 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     let stopped = log.lines().find(|l| l.contains("leader stopped")).unwrap_or_else(|| panic!("{log}"));
     let wire = swarmloc_cli::commands::launch::logged_json(stopped, "wire").unwrap_or_else(|| panic!("{stopped}"));
     assert_eq!(wire["bad_header"], 3, "{stopped}");
+    // (and a first batch or two of the swarm's own, when it came before its node's token)
+    let unknown = wire["refused"]["measurements from no known node or host"].as_u64().unwrap_or(0);
+    assert!(unknown >= 2, "{stopped}");
     drop(router);
 }

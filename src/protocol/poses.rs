@@ -19,6 +19,14 @@ pub struct WirePose {
     pub anchored: bool,
 }
 
+impl WirePose {
+    /// A pose at `position` and nothing else known (no rotation, attitude or `std_m`; subgraph
+    /// 0, not anchored).
+    pub fn at(id: String, position: [f64; 3]) -> Self {
+        Self { id, position, rotation: None, roll_pitch: None, std_m: None, subgraph: 0, anchored: false }
+    }
+}
+
 /// The stitched map of the swarm for one round.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseTable {

@@ -142,26 +142,45 @@ fn supervise(procs: &mut Procs, elapsed: Duration) {
 /// The children of a launch; every one is stopped (stdin closed, then killed) on drop.
 struct Procs(Vec<Proc>);
 
-impl Drop for Procs {
-    fn drop(&mut self) {
+impl Procs {
+    /// Stops every process (stdin closed; killed after 5 s) and returns those that exited
+    /// with an error when told to stop (a leader whose recording failed), not counting those a
+    /// drill killed or that had exited before.
+    fn stop(&mut self) -> Vec<String> {
         for p in &mut self.0 {
             drop(p.child.stdin.take());
         }
         let deadline = Instant::now() + Duration::from_secs(5);
+        let mut failed = Vec::new();
         for p in &mut self.0 {
             loop {
                 match p.child.try_wait() {
-                    Ok(Some(_)) => break,
+                    Ok(Some(status)) => {
+                        if !status.success() && !p.killed && p.exited.is_none() {
+                            failed.push(format!("{} ({status})", p.name));
+                        }
+                        p.exited.get_or_insert_with(|| status.to_string());
+                        break;
+                    }
                     Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(20)),
                     _ => {
                         tracing::warn!(process = %p.name, "did not stop in time: killed");
                         let _ = p.child.kill();
                         let _ = p.child.wait();
+                        p.exited.get_or_insert_with(|| "killed at the end".into());
                         break;
                     }
                 }
             }
         }
+        failed
+    }
+}
+
+/// Every child is stopped on drop (an error return, Ctrl-C), as [`Procs::stop`] does.
+impl Drop for Procs {
+    fn drop(&mut self) {
+        self.stop();
     }
 }
 
@@ -515,6 +534,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let exited: Vec<String> =
         procs.0.iter().filter_map(|p| p.exited.as_ref().map(|s| format!("{} ({s})", p.name))).collect();
     let stopped: Vec<String> = procs.0.iter().filter(|p| p.stopped).map(|p| p.name.clone()).collect();
+    let failed_at_stop = procs.stop();
     // the longest wait for a table after the first one, the end of the run included
     let run_end = started + a.duration.min(started.elapsed());
     let mut gaps: Vec<Instant> = table_times.clone();
@@ -594,7 +614,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
     // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
     let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
-    let healthy = exited.is_empty() && longest_gap_s <= a.max_table_gap.as_secs_f64() && nonfinite_poses == 0;
+    let healthy = exited.is_empty()
+        && failed_at_stop.is_empty()
+        && longest_gap_s <= a.max_table_gap.as_secs_f64()
+        && nonfinite_poses == 0;
     if !interrupted && tables > 0 && healthy && !a.keep_logs {
         let _ = std::fs::remove_dir_all(&log_dir);
     }
@@ -650,6 +673,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         vec!["messages dropped (bad)".into(), dropped.to_string()],
         vec!["longest wait for a table".into(), format!("{longest_gap_s:.2} s")],
         vec![
+            "processes that failed when stopped".into(),
+            if failed_at_stop.is_empty() { "none".into() } else { failed_at_stop.join(", ") },
+        ],
+        vec![
             "processes that exited / stopped unasked".into(),
             format!(
                 "{} / {}",
@@ -697,6 +724,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
             "dropped_messages": dropped,
             "longest_table_gap_s": longest_gap_s,
             "exited": exited,
+            "failed_at_stop": failed_at_stop,
             "stopped": stopped,
             "hostile_sent": hostile_sent,
             "tables_per_s_min_under_attack": tables_per_s_min,
@@ -711,6 +739,9 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     if !interrupted {
         if !exited.is_empty() {
             bail!("processes exited while the swarm ran: {} (logs: {})", exited.join(", "), log_dir.display());
+        }
+        if !failed_at_stop.is_empty() {
+            bail!("processes failed when they stopped: {} (logs: {})", failed_at_stop.join(", "), log_dir.display());
         }
         if longest_gap_s > a.max_table_gap.as_secs_f64() {
             bail!(

@@ -193,19 +193,7 @@ impl Rogue {
 
     fn poses(&mut self) -> Vec<WirePose> {
         let x = self.value();
-        let mut poses = Vec::new();
-        for i in 0..self.nodes.len() {
-            poses.push(WirePose {
-                id: self.nodes[i].clone(),
-                position: [x, 0.0, 0.0],
-                rotation: None,
-                roll_pitch: None,
-                std_m: None,
-                subgraph: 0,
-                anchored: false,
-            });
-        }
-        poses
+        self.nodes.iter().map(|id| WirePose::at(id.clone(), [x, 0.0, 0.0])).collect()
     }
 
     /// The next hostile message: one of a pool of [`POOL`] made in advance, a tenth of which is
