@@ -60,10 +60,6 @@ pub struct AgentCore {
 /// Rounds after which a term that has said nothing gives way to an older one.
 pub const TERM_LAPSE_ROUNDS: u64 = 100;
 
-/// How far beyond the newest epoch seen a schedule's or table's epoch may be (epochs grow by
-/// one per take-over of the aggregator; a forged `u64::MAX` would lock every later one out).
-pub const EPOCH_STEP: u64 = 1024;
-
 impl AgentCore {
     pub fn new(cfg: AgentConfig, nodes: Vec<String>, source: Source) -> Result<Self, KeyError> {
         for n in &nodes {
@@ -147,13 +143,14 @@ impl AgentCore {
         }
     }
 
-    /// Whether `term` is at least the newest seen, at most [`EPOCH_STEP`] epochs beyond it
+    /// Whether `term` is at least the newest seen, at most
+    /// [`swarmloc::protocol::term::EPOCH_STEP`] epochs beyond it
     /// (then it is the newest). A newest term that has said nothing for [`TERM_LAPSE_ROUNDS`]
     /// lapses: leaders restarted all at once begin again at epoch 1.
     fn current_term(&mut self, term: &Term) -> bool {
         let round = self.last_round.unwrap_or(0);
         let lapsed = round > self.term_round.saturating_add(TERM_LAPSE_ROUNDS);
-        if (*term < self.term && !lapsed) || term.epoch > self.term.epoch.saturating_add(EPOCH_STEP) {
+        if (*term < self.term && !lapsed) || !term.within_step_of(self.term.epoch) {
             return false;
         }
         if *term != self.term {

@@ -18,9 +18,6 @@ use swarmloc::solve::clock::{Clock, WallClock};
 use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::PriorPose;
 
-/// How far beyond the highest epoch a leader has seen a term's epoch may be.
-pub const EPOCH_STEP: u64 = 1024;
-
 /// What a leader did, for reports and tests.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct LeaderCounters {
@@ -230,10 +227,10 @@ impl LeaderCore {
     }
 
     /// Whether `term` may come from this swarm: issued by a live leader, at an epoch at most
-    /// [`EPOCH_STEP`] beyond the highest seen (epochs grow by one per take-over; a forged epoch
-    /// of `u64::MAX` would outrank every later aggregator).
+    /// [`swarmloc::protocol::term::EPOCH_STEP`] beyond the highest seen (epochs grow by one per
+    /// take-over; a forged epoch of `u64::MAX` would outrank every later aggregator).
     pub(crate) fn plausible_term(&self, term: &Term) -> bool {
-        self.leaders.contains(&term.leader) && term.epoch <= self.max_epoch.saturating_add(EPOCH_STEP)
+        self.leaders.contains(&term.leader) && term.within_step_of(self.max_epoch)
     }
 
     pub fn plan(&self) -> Option<&Plan> {

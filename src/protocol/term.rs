@@ -11,3 +11,15 @@ pub struct Term {
     pub epoch: u64,
     pub leader: String,
 }
+
+/// How far beyond the newest epoch a receiver has seen a term's epoch may be: epochs grow by one
+/// per take-over, and a forged `u64::MAX` would outrank (or, for an agent, lock out) every later
+/// aggregator.
+pub const EPOCH_STEP: u64 = 1024;
+
+impl Term {
+    /// Whether this term's epoch is at most [`EPOCH_STEP`] beyond `newest_epoch`.
+    pub fn within_step_of(&self, newest_epoch: u64) -> bool {
+        self.epoch <= newest_epoch.saturating_add(EPOCH_STEP)
+    }
+}
