@@ -203,7 +203,7 @@ impl AgentCore {
         let mut batches = self.measure(round, round - first, t, now_us);
         self.published += batches.len() as u64;
         // one message per round: a bundle when this process hosts several nodes
-        if self.nodes.len() > 1 && !batches.is_empty() {
+        if self.bundles() && !batches.is_empty() {
             let host = self.host_id();
             let bundle = Message::MeasBundle(MeasBundle { host: host.clone(), batches });
             told.push(Output::Publish { key: self.keys.meas(&host), bytes: wire::encode(&bundle) });
@@ -216,6 +216,11 @@ impl AgentCore {
             }),
         );
         told
+    }
+
+    /// Whether this process publishes its nodes' batches as one bundle (it hosts several).
+    pub fn bundles(&self) -> bool {
+        self.nodes.len() > 1
     }
 
     /// The name this process publishes its bundles under: `host-<its first node>`.

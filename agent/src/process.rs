@@ -14,12 +14,16 @@ pub struct AgentProcess<T: Transport> {
 }
 
 impl<T: Transport> AgentProcess<T> {
-    /// Subscribes its nodes' schedules and poses, then declares a token per node.
+    /// Subscribes its nodes' schedules and poses, then declares a token per node and, when it
+    /// bundles, one per node under its host (the nodes its bundles may carry).
     pub fn start(core: AgentCore, mut transport: T) -> Result<Self, TransportError> {
         for pattern in core.subscriptions() {
             transport.subscribe(&pattern)?;
         }
         for n in &core.nodes {
+            if core.bundles() {
+                transport.declare_token(&core.keys().hosted(&core.host_id(), n))?;
+            }
             transport.declare_token(&core.keys().alive(Role::Agent, n))?;
         }
         Ok(Self { core, transport })

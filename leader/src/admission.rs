@@ -98,26 +98,56 @@ impl RoundClock {
 }
 
 /// Who may publish measurements, as the transport's receive threads see it before they decode
-/// a message (see [`Senders::admits`]): the nodes that hold a token and the hosts that speak for
-/// them. Shared between the leader's state machine, which keeps it, and those threads.
+/// a message (see [`Senders::admits`]): the nodes that hold a token and the hosts that declared
+/// a token for each node their bundles carry. Shared between the leader's state machine, which
+/// keeps it, and those threads.
 #[derive(Debug, Default)]
 pub struct Senders {
     pub tokens: std::collections::HashSet<String>,
+    /// The host whose bundles may carry each node (its `alive/host/<host>/<node>` token; with
+    /// access control, only a host whose certificate names the node can declare it).
+    hosted: HashMap<String, String>,
+    /// Nodes each host holds a token for.
+    host_nodes: HashMap<String, usize>,
     pub claims: Claims,
 }
 
 impl Senders {
     /// Whether a message on `…/meas/<chunk>` is worth decoding: `chunk` is a node with a token
-    /// (single batches), a host that speaks for nodes, or `host-<node>` for a node with a token
-    /// that no other host speaks for (a bundle's first). A bundle of thousands of made-up nodes
-    /// under a stranger's host is dropped before it costs a decode.
+    /// (single batches) or a host with a token for some node (bundles). A bundle of thousands of
+    /// made-up nodes under a stranger's host is dropped before it costs a decode.
     pub fn admits(&self, chunk: &str) -> bool {
-        if self.tokens.contains(chunk) || self.claims.is_host(chunk) {
-            return true;
+        self.tokens.contains(chunk) || self.host_nodes.contains_key(chunk)
+    }
+
+    /// A host token `<host>/<node>` appeared or went away.
+    pub fn on_hosted(&mut self, host: &str, node: &str, alive: bool) {
+        if alive {
+            if self.hosted.get(node).is_some_and(|h| h == host) {
+                return;
+            }
+            self.drop_hosted(node);
+            self.hosted.insert(node.to_string(), host.to_string());
+            *self.host_nodes.entry(host.to_string()).or_insert(0) += 1;
+        } else if self.hosted.get(node).is_some_and(|h| h == host) {
+            self.drop_hosted(node);
         }
-        chunk
-            .strip_prefix("host-")
-            .is_some_and(|n| self.tokens.contains(n) && self.claims.host_of(n).is_none_or(|h| h == chunk))
+    }
+
+    fn drop_hosted(&mut self, node: &str) {
+        if let Some(h) = self.hosted.remove(node) {
+            if let Some(n) = self.host_nodes.get_mut(&h) {
+                *n -= 1;
+                if *n == 0 {
+                    self.host_nodes.remove(&h);
+                }
+            }
+        }
+    }
+
+    /// Whether a bundle of `host` may carry `node`: the host holds a token for it.
+    pub fn hosts(&self, host: &str, node: &str) -> bool {
+        self.hosted.get(node).is_some_and(|h| h == host)
     }
 }
 
@@ -214,13 +244,17 @@ mod tests {
     fn only_known_senders_are_decoded() {
         let mut s = Senders::default();
         s.tokens.extend(["n1".to_string(), "n2".to_string(), "n3".to_string()]);
-        assert!(s.admits("n1") && s.admits("host-n1"), "a node, or the first bundle of its host");
-        assert!(!s.admits("ghost7") && !s.admits("host-ghost7"));
-        s.claims.allow("n1", "n1", 1, 20);
-        s.claims.allow("n2", "host-n3", 1, 20);
-        s.claims.allow("n3", "host-n3", 1, 20);
-        assert!(!s.admits("host-n1"), "n1 publishes its own batches");
-        assert!(!s.admits("host-n2"), "n2 is spoken for by host-n3");
-        assert!(s.admits("host-n3"));
+        assert!(s.admits("n1"), "a node with a token");
+        assert!(!s.admits("ghost7") && !s.admits("host-ghost7") && !s.admits("host-n1"));
+        s.on_hosted("host-n2", "n2", true);
+        s.on_hosted("host-n2", "n3", true);
+        assert!(s.admits("host-n2") && s.hosts("host-n2", "n3") && !s.hosts("host-n2", "n1"));
+        // a later host token for a node moves it; the old host's going away does not unbind it
+        s.on_hosted("host-x", "n3", true);
+        s.on_hosted("host-n2", "n3", false);
+        assert!(s.hosts("host-x", "n3") && !s.hosts("host-n2", "n3"));
+        s.on_hosted("host-n2", "n2", false);
+        assert!(!s.admits("host-n2"), "no node left under host-n2");
+        assert!(s.admits("host-x"));
     }
 }

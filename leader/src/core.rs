@@ -273,6 +273,11 @@ impl LeaderCore {
                     tracing::warn!(node = %l.id, "agent left: node lost");
                 }
             }
+            Role::Host => {
+                if let (Some((host, node)), Ok(mut s)) = (l.id.split_once('/'), self.senders.write()) {
+                    s.on_hosted(host, node, l.alive);
+                }
+            }
         }
     }
 
@@ -331,6 +336,10 @@ impl LeaderCore {
                 return None;
             }
         };
+        if self.cfg.require_tokens && host != b.node && !self.senders.read().is_ok_and(|s| s.hosts(host, &b.node)) {
+            self.stats.refuse("node in a bundle of a host without its token");
+            return None;
+        }
         let allowed =
             self.senders.write().is_ok_and(|mut s| s.claims.allow(&b.node, host, round, self.cfg.silent_rounds));
         if !allowed {

@@ -241,7 +241,7 @@ fn hostile_messages_are_refused_and_counted() {
         "plan from no live leader, or at a far epoch",
         "plan in this leader's name",
         "round ahead of the leader's clock",
-        "node spoken for by another host",
+        "node in a bundle of a host without its token",
         "node without a liveliness token",
         "table from no live leader, or at a far epoch",
     ] {

@@ -10,6 +10,10 @@
 //! swarmloc/<swarm>/poses              the stitched pose table (from the aggregator)
 //! swarmloc/<swarm>/pose/<node>        one node's pose (from the aggregator)
 //! swarmloc/<swarm>/alive/<role>/<id>  liveliness tokens: role = leader | agent
+//! swarmloc/<swarm>/alive/host/<host>/<node>
+//!                                     ...and, from an agent that bundles, one per hosted node:
+//!                                     the nodes its bundles may carry (with access control,
+//!                                     only the nodes its certificate names)
 //! ```
 //! Subgraph ids are zero-padded so that string order is numeric order. The local
 //! shared-memory pose table is the iceoryx2 service `swarmloc/<swarm>/poses/v1`.
@@ -21,6 +25,8 @@ use std::fmt;
 pub enum Role {
     Leader,
     Agent,
+    /// A bundling agent's claim to a node: the id is `<host>/<node>` (see [`Keys::hosted`]).
+    Host,
 }
 
 impl Role {
@@ -28,6 +34,7 @@ impl Role {
         match self {
             Role::Leader => "leader",
             Role::Agent => "agent",
+            Role::Host => "host",
         }
     }
 }
@@ -99,6 +106,10 @@ impl Keys {
     pub fn alive(&self, role: Role, id: &str) -> String {
         format!("{}/alive/{}/{id}", self.root, role.as_str())
     }
+    /// The token of a bundling agent `host` for one of its `node`s.
+    pub fn hosted(&self, host: &str, node: &str) -> String {
+        format!("{}/alive/host/{host}/{node}", self.root)
+    }
     pub fn alive_all(&self) -> String {
         format!("{}/alive/**", self.root)
     }
@@ -110,9 +121,11 @@ impl Keys {
         let role = match role {
             "leader" => Role::Leader,
             "agent" => Role::Agent,
+            "host" => Role::Host,
             _ => return None,
         };
-        Some((role, id))
+        let chunks = id.split('/').count();
+        (chunks == if role == Role::Host { 2 } else { 1 }).then_some((role, id))
     }
 
     /// What a key of any swarm carries: the chunk after the swarm (`meas`, `schedule`, `plan`,
@@ -151,6 +164,9 @@ mod tests {
         assert_eq!(k.subgraph(3), "swarmloc/demo/subgraph/0003");
         assert_eq!(k.parse_alive(&k.alive(Role::Leader, "l1")), Some((Role::Leader, "l1")));
         assert_eq!(k.parse_alive("swarmloc/other/alive/leader/l1"), None);
+        assert_eq!(k.parse_alive(&k.hosted("host-n1", "n2")), Some((Role::Host, "host-n1/n2")));
+        assert_eq!(k.parse_alive("swarmloc/demo/alive/leader/l1/x"), None);
+        assert_eq!(k.parse_alive("swarmloc/demo/alive/host/host-n1"), None);
         assert_eq!(Keys::topic(&k.meas("n07")), Some("meas"));
         assert_eq!(Keys::topic(&k.plan()), Some("plan"));
         assert_eq!(Keys::topic("elsewhere/demo/meas/n07"), None);
