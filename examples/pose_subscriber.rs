@@ -1,8 +1,9 @@
 //! Subscribes to a swarm's pose stream over zenoh and prints each table as it arrives.
 //!
 //! ```sh
-//! cargo run --release -- launch --duration 60s      # prints the swarm and its endpoint
-//! cargo run --example pose_subscriber -- launch-4242 tcp/127.0.0.1:42301
+//! cargo run --release -- launch --duration 60s      # prints the swarm, a reader's config, the endpoint
+//! cargo run --example pose_subscriber -- launch-4242 /tmp/swarmloc-launch-4242/certs/reader-watch.json5 quic/127.0.0.1:42301
+//! cargo run --example pose_subscriber -- launch-4242 tcp/127.0.0.1:42301   # a launch --insecure
 //! ```
 
 use std::time::{Duration, Instant};
@@ -14,12 +15,21 @@ use swarmloc::transport::{Event, Transport};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let swarm = args.next().unwrap_or_else(|| "default".into());
-    let endpoint = args.next();
-    // a client of the swarm's peers (or a router) when given an endpoint, else a peer on loopback
-    let zenoh = ZenohArgs {
-        mode: Some(if endpoint.is_some() { "client" } else { "peer" }.into()),
-        connect: endpoint.into_iter().collect(),
-        ..ZenohArgs::default()
+    let next = args.next();
+    // a reader's configuration (`swarmloc certs issue --role reader`, or the one `launch` writes)
+    // and the router's endpoint; or, for a swarm run with --insecure, its endpoint on loopback
+    let zenoh = match next {
+        Some(config) if config.ends_with(".json5") => ZenohArgs {
+            zenoh_config: Some(config.into()),
+            connect: args.next().into_iter().collect(),
+            ..ZenohArgs::default()
+        },
+        endpoint => ZenohArgs {
+            mode: Some(if endpoint.is_some() { "client" } else { "peer" }.into()),
+            connect: endpoint.into_iter().collect(),
+            insecure: true,
+            ..ZenohArgs::default()
+        },
     };
     let keys = Keys::new(&swarm)?;
     let mut transport = ZenohTransport::open(&zenoh)?;

@@ -215,35 +215,51 @@ fn shm_files() -> std::collections::BTreeSet<String> {
     out
 }
 
-/// Client mode through `swarmloc router`: a leader and an agent process hosting the room
-/// preset's six nodes, `watch` prints their poses; a garbage message on a measurement key is
-/// dropped and counted by the leader.
+/// Runs `swarmloc certs ARGS` and checks it succeeded.
+fn certs(args: &[&str]) {
+    let out = bin().arg("certs").args(args).output().expect("run certs");
+    assert!(out.status.success(), "certs {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// An authenticated swarm through `swarmloc router` (mutual TLS, access control): identities
+/// from `swarmloc certs`, a leader and an agent process hosting the room preset's six nodes,
+/// `watch` prints their poses, a device driver on stdin. A client without a certificate, or with
+/// one of another authority, is refused; an agent's certificate cannot publish for another node,
+/// a plan or poses, nor declare a leader's or another node's token, where its own node's key gets
+/// through (its garbage is dropped and counted by the leader).
 #[test]
-fn client_mode_through_the_router_and_garbage_is_dropped() {
-    let router = Proc::start(bin().args(["router", "--listen", "tcp/127.0.0.1:0"]));
+fn an_authenticated_swarm_through_the_router_refuses_what_identities_do_not_allow() {
+    let dir = std::env::temp_dir().join(format!("swarmloc-auth-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let d = dir.to_str().unwrap();
+    let swarm = format!("t{}", std::process::id());
+    certs(&["init", "--dir", d, "--swarm", &swarm]);
+    certs(&["issue", "--dir", d, "--role", "router", "--id", "hub", "--endpoint", "quic/127.0.0.1:0"]);
+    certs(&["issue", "--dir", d, "--role", "leader", "--id", "leader-a"]);
+    certs(&["issue", "--dir", d, "--role", "agent", "--id", "room", "--nodes", "n0,n1,n2,n3,n4,n5"]);
+    certs(&["issue", "--dir", d, "--role", "agent", "--id", "dev", "--nodes", "dev-1"]);
+    certs(&["issue", "--dir", d, "--role", "reader", "--id", "watch"]);
+    let config = |stem: &str| dir.join(format!("{stem}.json5")).display().to_string();
+
+    let router = Proc::start(bin().args(["router", "--zenoh-config", &config("router-hub")]));
     let line = router.wait_line(Duration::from_secs(20), |l| l.contains("listening on")).expect("router up");
     let ep = line.rsplit("listening on ").next().unwrap().split(',').next().unwrap().trim().to_string();
-    assert!(ep.starts_with("tcp/127.0.0.1:"), "{line}");
-    let swarm = format!("t{}", std::process::id());
-    let client = |c: &mut Command| {
-        c.args(["--swarm", &swarm, "--mode", "client", "--connect", &ep, "--stop-on-stdin-eof"]);
+    assert!(ep.starts_with("quic/127.0.0.1:"), "{line}");
+    let client = |c: &mut Command, stem: &str| {
+        c.args(["--swarm", &swarm, "--zenoh-config", &config(stem), "--connect", &ep, "--stop-on-stdin-eof"]);
     };
     let mut l = bin();
     l.args(["leader", "--id", "leader-a", "--no-shm"]).env("RUST_LOG", "info");
-    client(&mut l);
+    client(&mut l, "leader-leader-a");
     let leader = Proc::start(&mut l);
     let mut a = bin();
     a.args(["agent", "--preset", "room", "--host", "0..6"]);
-    client(&mut a);
+    client(&mut a, "agent-room");
     let agent = Proc::start(&mut a);
-    let watch = Proc::start(bin().args(["watch", "--json", "--count", "1", "--timeout", "30s"]).args([
-        "--swarm",
-        &swarm,
-        "--mode",
-        "client",
-        "--connect",
-        &ep,
-    ]));
+    let mut w = bin();
+    w.args(["watch", "--json", "--count", "1", "--timeout", "30s"]);
+    client(&mut w, "reader-watch");
+    let watch = Proc::start(&mut w);
     let pose = watch.wait_line(Duration::from_secs(40), |l| l.contains("\"type\":\"pose\"")).expect("a pose arrives");
     let v: serde_json::Value = serde_json::from_str(&pose).unwrap();
     assert!(v["x"].as_f64().unwrap().is_finite());
@@ -251,7 +267,7 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     // a device driver on stdin: a bad line is reported with its line number and skipped
     let mut g = bin();
     g.args(["agent", "--stdin", "--id", "dev-1"]);
-    client(&mut g);
+    client(&mut g, "agent-dev");
     let mut device = Proc::start(&mut g);
     {
         use std::io::Write;
@@ -267,30 +283,99 @@ fn client_mode_through_the_router_and_garbage_is_dropped() {
     let v: serde_json::Value = serde_json::from_str(&told).unwrap();
     assert_eq!((v["node"].as_str(), v["peers"].is_null()), (Some("dev-1"), true), "{told}");
 
-    // garbage on measurement keys, from a plain zenoh client: dropped and counted
     use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
-    use swarmloc::transport::Transport;
-    let z = ZenohArgs { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
-    let mut client = ZenohTransport::open(&z).expect("client session");
-    // under a node of the swarm it is decoded (and fails); under a name no node or host holds
-    // it is not even decoded
-    for _ in 0..3 {
-        client.publish(&format!("swarmloc/{swarm}/meas/n1"), b"not a swarmloc message".to_vec());
-    }
-    for _ in 0..2 {
-        client.publish(&format!("swarmloc/{swarm}/meas/stranger"), b"not a swarmloc message".to_vec());
-    }
+    use swarmloc::transport::{Event, Transport};
+    // no certificate: refused (the session does not open), and refused to start at all
+    // without --insecure
+    let plain = ZenohArgs { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
+    let refused = ZenohTransport::open(&plain).err().expect("an unauthenticated client is refused to start");
+    assert!(refused.to_string().contains("without authentication"), "{refused}");
+    assert!(
+        ZenohTransport::open(&ZenohArgs { insecure: true, ..plain.clone() }).is_err(),
+        "a client without a certificate"
+    );
+    // a certificate of another authority: refused by the router
+    let other = dir.join("other");
+    let o = other.to_str().unwrap();
+    certs(&["init", "--dir", o, "--swarm", &swarm]);
+    certs(&["issue", "--dir", o, "--role", "leader", "--id", "leader-a"]);
+    let forged = ZenohArgs {
+        zenoh_config: Some(other.join("leader-leader-a.json5")),
+        connect: vec![ep.clone()],
+        ..Default::default()
+    };
+    assert!(ZenohTransport::open(&forged).is_err(), "a certificate of another authority");
+
+    // what an agent's certificate may not do, seen by a reader of the whole swarm
+    let session = |stem: &str| {
+        let z = ZenohArgs {
+            zenoh_config: Some(dir.join(format!("{stem}.json5"))),
+            connect: vec![ep.clone()],
+            ..Default::default()
+        };
+        ZenohTransport::open(&z).unwrap_or_else(|e| panic!("{stem}: {e}"))
+    };
+    let mut reader = session("reader-watch");
+    reader.subscribe(&format!("swarmloc/{swarm}/**")).unwrap();
+    reader.watch_tokens(&format!("swarmloc/{swarm}/alive/**")).unwrap();
+    let mut dev = session("agent-dev");
     std::thread::sleep(Duration::from_millis(500));
-    drop(client);
+    let denied = [
+        format!("swarmloc/{swarm}/meas/n1"),
+        format!("swarmloc/{swarm}/meas/host-n0"),
+        format!("swarmloc/{swarm}/plan"),
+        format!("swarmloc/{swarm}/poses"),
+        format!("swarmloc/{swarm}/pose/n1"),
+        format!("swarmloc/{swarm}/schedule/n1"),
+    ];
+    let denied_tokens = [format!("swarmloc/{swarm}/alive/leader/aaa"), format!("swarmloc/{swarm}/alive/agent/dev-2")];
+    for key in &denied_tokens {
+        dev.declare_token(key).unwrap();
+    }
+    // every 100 ms the forged messages, and garbage on its own node's key, which gets through
+    // (a new publisher's first samples can go before it has heard of any subscriber)
+    let own = format!("swarmloc/{swarm}/meas/dev-1");
+    let mut seen: Vec<String> = Vec::new();
+    let end = Instant::now() + Duration::from_secs(20);
+    let mut through_at = None;
+    let mut garbage = 0;
+    while Instant::now() < end && through_at.is_none_or(|t: Instant| t.elapsed() < Duration::from_millis(700)) {
+        for key in &denied {
+            dev.publish(key, b"forged".to_vec());
+        }
+        if through_at.is_none() {
+            dev.publish(&own, b"not a swarmloc message".to_vec());
+            garbage += 1;
+        }
+        let until = Instant::now() + Duration::from_millis(100);
+        while Instant::now() < until {
+            for e in reader.recv(Duration::from_millis(20)) {
+                let key = match e {
+                    Event::Message { key, message } if message.result.is_err() => key,
+                    Event::Token { key, .. } => key,
+                    _ => continue,
+                };
+                if key == own {
+                    through_at.get_or_insert_with(Instant::now);
+                }
+                seen.push(key);
+            }
+        }
+    }
+    assert!(through_at.is_some(), "the agent's own key did not get through: {seen:?}");
+    for key in denied.iter().chain(&denied_tokens) {
+        assert!(!seen.contains(key), "{key} got through the access control");
+    }
+    drop(dev);
+    drop(reader);
     drop(watch);
     let _ = device.stop();
     let _ = agent.stop();
     let log = leader.stop();
     let stopped = log.lines().find(|l| l.contains("leader stopped")).unwrap_or_else(|| panic!("{log}"));
     let wire = swarmloc_cli::commands::launch::logged_json(stopped, "wire").unwrap_or_else(|| panic!("{stopped}"));
-    assert_eq!(wire["bad_header"], 3, "{stopped}");
-    // (and a first batch or two of the swarm's own, when it came before its node's token)
-    let unknown = wire["refused"]["measurements from no known node or host"].as_u64().unwrap_or(0);
-    assert!(unknown >= 2, "{stopped}");
+    let bad = wire["bad_header"].as_u64().unwrap_or(0);
+    assert!(bad >= 1 && bad <= garbage, "{garbage} garbage messages sent: {stopped}");
     drop(router);
+    let _ = std::fs::remove_dir_all(&dir);
 }

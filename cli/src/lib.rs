@@ -51,6 +51,8 @@ pub enum Command {
     Watch(watch::WatchArgs),
     /// A zenoh router (for swarms that span networks: agents and leaders in client mode).
     Router(router::RouterArgs),
+    /// A swarm's certificate authority and its processes' identities (mutual TLS, access control).
+    Certs(certs::CertsCmd),
     /// A rogue peer for drills: floods a swarm with hostile messages (garbage, replays,
     /// extreme rounds and epochs, NaNs, forged plans and tables) under its members' names.
     Rogue(rogue::RogueArgs),
@@ -110,6 +112,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Launch(a) => launch::run(a),
         Command::Watch(a) => watch::run(a),
         Command::Router(a) => router::run(a),
+        Command::Certs(c) => certs::run(c),
         Command::Rogue(a) => rogue::run(a),
         Command::Leader(a) => swarmloc_leader::run::run(a),
         Command::Agent(a) => swarmloc_agent::run::run(a),

@@ -5,6 +5,8 @@
 //! on the same machine. The leader and agent processes run over any [`Transport`]; zenoh and
 //! iceoryx2 types do not appear outside these modules.
 
+#[cfg(feature = "transport")]
+pub mod auth;
 pub mod memory;
 #[cfg(feature = "transport")]
 pub mod process;

@@ -39,6 +39,10 @@ pub struct ZenohArgs {
     /// Discover peers by UDP multicast (off: loopback runs stay on loopback)
     #[cfg_attr(feature = "clap", arg(long))]
     pub multicast: bool,
+    /// Run without TLS and access control (a configuration from `swarmloc certs issue`);
+    /// allowed only where every endpoint is on loopback
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub insecure: bool,
 }
 
 fn json_list(v: &[String]) -> String {
@@ -85,6 +89,15 @@ fn config(args: &ZenohArgs) -> Result<zenoh::Config, TransportError> {
     }
     // no message larger than a receiver accepts is reassembled
     set(&mut c, "transport/link/rx/max_message_size", &crate::protocol::wire::MAX_MESSAGE_BYTES.to_string())?;
+    if let Err(why) = super::auth::check_secure(&c) {
+        if !args.insecure {
+            return Err(open(format!(
+                "refusing to run without authentication: {why}. Give the --zenoh-config `swarmloc certs issue` \
+                 wrote for this process, or --insecure on loopback"
+            )));
+        }
+        super::auth::loopback_only(&c).map_err(|e| open(format!("--insecure is allowed on loopback only: {e}")))?;
+    }
     Ok(c)
 }
 

@@ -19,6 +19,7 @@ use swarmloc::protocol::keys::Keys;
 use swarmloc::protocol::wire::{Decoded, MeasBatch, Message, WireStats};
 use swarmloc::sim::{ScenarioArgs, World};
 use swarmloc::solve::{pose_records, solve, Quiet};
+use swarmloc::transport::auth::{AuthRole, Authority, Identity};
 use swarmloc::transport::process::stop_signal;
 use swarmloc::transport::shm::{LocalTable, PoseTableReader};
 use swarmloc::transport::zenoh::{ZenohArgs, ZenohTransport};
@@ -76,9 +77,115 @@ pub struct LaunchArgs {
     pub hostile: f64,
     #[arg(long, default_value = "5s", value_parser = parse_duration)]
     pub hostile_from: Duration,
+    /// Who the rogue of --hostile is: `agent` holds agent-000's certificate (a compromised
+    /// device that knows the swarm's names), `stranger` has none
+    #[arg(long, default_value = "agent", value_parser = ["agent", "stranger"])]
+    pub hostile_as: String,
     /// The run fails when no table comes for this long after the first one
     #[arg(long, default_value = "5s", value_parser = parse_duration)]
     pub max_table_gap: Duration,
+    /// Kill the router (SIGKILL) at this time, start it again after --router-down-for, and
+    /// measure until tables come again and until they come from one aggregator's term
+    #[arg(long, value_parser = parse_duration)]
+    pub restart_router_at: Option<Duration>,
+    #[arg(long, default_value = "3s", value_parser = parse_duration)]
+    pub router_down_for: Duration,
+    /// Start a `watch` reader, stop it (SIGSTOP) at this time for --stop-for, and measure the
+    /// longest wait for a table meanwhile
+    #[arg(long, value_parser = parse_duration)]
+    pub stop_watch_at: Option<Duration>,
+    /// Without TLS and access control: launch's own session is a zenoh peer that every process
+    /// connects to on loopback, and any process on this machine can join the swarm
+    #[arg(long)]
+    pub insecure: bool,
+}
+
+/// Where a launch's processes meet: by default a `swarmloc router` child with mutual TLS and
+/// access control, every process a client with its own certificate (issued into the log
+/// directory by a throwaway authority); with --insecure, launch's own session as a peer.
+struct Hub {
+    endpoint: String,
+    /// The authority's directory (`None`: insecure).
+    certs: Option<PathBuf>,
+}
+
+impl Hub {
+    /// The zenoh flags of the process whose identity is `stem` (`<role>-<id>`).
+    fn args(&self, stem: &str) -> Vec<String> {
+        match &self.certs {
+            Some(dir) => vec![
+                "--zenoh-config".into(),
+                dir.join(format!("{stem}.json5")).display().to_string(),
+                "--connect".into(),
+                self.endpoint.clone(),
+            ],
+            None => vec!["--connect".into(), self.endpoint.clone(), "--insecure".into()],
+        }
+    }
+
+    /// The zenoh session options of launch's own observer (a reader).
+    fn observer(&self) -> ZenohArgs {
+        match &self.certs {
+            Some(dir) => ZenohArgs {
+                zenoh_config: Some(dir.join("reader-launch.json5")),
+                connect: vec![self.endpoint.clone()],
+                ..Default::default()
+            },
+            None => ZenohArgs { insecure: true, ..Default::default() },
+        }
+    }
+}
+
+/// Issues every identity of the launch (router, leaders, agents with their nodes, two readers)
+/// into `dir`.
+fn issue_identities(dir: &std::path::Path, swarm: &str, leaders: usize, hosts: &[Vec<String>]) -> Result<()> {
+    let ca = Authority::init(dir, swarm)?;
+    let ep = ["quic/127.0.0.1:0".to_string()];
+    let mut ids = vec![Identity::new(AuthRole::Router, "hub", &[])];
+    ids.extend((0..leaders).map(|k| Identity::new(AuthRole::Leader, &format!("leader-{k}"), &[])));
+    ids.extend(hosts.iter().enumerate().map(|(k, nodes)| Identity::new(AuthRole::Agent, &format!("{k:03}"), nodes)));
+    ids.extend(["launch", "watch"].iter().map(|r| Identity::new(AuthRole::Reader, r, &[])));
+    let names = ["localhost".to_string(), "127.0.0.1".to_string()];
+    for i in &ids {
+        let names: &[String] = if i.role == AuthRole::Router { &names } else { &[] };
+        ca.issue(i, names, &ep, 30)?;
+    }
+    Ok(())
+}
+
+/// Starts the router of `dir` (on `listen` when given, else where it was issued to) and waits
+/// for the endpoint it listens on.
+fn start_router(
+    exe: &std::path::Path,
+    name: &str,
+    dir: &std::path::Path,
+    listen: Option<&str>,
+    log_dir: &std::path::Path,
+) -> Result<(Proc, String)> {
+    let mut args =
+        vec!["router".to_string(), "--zenoh-config".into(), dir.join("router-hub.json5").display().to_string()];
+    if let Some(l) = listen {
+        args.extend(["--listen".into(), l.to_string()]);
+    }
+    let mut p = spawn(exe, name, &args, log_dir)?;
+    let out = log_dir.join(format!("{name}.out"));
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let text = std::fs::read_to_string(&out).unwrap_or_default();
+        if let Some(l) = text.lines().find(|l| l.contains("listening on")) {
+            let ep = l.rsplit("listening on ").next().unwrap_or("").split(',').next().unwrap_or("").trim();
+            return Ok((p, ep.to_string()));
+        }
+        if let Ok(Some(status)) = p.child.try_wait() {
+            let log = std::fs::read_to_string(log_dir.join(format!("{name}.log"))).unwrap_or_default();
+            bail!("the router exited ({status}) before it listened:\n{log}");
+        }
+        if Instant::now() > deadline {
+            let _ = p.child.kill();
+            bail!("the router did not listen within 20 s (log: {})", log_dir.join(format!("{name}.log")).display());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 fn truth_of(world: &World) -> Vec<TruthRecord> {
@@ -225,6 +332,9 @@ struct Observed {
     /// The schedule length of each round a table came for (latency model).
     round_latency_ms: BTreeMap<u64, f64>,
     stats: WireStats,
+    /// When each table came over zenoh, and when its term (epoch, aggregator) changed.
+    table_seen: Vec<Instant>,
+    term_changes: Vec<(Instant, u64, String)>,
 }
 
 impl Observed {
@@ -237,6 +347,10 @@ impl Observed {
             Some(Message::MeasBundle(m)) => m.batches.into_iter().for_each(|b| self.remember(b, window)),
             Some(Message::Poses(t)) => {
                 self.lost = t.lost;
+                self.table_seen.push(Instant::now());
+                if self.term_changes.last().is_none_or(|(_, e, l)| (*e, l) != (t.term.epoch, &t.term.leader)) {
+                    self.term_changes.push((Instant::now(), t.term.epoch, t.term.leader.clone()));
+                }
                 self.term_leader = t.term.leader;
                 self.round_latency_ms.insert(t.round, t.round_latency_ms);
             }
@@ -280,8 +394,21 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let exe = std::env::current_exe()?;
 
     let stop = stop_signal(false);
-    let mut transport = ZenohTransport::open(&ZenohArgs::default())?;
-    let hub = transport.locators().into_iter().next().context("the launch session has no locator")?;
+    let hosts: Vec<Vec<String>> = (0..n).step_by(per).map(|s| world.ids[s..(s + per).min(n)].to_vec()).collect();
+    let mut infra = Procs(Vec::new());
+    let (hub, mut transport) = if a.insecure {
+        let t = ZenohTransport::open(&ZenohArgs { insecure: true, ..Default::default() })?;
+        let endpoint = t.locators().into_iter().next().context("the launch session has no locator")?;
+        (Hub { endpoint, certs: None }, t)
+    } else {
+        let dir = log_dir.join("certs");
+        issue_identities(&dir, &swarm, a.leaders, &hosts)?;
+        let (router, endpoint) = start_router(&exe, "router", &dir, None, &log_dir)?;
+        infra.0.push(router);
+        let hub = Hub { endpoint, certs: Some(dir) };
+        let t = ZenohTransport::open(&hub.observer())?;
+        (hub, t)
+    };
     let mut observed = Observed::default();
     let leader_cfg = config_or_default::<LeaderConfig>(a.leader_config.as_deref())?;
     let window = leader_cfg.window_rounds;
@@ -297,9 +424,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         Arc::new(move |key: &str| key.strip_prefix(&meas_prefix).is_none_or(|c| senders.contains(c))),
     )?;
     transport.subscribe(&keys.poses())?;
-    let common = |extra: &[String]| -> Vec<String> {
+    let common = |extra: &[String], stem: &str| -> Vec<String> {
         let mut v = extra.to_vec();
-        v.extend(["--swarm".into(), swarm.clone(), "--connect".into(), hub.clone(), "--stop-on-stdin-eof".into()]);
+        v.extend(["--swarm".into(), swarm.clone(), "--stop-on-stdin-eof".into()]);
+        v.extend(hub.args(stem));
         v
     };
     let mut procs = Procs(Vec::new());
@@ -315,7 +443,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         if let Some(d) = &a.record {
             args.extend(["--record".into(), d.display().to_string()]);
         }
-        procs.0.push(spawn(&exe, &id, &common(&args), &log_dir)?);
+        procs.0.push(spawn(&exe, &id, &common(&args, &format!("leader-{id}")), &log_dir)?);
     }
     let mut agent_of_node = HashMap::new();
     for (k, start) in (0..n).step_by(per).enumerate() {
@@ -333,7 +461,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         for i in start..end {
             agent_of_node.insert(world.ids[i].clone(), procs.0.len());
         }
-        procs.0.push(spawn(&exe, &format!("agent-{k:03}"), &common(&args), &log_dir)?);
+        procs.0.push(spawn(&exe, &format!("agent-{k:03}"), &common(&args, &format!("agent-{k:03}")), &log_dir)?);
     }
     let agents = procs.0.len() - a.leaders;
     eprintln!(
@@ -343,7 +471,13 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         a.duration.as_secs_f64(),
         log_dir.display()
     );
-    eprintln!("launch: watch with `swarmloc watch --swarm {swarm} --connect {hub}` (or `--local`)");
+    eprintln!(
+        "launch: watch with `swarmloc watch --swarm {swarm} {}` (or `--local`)",
+        hub.args("reader-watch").join(" ")
+    );
+    if let Some(dir) = &hub.certs {
+        eprintln!("launch: a router with mutual TLS and access control; identities in {}", dir.display());
+    }
 
     let reader = PoseTableReader::new(Some(&prefix), &keys.shm_service())?;
     let started = Instant::now();
@@ -361,6 +495,23 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let mut leader_stopped: Option<(Instant, usize, u64)> = None;
     let mut resumed = false;
     let mut stop_failover_s = None;
+    // the router killed (when), started again (when); the watch reader stopped (when)
+    let mut router_killed: Option<Instant> = None;
+    let mut router_restarted: Option<Instant> = None;
+    let mut watch_stopped: Option<Instant> = None;
+    let mut watch_resumed = false;
+    if a.restart_router_at.is_some() && hub.certs.is_none() {
+        bail!("--restart-router-at needs the router: it is launch's own session with --insecure");
+    }
+    let mut watcher = match a.stop_watch_at {
+        Some(_) => {
+            let mut args = vec!["watch".to_string(), "--swarm".into(), swarm.clone(), "--json".into()];
+            args.extend(["--timeout".into(), "60s".into(), "--stop-on-stdin-eof".into()]);
+            args.extend(hub.args("reader-watch"));
+            Some(spawn(&exe, "watch", &args, &log_dir)?)
+        }
+        None => None,
+    };
     let mut agent_killed: Option<(Instant, String)> = None;
     let mut lost_s = None;
     let mut tables = 0usize;
@@ -397,10 +548,21 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 format!("{}ms", attack.as_millis()),
                 "--swarm".into(),
                 swarm.clone(),
-                "--connect".into(),
-                hub.clone(),
                 "--stop-on-stdin-eof".into(),
+                "--nodes".into(),
+                world.ids.join(","),
+                "--leaders".into(),
+                (0..a.leaders).map(|k| format!("leader-{k}")).collect::<Vec<_>>().join(","),
             ];
+            let mut args = args;
+            match (&hub.certs, a.hostile_as.as_str()) {
+                // a stranger: a plain client of the router's endpoint, without a certificate
+                (Some(_), "stranger") => {
+                    args.extend(["--mode".into(), "client".into(), "--connect".into(), hub.endpoint.clone()]);
+                    args.push("--insecure".into());
+                }
+                _ => args.extend(hub.args("agent-000")),
+            }
             eprintln!(
                 "launch: a rogue peer attacks with {:.0} hostile messages per second from {:.0} s",
                 a.hostile,
@@ -416,6 +578,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         if last_supervised.elapsed() >= Duration::from_millis(250) {
             last_supervised = Instant::now();
             supervise(&mut procs, started.elapsed());
+            supervise(&mut infra, started.elapsed());
             if !rss_at_attack.is_empty() {
                 for (m, p) in rss_max.iter_mut().zip(&procs.0[..a.leaders]) {
                     *m = m.max(p.rss_mib().unwrap_or(0.0));
@@ -486,6 +649,39 @@ pub fn run(a: LaunchArgs) -> Result<()> {
                 resumed = true;
             }
         }
+        if let (Some(k), None, Some(_)) = (a.restart_router_at, router_killed, &hub.certs) {
+            if elapsed >= k {
+                if let Some(r) = infra.0.iter_mut().find(|p| p.exited.is_none() && !p.killed) {
+                    r.killed = true;
+                    let _ = r.child.kill();
+                    let _ = r.child.wait();
+                }
+                eprintln!("launch: killed the router (SIGKILL) at {:.1} s", elapsed.as_secs_f64());
+                router_killed = Some(Instant::now());
+            }
+        }
+        if let (Some(at), None, Some(dir)) = (router_killed, router_restarted, &hub.certs) {
+            if at.elapsed() >= a.router_down_for {
+                let (r, ep) = start_router(&exe, "router-2", dir, Some(&hub.endpoint), &log_dir)?;
+                eprintln!("launch: started the router again on {ep} at {:.1} s", started.elapsed().as_secs_f64());
+                infra.0.push(r);
+                router_restarted = Some(Instant::now());
+            }
+        }
+        if let (Some(k), None, Some(w)) = (a.stop_watch_at, watch_stopped, &watcher) {
+            if elapsed >= k {
+                signal(w.child.id(), "STOP");
+                eprintln!("launch: stopped the watch reader (SIGSTOP) at {:.1} s", elapsed.as_secs_f64());
+                watch_stopped = Some(Instant::now());
+            }
+        }
+        if let (Some(at), false, Some(w)) = (watch_stopped, watch_resumed, &watcher) {
+            if at.elapsed() >= a.stop_for {
+                signal(w.child.id(), "CONT");
+                eprintln!("launch: resumed the watch reader (SIGCONT) at {:.1} s", elapsed.as_secs_f64());
+                watch_resumed = true;
+            }
+        }
         if let (Some(k), None) = (a.kill_agent_at, &agent_killed) {
             if elapsed >= k {
                 let victim = world.ids[n / 2].clone();
@@ -531,19 +727,45 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     }
     let interrupted = stop.load(Ordering::Relaxed);
     supervise(&mut procs, started.elapsed());
-    let exited: Vec<String> =
-        procs.0.iter().filter_map(|p| p.exited.as_ref().map(|s| format!("{} ({s})", p.name))).collect();
-    let stopped: Vec<String> = procs.0.iter().filter(|p| p.stopped).map(|p| p.name.clone()).collect();
-    let failed_at_stop = procs.stop();
+    supervise(&mut infra, started.elapsed());
+    let all = || procs.0.iter().chain(&infra.0);
+    let exited: Vec<String> = all().filter_map(|p| p.exited.as_ref().map(|s| format!("{} ({s})", p.name))).collect();
+    let stopped: Vec<String> = all().filter(|p| p.stopped).map(|p| p.name.clone()).collect();
+    let mut failed_at_stop = procs.stop();
+    failed_at_stop.extend(infra.stop());
+    if let Some(mut w) = watcher.take() {
+        drop(w.child.stdin.take());
+        let _ = w.child.kill();
+        let _ = w.child.wait();
+    }
+    // the router drill: tables over zenoh again after the restart, and one term from then on
+    let g = &observed;
+    let router_tables_s =
+        router_restarted.and_then(|r| g.table_seen.iter().find(|&&t| t > r).map(|t| (*t - r).as_secs_f64()));
+    let router_one_term_s = router_restarted
+        .map(|r| g.term_changes.iter().rev().find(|c| c.0 > r).map_or(0.0, |c| (c.0 - r).as_secs_f64()));
+    // the stopped watch: the longest wait for a table (shared memory) while it was stopped
+    let watch_gap_s = watch_stopped.map(|w| {
+        let until = w + a.stop_for;
+        let mut t: Vec<Instant> = table_times.iter().copied().filter(|&t| t >= w && t <= until).collect();
+        t.insert(0, w);
+        t.push(until.min(started + a.duration));
+        t.windows(2).map(|p| p[1].saturating_duration_since(p[0]).as_secs_f64()).fold(0.0, f64::max)
+    });
     // the longest wait for a table after the first one, the end of the run included
     let run_end = started + a.duration.min(started.elapsed());
     let mut gaps: Vec<Instant> = table_times.clone();
     gaps.push(run_end.max(table_times.last().copied().unwrap_or(run_end)));
     let longest_gap_s = gaps.windows(2).map(|w| (w[1] - w[0]).as_secs_f64()).fold(0.0, f64::max);
-    // tables per second under attack: the fewest in any whole second of it
+    // tables per second from --hostile-from on (under attack, when there is one): the fewest in
+    // any whole second, and the mean
     let attack_from = started + a.hostile_from;
     let attack_seconds = a.duration.saturating_sub(a.hostile_from).as_secs();
-    let tables_per_s_min = (a.hostile > 0.0 && attack_seconds > 1).then(|| {
+    let tables_per_s_mean = (attack_seconds > 1).then(|| {
+        let to = attack_from + Duration::from_secs(attack_seconds);
+        table_times.iter().filter(|&&t| t >= attack_from && t < to).count() as f64 / attack_seconds as f64
+    });
+    let tables_per_s_min = (attack_seconds > 1).then(|| {
         (1..attack_seconds)
             .map(|k| {
                 let (from, to) = (attack_from + Duration::from_secs(k - 1), attack_from + Duration::from_secs(k));
@@ -670,6 +892,21 @@ pub fn run(a: LaunchArgs) -> Result<()> {
             stop_failover_s.map_or("-".into(), |s| format!("{s:.2} s")),
         ],
         vec!["agent reported lost after".into(), lost_s.map_or("-".into(), |s| format!("{s:.2} s"))],
+        vec![
+            "router restarted: tables again / one term after".into(),
+            match (router_restarted, router_tables_s, router_one_term_s) {
+                (None, ..) => "-".into(),
+                (Some(_), t, o) => format!(
+                    "{} / {}",
+                    t.map_or("none".into(), |t| format!("{t:.2} s")),
+                    o.map_or("-".into(), |o| format!("{o:.2} s"))
+                ),
+            },
+        ],
+        vec![
+            "longest wait for a table while the watch was stopped".into(),
+            watch_gap_s.map_or("-".into(), |s| format!("{:.0} ms", s * 1e3)),
+        ],
         vec!["messages dropped (bad)".into(), dropped.to_string()],
         vec!["longest wait for a table".into(), format!("{longest_gap_s:.2} s")],
         vec![
@@ -686,12 +923,19 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         ],
     ];
     let mut rows = rows;
+    rows.push(vec![
+        format!(
+            "tables per second from {:.0} s{}: mean / fewest in a second",
+            a.hostile_from.as_secs_f64(),
+            if attacked { " (under attack)" } else { "" }
+        ),
+        match (tables_per_s_mean, tables_per_s_min) {
+            (Some(m), Some(n)) => format!("{m:.1} / {n}"),
+            _ => "-".into(),
+        },
+    ]);
     if attacked {
         rows.push(vec!["hostile messages sent".into(), hostile_sent.to_string()]);
-        rows.push(vec![
-            "tables per second under attack (fewest in a second)".into(),
-            tables_per_s_min.map_or("-".into(), |n| n.to_string()),
-        ]);
         rows.push(vec!["leader memory growth under attack (largest)".into(), format!("{rss_growth_mib:.1} MiB")]);
         rows.push(vec!["poses not finite".into(), nonfinite_poses.to_string()]);
     }
@@ -721,13 +965,19 @@ pub fn run(a: LaunchArgs) -> Result<()> {
             "failover_s": failover_s,
             "stopped_failover_s": stop_failover_s,
             "agent_lost_s": lost_s,
+            "router_tables_again_s": router_tables_s,
+            "router_one_term_s": router_one_term_s,
+            "watch_stopped_longest_gap_s": watch_gap_s,
+            "secure": hub.certs.is_some(),
             "dropped_messages": dropped,
             "longest_table_gap_s": longest_gap_s,
             "exited": exited,
             "failed_at_stop": failed_at_stop,
             "stopped": stopped,
             "hostile_sent": hostile_sent,
-            "tables_per_s_min_under_attack": tables_per_s_min,
+            "tables_per_s_min": tables_per_s_min,
+            "tables_per_s_mean": tables_per_s_mean,
+            "attacked": attacked,
             "leader_rss_growth_mib": rss_growth_mib,
             "nonfinite_poses": nonfinite_poses,
         });

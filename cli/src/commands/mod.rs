@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod certs;
 pub mod crlb;
 pub mod demo;
 pub mod eval;

@@ -36,6 +36,12 @@ pub struct RogueArgs {
     /// Stop when stdin closes (set by `swarmloc launch`)
     #[arg(long)]
     pub stop_on_stdin_eof: bool,
+    /// Names it knows beforehand (an insider's: the swarm's nodes and leaders), where it cannot
+    /// overhear them (its certificate lets it subscribe to nothing)
+    #[arg(long, value_delimiter = ',')]
+    pub nodes: Vec<String>,
+    #[arg(long, value_delimiter = ',')]
+    pub leaders: Vec<String>,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -50,6 +56,7 @@ pub fn run(a: RogueArgs) -> Result<()> {
     transport.subscribe(&keys.poses())?;
     transport.subscribe(&keys.plan())?;
     let mut rogue = Rogue::new(a.seed, keys);
+    rogue.know(&a.nodes, &a.leaders);
     let started = Instant::now();
     let mut heard = 0u64;
     while started.elapsed() < a.duration + Duration::from_secs(1) && !stop.load(Ordering::Relaxed) {
@@ -120,6 +127,20 @@ impl Rogue {
             Message::Poses(t) => add(&mut self.known, &mut self.leaders, &t.term.leader, "l:"),
             Message::Plan(p) => add(&mut self.known, &mut self.leaders, &p.term.leader, "l:"),
             _ => {}
+        }
+    }
+
+    /// Names known beforehand.
+    pub fn know(&mut self, nodes: &[String], leaders: &[String]) {
+        for n in nodes {
+            if self.known.insert(format!("n:{n}")) {
+                self.nodes.push(n.clone());
+            }
+        }
+        for l in leaders {
+            if self.known.insert(format!("l:{l}")) {
+                self.leaders.push(l.clone());
+            }
         }
     }
 

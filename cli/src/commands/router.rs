@@ -1,4 +1,5 @@
-//! `swarmloc router`: a zenoh router for swarms that span networks.
+//! `swarmloc router`: a zenoh router, the one place a swarm's clients meet (mutual TLS and
+//! access control from `swarmloc certs`; `--insecure` on loopback only).
 
 use anyhow::Result;
 use clap::Args;
@@ -13,9 +14,13 @@ pub struct RouterArgs {
     /// Endpoints to listen on [default: the --zenoh-config file's, else tcp/127.0.0.1:7447]
     #[arg(long)]
     pub listen: Vec<String>,
-    /// A zenoh JSON5 config (e.g. configs/zenoh-tls.json5 with your certificates)
+    /// A zenoh JSON5 config: the router-<id>.json5 `swarmloc certs issue --role router` wrote
+    /// (mutual TLS, access control)
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// Run without TLS and access control (loopback only)
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 pub fn run(a: RouterArgs) -> Result<()> {
@@ -30,6 +35,7 @@ pub fn run(a: RouterArgs) -> Result<()> {
         connect: Vec::new(),
         zenoh_config: a.zenoh_config.clone(),
         multicast: false,
+        insecure: a.insecure,
     };
     let stop = stop_signal(true);
     let router = ZenohTransport::open(&z)?;

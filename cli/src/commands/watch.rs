@@ -35,6 +35,9 @@ pub struct WatchArgs {
     /// Give up when no table arrives for this long
     #[arg(long, default_value = "30s", value_parser = parse_duration)]
     pub timeout: Duration,
+    /// Stop when stdin closes (set by `swarmloc launch`)
+    #[arg(long)]
+    pub stop_on_stdin_eof: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -70,7 +73,7 @@ fn show(a: &WatchArgs, round: u64, recs: &[PoseRecord], extra: &str) {
 
 pub fn run(a: WatchArgs) -> Result<()> {
     let keys = Keys::new(&a.swarm)?;
-    let stop = stop_signal(false);
+    let stop = stop_signal(a.stop_on_stdin_eof);
     let mut shown = 0usize;
     let mut last = Instant::now();
     if a.local {
