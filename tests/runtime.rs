@@ -127,6 +127,29 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
 }
 
+/// The router killed and started again 3 s later, and a `watch` reader stopped for 4 s, in one
+/// authenticated room swarm: tables come again over zenoh after the router is back, they come
+/// from one term by the end, and the run goes on (no process exited, no wait for a table over
+/// launch's --max-table-gap).
+#[test]
+fn a_swarm_survives_its_router_restarting_and_a_stopped_reader() {
+    let _shm = SHM.lock().unwrap_or_else(|e| e.into_inner());
+    let out = bin()
+        .args(["launch", "--preset", "room", "--leaders", "2", "--duration", "16s", "--json"])
+        .args(["--restart-router-at", "4s", "--router-down-for", "3s", "--stop-watch-at", "9s", "--stop-for", "4s"])
+        .output()
+        .expect("run launch");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "launch failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&stdout);
+    assert_eq!(j["secure"], true, "{j}");
+    assert_eq!(j["localized"], 6, "{j}");
+    assert!(j["router_tables_again_s"].as_f64().is_some(), "no table over zenoh after the router came back: {j}");
+    assert!(j["router_one_term_s"].as_f64().is_some(), "{j}");
+    assert!(j["watch_stopped_longest_gap_s"].as_f64().is_some(), "the watch drill did not run: {j}");
+    assert!(j["exited"].as_array().is_some_and(|e| e.is_empty()), "{j}");
+}
+
 /// Ctrl-C stops `launch` cleanly: it prints its summary and exits 0, and leaves no process of
 /// its swarm and nothing of iceoryx2's behind.
 #[test]

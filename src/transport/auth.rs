@@ -319,52 +319,46 @@ fn path_str(p: &Path) -> String {
 /// How long a silent link lives (ms): a hung process is declared gone after 2 s.
 const LEASE_MS: u64 = 2000;
 
-/// A client's configuration: mutual TLS to `endpoints`, reconnecting within a second of a
-/// router's return.
-fn client_config(ca: &Path, issued: &Issued, endpoints: &[String]) -> Value {
+/// What a client's and a router's configurations share: `mode`, mutual TLS with `issued`'s
+/// certificate (on the side its mode uses), QUIC or TLS links, the lease, no multicast.
+fn base_config(mode: &str, ca: &Path, issued: &Issued) -> Value {
+    let side = if mode == "router" { "listen" } else { "connect" };
+    let mut tls = json!({ "root_ca_certificate": path_str(ca), "enable_mtls": true });
+    tls[format!("{side}_private_key")] = path_str(&issued.key).into();
+    tls[format!("{side}_certificate")] = path_str(&issued.certificate).into();
+    if mode == "client" {
+        tls["verify_name_on_connect"] = true.into();
+    }
     json!({
-        "mode": "client",
-        "connect": {
-            "endpoints": endpoints,
-            "timeout_ms": 10000,
-            "exit_on_failure": true,
-            "retry": { "period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2 },
-        },
+        "mode": mode,
         "scouting": { "multicast": { "enabled": false } },
         "timestamping": { "enabled": true },
-        "transport": { "link": {
-            "tx": { "lease": LEASE_MS },
-            "protocols": ["quic", "tls"],
-            "tls": {
-                "root_ca_certificate": path_str(ca),
-                "enable_mtls": true,
-                "connect_private_key": path_str(&issued.key),
-                "connect_certificate": path_str(&issued.certificate),
-                "verify_name_on_connect": true,
-            },
-        } },
+        "transport": { "link": { "tx": { "lease": LEASE_MS }, "protocols": ["quic", "tls"], "tls": tls } },
     })
+}
+
+/// A client's configuration: mutual TLS to `endpoints`, reconnecting within a second or two
+/// of a router's return: an attempt is given up after 1.5 s (a QUIC handshake towards a
+/// router that is down gets no answer at all, and zenoh's default waits 10 s before the next
+/// try), and tried again after 0.25–1 s.
+fn client_config(ca: &Path, issued: &Issued, endpoints: &[String]) -> Value {
+    let mut c = base_config("client", ca, issued);
+    c["transport"]["unicast"] = json!({ "open_timeout": 1500 });
+    c["connect"] = json!({
+        "endpoints": endpoints,
+        "timeout_ms": 10000,
+        "exit_on_failure": true,
+        "retry": { "period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2 },
+    });
+    c
 }
 
 /// A router's configuration: mutual TLS on `listen`, access control `acl`.
 fn router_config(ca: &Path, issued: &Issued, listen: &[String], acl: Value) -> Value {
-    json!({
-        "mode": "router",
-        "listen": { "endpoints": listen },
-        "scouting": { "multicast": { "enabled": false } },
-        "timestamping": { "enabled": true },
-        "transport": { "link": {
-            "tx": { "lease": LEASE_MS },
-            "protocols": ["quic", "tls"],
-            "tls": {
-                "root_ca_certificate": path_str(ca),
-                "enable_mtls": true,
-                "listen_private_key": path_str(&issued.key),
-                "listen_certificate": path_str(&issued.certificate),
-            },
-        } },
-        "access_control": acl,
-    })
+    let mut c = base_config("router", ca, issued);
+    c["listen"] = json!({ "endpoints": listen });
+    c["access_control"] = acl;
+    c
 }
 
 /// zenoh's access control for `identities` (see the module's table), default deny.
