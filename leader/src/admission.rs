@@ -156,8 +156,6 @@ impl Senders {
 #[derive(Clone, Debug, Default)]
 pub struct Claims {
     host: HashMap<String, (String, u64)>,
-    /// Nodes each host speaks for.
-    hosts: HashMap<String, usize>,
 }
 
 impl Claims {
@@ -171,31 +169,18 @@ impl Claims {
             }
             Some((_, last)) if last.saturating_add(lapse_rounds) >= round => false,
             _ => {
-                self.forget(node);
                 self.host.insert(node.to_string(), (host.to_string(), round));
-                *self.hosts.entry(host.to_string()).or_insert(0) += 1;
                 true
             }
         }
     }
 
     pub fn forget(&mut self, node: &str) {
-        if let Some((h, _)) = self.host.remove(node) {
-            if let Some(n) = self.hosts.get_mut(&h) {
-                *n -= 1;
-                if *n == 0 {
-                    self.hosts.remove(&h);
-                }
-            }
-        }
+        self.host.remove(node);
     }
 
     pub fn host_of(&self, node: &str) -> Option<&str> {
         self.host.get(node).map(|(h, _)| h.as_str())
-    }
-
-    pub fn is_host(&self, host: &str) -> bool {
-        self.hosts.contains_key(host)
     }
 }
 
@@ -237,7 +222,7 @@ mod tests {
         assert!(!c.allow("n1", "host-evil", 6, 20));
         assert!(c.allow("n1", "host-n1", 7, 20));
         assert!(c.allow("n1", "host-new", 40, 20), "the first host went silent");
-        assert!(c.is_host("host-new") && !c.is_host("host-n1"));
+        assert_eq!(c.host_of("n1"), Some("host-new"), "host-new speaks for n1, host-n1 no more");
     }
 
     #[test]

@@ -118,6 +118,19 @@ pub struct Issued {
     pub config: PathBuf,
 }
 
+impl Issued {
+    /// Where `identity`'s files are in the authority's directory `dir`.
+    fn in_dir(dir: &Path, identity: Identity) -> Self {
+        let stem = identity.stem();
+        Self {
+            certificate: dir.join(format!("{stem}.pem")),
+            key: dir.join(format!("{stem}.key")),
+            config: dir.join(format!("{stem}.json5")),
+            identity,
+        }
+    }
+}
+
 /// A swarm's certificate authority: a directory holding `ca.pem`, `ca.key`, `swarm`, and each
 /// issued identity's `<role>-<id>.pem`, `.key` and `.json5`.
 pub struct Authority {
@@ -216,12 +229,7 @@ impl Authority {
         let issuer = Issuer::from_ca_cert_pem(&self.ca_pem, &self.ca_key)?;
         let cert = params.signed_by(&key, &issuer)?;
         let stem = identity.stem();
-        let issued = Issued {
-            identity: identity.clone(),
-            certificate: self.dir.join(format!("{stem}.pem")),
-            key: self.dir.join(format!("{stem}.key")),
-            config: self.dir.join(format!("{stem}.json5")),
-        };
+        let issued = Issued::in_dir(&self.dir, identity.clone());
         write(&issued.key, &key.serialize_pem(), true)?;
         write(&issued.certificate, &cert.pem(), false)?;
         if identity.role == AuthRole::Router {
@@ -280,26 +288,24 @@ impl Authority {
     /// The router's access control for every identity in the directory (zenoh's
     /// `access_control` section: default deny).
     pub fn access_control(&self) -> Result<Value, AuthError> {
-        let identities = self.identities()?;
+        self.access_control_of(&self.identities()?)
+    }
+
+    fn access_control_of(&self, identities: &[Identity]) -> Result<Value, AuthError> {
         let keys = Keys::new(&self.swarm).map_err(|e| AuthError::Invalid(e.to_string()))?;
-        Ok(access_control(&keys, &identities, |i| self.common_name(i)))
+        Ok(access_control(&keys, identities, |i| self.common_name(i)))
     }
 
     /// Rewrites each router's configuration (listening where it was issued to) with the
     /// current access control.
     pub fn write_router_configs(&self) -> Result<(), AuthError> {
-        let acl = self.access_control()?;
-        for id in self.identities()?.into_iter().filter(|i| i.role == AuthRole::Router) {
-            let stem = id.stem();
-            let listen_path = self.dir.join(format!("{stem}.listen"));
+        let identities = self.identities()?;
+        let acl = self.access_control_of(&identities)?;
+        for id in identities.into_iter().filter(|i| i.role == AuthRole::Router) {
+            let listen_path = self.dir.join(format!("{}.listen", id.stem()));
             let listen: Vec<String> =
                 serde_json::from_str(&read(&listen_path)?).map_err(|e| file_error(&listen_path, e))?;
-            let issued = Issued {
-                identity: id,
-                certificate: self.dir.join(format!("{stem}.pem")),
-                key: self.dir.join(format!("{stem}.key")),
-                config: self.dir.join(format!("{stem}.json5")),
-            };
+            let issued = Issued::in_dir(&self.dir, id);
             let config = router_config(&self.ca_path(), &issued, &listen, acl.clone());
             write(&issued.config, &serde_json::to_string_pretty(&config).unwrap_or_default(), false)?;
         }
