@@ -325,6 +325,12 @@ fn path_str(p: &Path) -> String {
 /// How long a silent link lives (ms): a hung process is declared gone after 2 s.
 const LEASE_MS: u64 = 2000;
 
+/// A leader's link lives shorter: a killed aggregator sends nothing over QUIC (no reset comes
+/// from the kernel, as it does over TCP), so the router learns it is gone only when its lease
+/// ends, and the next leader takes over at once then. zenoh sends a keep-alive every quarter
+/// of the lease on a link that has nothing else to send.
+const LEADER_LEASE_MS: u64 = 300;
+
 /// What a client's and a router's configurations share: `mode`, mutual TLS with `issued`'s
 /// certificate (on the side its mode uses), QUIC or TLS links, the lease, no multicast.
 fn base_config(mode: &str, ca: &Path, issued: &Issued) -> Value {
@@ -335,11 +341,12 @@ fn base_config(mode: &str, ca: &Path, issued: &Issued) -> Value {
     if mode == "client" {
         tls["verify_name_on_connect"] = true.into();
     }
+    let lease = if issued.identity.role == AuthRole::Leader { LEADER_LEASE_MS } else { LEASE_MS };
     json!({
         "mode": mode,
         "scouting": { "multicast": { "enabled": false } },
         "timestamping": { "enabled": true },
-        "transport": { "link": { "tx": { "lease": LEASE_MS }, "protocols": ["quic", "tls"], "tls": tls } },
+        "transport": { "link": { "tx": { "lease": lease }, "protocols": ["quic", "tls"], "tls": tls } },
     })
 }
 
