@@ -37,6 +37,9 @@ pub struct BearingChecks {
     /// 0: never.
     pub residual_sigma: f64,
     pub residual_floor_deg: f64,
+    /// Rounds of that check and solve: each checks every bearing the triangle test kept against
+    /// the latest map (a bearing dropped against an earlier, wronger map may come back).
+    pub residual_passes: usize,
     /// That second solve weighs the bearings left (all within `residual_sigma`) with this
     /// kernel: where the first, redescending one (`angle_robust`) keeps wrong angles from
     /// pulling the map into their basin, this one loses less of the good angles' information.
@@ -59,6 +62,7 @@ impl Default for BearingChecks {
             min_tests: 2,
             residual_sigma: 4.0,
             residual_floor_deg: 5.0,
+            residual_passes: 3,
             final_kernel: crate::model::robust::RobustKernel::Huber,
             final_delta: 2.0,
             resolve_max_nodes: 20_000,

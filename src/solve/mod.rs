@@ -189,28 +189,43 @@ pub fn solve_with(net: &Network, cfg: &SolverConfig, opts: Options, obs: &mut dy
     if second && (cfg.bearings.residual_sigma > 0.0 || cfg.nlos.fit || cfg.angle_robust != cfg.bearings.final_kernel) {
         // what the first solve says of the measurements: bearings far off it, and which
         // ranges are NLOS; solved again from it where either changes the network
-        let mut prior: Vec<Option<PriorPose>> = vec![None; vetted.node_count()];
-        for p in &sol.poses {
-            prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
-        }
-        let mut checked = vetted.clone().into_owned();
-        counts.residual = bearings::drop_by_residual(&mut checked, &prior, &cfg.bearings);
-        let mut again = SolverConfig {
-            angle_robust: cfg.bearings.final_kernel,
-            angle_robust_delta: cfg.bearings.final_delta,
-            ..cfg.clone()
+        let base = vetted.clone().into_owned();
+        let kept = |n: &Network| -> Vec<(bool, bool)> {
+            n.edges.iter().map(|e| (e.bearing_ab.is_some(), e.bearing_ba.is_some())).collect()
         };
-        // the second solve continues the first: as many iterations as it was allowed
-        again.large.warm_iterations = cfg.large.iterations;
-        if cfg.nlos.fit {
-            if let Some(model) = nlos::fit(&checked, &prior, &cfg.nlos) {
-                nlos::apply(&mut checked, &model);
-                again.nlos_bias_prior_m = model.bias_mean_m;
-                again.nlos_bias_prior_min_share = 0.0;
-                nlos_model = Some(model);
+        let mut last_kept = None;
+        for pass in 0..cfg.bearings.residual_passes.max(1) {
+            let mut prior: Vec<Option<PriorPose>> = vec![None; base.node_count()];
+            for p in &sol.poses {
+                prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
             }
-        }
-        if counts.residual > 0 || nlos_model.is_some() || again.angle_robust != cfg.angle_robust {
+            let mut checked = base.clone();
+            counts.residual = bearings::drop_by_residual(&mut checked, &prior, &cfg.bearings);
+            let mut again = SolverConfig {
+                angle_robust: cfg.bearings.final_kernel,
+                angle_robust_delta: cfg.bearings.final_delta,
+                ..cfg.clone()
+            };
+            // the second solve continues the first: as many iterations as it was allowed
+            again.large.warm_iterations = cfg.large.iterations;
+            nlos_model = None;
+            if cfg.nlos.fit {
+                if let Some(model) = nlos::fit(&checked, &prior, &cfg.nlos) {
+                    nlos::apply(&mut checked, &model);
+                    again.nlos_bias_prior_m = model.bias_mean_m;
+                    again.nlos_bias_prior_min_share = 0.0;
+                    nlos_model = Some(model);
+                }
+            }
+            if pass == 0 && counts.residual == 0 && nlos_model.is_none() && again.angle_robust == cfg.angle_robust {
+                break;
+            }
+            // a later pass that keeps the bearings the last one kept would solve the same again
+            let now_kept = kept(&checked);
+            if last_kept.as_ref() == Some(&now_kept) {
+                break;
+            }
+            last_kept = Some(now_kept);
             let first = std::mem::replace(
                 &mut sol,
                 solve_on_path(&checked, &again, Options::warm(&prior).with_clock(clock), obs),
