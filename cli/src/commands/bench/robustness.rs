@@ -19,7 +19,7 @@ use serde::Serialize;
 use std::time::Instant;
 use swarmloc::analysis::crlb::{crlb_auto, TruthPose};
 use swarmloc::analysis::eval::{evaluate, median};
-use swarmloc::model::format::{PoseRecord, TruthRecord};
+use swarmloc::model::format::{PoseRecord, RangeRecord, Record, TruthRecord};
 use swarmloc::model::network::{MeasurementDefaults, Network};
 use swarmloc::sim::scenes::{draw_scene, DrawnScene};
 use swarmloc::sim::simulate_for_bound;
@@ -49,7 +49,8 @@ pub struct RobustnessArgs {
     /// Also solve each scene warm from its truth, and both maps once more warm from themselves
     /// so that their costs are of one objective: where the truth's basin is cheaper, the cold
     /// solve missed it (a search failure); where it is not, the objective itself prefers the
-    /// wrong map (wrong angles or ranges it believed).
+    /// wrong map (wrong angles or ranges it believed). And solve it with what the truth knows of
+    /// its measurements, one piece at a time (see [`Oracle`]), to say what each costs.
     #[arg(long)]
     pub oracle: bool,
     #[arg(long)]
@@ -100,6 +101,16 @@ pub struct Oracle {
     pub from_truth_median_m: f64,
     pub cold_cost: f64,
     pub truth_cost: f64,
+    /// Ratios to the bound of solves told what the truth knows, one piece at a time: the
+    /// bearings the residual check keeps against the truth instead of against the first map,
+    /// solved cold and warm from the truth; only the angles of peers in view, with their true σ
+    /// (the ranges as reported), cold; and the measurements the bound is computed from (those
+    /// angles, and each range with the σ of its true LOS or NLOS model), cold and from the truth.
+    pub truth_checked_cold_ratio: f64,
+    pub truth_checked_warm_ratio: f64,
+    pub true_angles_cold_ratio: f64,
+    pub informative_cold_ratio: f64,
+    pub informative_warm_ratio: f64,
 }
 
 #[derive(Serialize)]
@@ -111,7 +122,49 @@ struct Summary<'a> {
     failures: usize,
     worst_ratio: f64,
     median_ratio: f64,
+    /// `--oracle`: the shares of each oracle's solves (see [`Oracle`]).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    oracles: Vec<OracleShares>,
     runs: &'a [SceneRun],
+}
+
+/// One oracle's ratios over the scenes: within 1.5× and 3× the bound, beyond 5×, the median.
+#[derive(Serialize)]
+struct OracleShares {
+    solve: &'static str,
+    within_1_5x: f64,
+    within_3x: f64,
+    beyond_5x: usize,
+    median_ratio: f64,
+}
+
+/// What each oracle gives over `runs`, the solve as it is first.
+fn oracle_shares(runs: &[SceneRun]) -> Vec<OracleShares> {
+    type Pick = fn(&SceneRun) -> Option<f64>;
+    let pieces: [(&'static str, Pick); 7] = [
+        ("cold, as the solver is", |r| Some(r.ratio)),
+        ("warm from the truth", |r| r.oracle.as_ref().map(|o| o.from_truth_median_m / r.median_bound_m)),
+        ("bearings checked against the truth, cold", |r| r.oracle.as_ref().map(|o| o.truth_checked_cold_ratio)),
+        ("bearings checked against the truth, warm from it", |r| r.oracle.as_ref().map(|o| o.truth_checked_warm_ratio)),
+        ("angles of peers in view only, cold", |r| r.oracle.as_ref().map(|o| o.true_angles_cold_ratio)),
+        ("the bound's measurements, cold", |r| r.oracle.as_ref().map(|o| o.informative_cold_ratio)),
+        ("the bound's measurements, warm from the truth", |r| r.oracle.as_ref().map(|o| o.informative_warm_ratio)),
+    ];
+    pieces
+        .iter()
+        .filter_map(|(solve, pick)| {
+            let ratios: Vec<f64> =
+                runs.iter().filter_map(pick).map(|x| if x.is_nan() { f64::INFINITY } else { x }).collect();
+            let n = ratios.len();
+            (n > 0).then(|| OracleShares {
+                solve,
+                within_1_5x: ratios.iter().filter(|&&x| x <= 1.5).count() as f64 / n as f64,
+                within_3x: ratios.iter().filter(|&&x| x <= 3.0).count() as f64 / n as f64,
+                beyond_5x: ratios.iter().filter(|&&x| x > 5.0).count(),
+                median_ratio: median(&ratios),
+            })
+        })
+        .collect()
 }
 
 fn unaligned_median(truth: &[TruthRecord], poses: &[PoseRecord]) -> f64 {
@@ -181,15 +234,17 @@ pub fn run_scene(
     let oracle = oracle.then(|| {
         let index: std::collections::HashMap<&str, usize> =
             sc.ids.iter().enumerate().map(|(k, id)| (id.as_str(), k)).collect();
-        let truth_prior: Vec<Option<PriorPose>> = net
-            .ids
-            .iter()
-            .map(|id| {
-                index
-                    .get(id.as_str())
-                    .map(|&k| PriorPose { position: sc.positions[k], rotation: Some(sc.rotations[k]) })
-            })
-            .collect();
+        let prior_for = |n: &Network| -> Vec<Option<PriorPose>> {
+            n.ids
+                .iter()
+                .map(|id| {
+                    index
+                        .get(id.as_str())
+                        .map(|&k| PriorPose { position: sc.positions[k], rotation: Some(sc.rotations[k]) })
+                })
+                .collect()
+        };
+        let truth_prior = prior_for(&net);
         let mut cold_prior: Vec<Option<PriorPose>> = vec![None; net.node_count()];
         for p in &sol.poses {
             cold_prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
@@ -197,10 +252,43 @@ pub fn run_scene(
         let cost = |s: &swarmloc::solve::Solution| s.report.components.iter().map(|c| c.final_cost).sum::<f64>();
         let from_truth = solve_with(&net, cfg, Options::warm(&truth_prior), &mut Quiet);
         let from_cold = solve_with(&net, cfg, Options::warm(&cold_prior), &mut Quiet);
+        let ratio_of = |n: &Network, s: &swarmloc::solve::Solution| {
+            evaluate(&truth, &pose_records(n, s, 0.0)).0.median_3d_m / bound
+        };
+        let mut checked = net.clone();
+        swarmloc::solve::bearings::drop_by_residual(&mut checked, &truth_prior, &cfg.bearings);
+        // the reported records with the informative copy's angles (in view only, true σ)
+        let true_angles: Vec<Record> = sc
+            .records
+            .iter()
+            .zip(&sc.informative)
+            .map(|(r, i)| match (r, i) {
+                (Record::Range(r), Record::Range(i)) => Record::Range(RangeRecord {
+                    azimuth_rad: i.azimuth_rad,
+                    elevation_rad: i.elevation_rad,
+                    angle_std_rad: i.angle_std_rad,
+                    ..r.clone()
+                }),
+                (r, _) => r.clone(),
+            })
+            .collect();
+        let true_angles = Network::from_records(&true_angles, &cfg.measurement);
+        let informative_prior = prior_for(&carried);
         Oracle {
             from_truth_median_m: evaluate(&truth, &pose_records(&net, &from_truth, 0.0)).0.median_3d_m,
             cold_cost: cost(&from_cold),
             truth_cost: cost(&from_truth),
+            truth_checked_cold_ratio: ratio_of(&checked, &solve(&checked, cfg, &mut Quiet)),
+            truth_checked_warm_ratio: ratio_of(
+                &checked,
+                &solve_with(&checked, cfg, Options::warm(&truth_prior), &mut Quiet),
+            ),
+            true_angles_cold_ratio: ratio_of(&true_angles, &solve(&true_angles, cfg, &mut Quiet)),
+            informative_cold_ratio: ratio_of(&carried, &solve(&carried, cfg, &mut Quiet)),
+            informative_warm_ratio: ratio_of(
+                &carried,
+                &solve_with(&carried, cfg, Options::warm(&informative_prior), &mut Quiet),
+            ),
         }
     });
     let links = (sc.los_links + sc.nlos_links).max(1);
@@ -352,6 +440,7 @@ pub(super) fn bench_robustness(a: &RobustnessArgs) -> Result<()> {
         failures: s.failures,
         worst_ratio: s.worst_ratio,
         median_ratio: s.median_ratio,
+        oracles: if a.oracle { oracle_shares(&runs) } else { Vec::new() },
         runs: &runs,
     };
     if a.json {
@@ -387,6 +476,25 @@ pub(super) fn bench_robustness(a: &RobustnessArgs) -> Result<()> {
         summary.failures
     );
     println!("\nby class of scene:\n{}", by_class(&runs));
+    if !summary.oracles.is_empty() {
+        let rows: Vec<Vec<String>> = summary
+            .oracles
+            .iter()
+            .map(|o| {
+                vec![
+                    o.solve.to_string(),
+                    format!("{:.0} %", 100.0 * o.within_1_5x),
+                    format!("{:.0} %", 100.0 * o.within_3x),
+                    o.beyond_5x.to_string(),
+                    format!("{:.2}", o.median_ratio),
+                ]
+            })
+            .collect();
+        println!(
+            "\nwhat the truth's knowledge is worth (median / bound):\n{}",
+            table(&["solve", "within 1.5×", "within 3×", "beyond 5×", "median ratio"], &rows)
+        );
+    }
     let mut worst: Vec<&SceneRun> = runs.iter().collect();
     worst.sort_by(|x, y| y.ratio.total_cmp(&x.ratio));
     println!("\nthe worst scenes:");
