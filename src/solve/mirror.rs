@@ -24,10 +24,7 @@ pub fn mirrored_prior(net: &Network, sol: &Solution) -> Option<Vec<Option<PriorP
     for (k, p) in sol.poses.iter().enumerate() {
         by_subgraph.entry(p.subgraph).or_default().push(k);
     }
-    let mut prior: Vec<Option<PriorPose>> = vec![None; net.node_count()];
-    for p in &sol.poses {
-        prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
-    }
+    let mut prior = sol.as_prior(net.node_count());
     let mut any = false;
     for members in by_subgraph.values() {
         if members.len() < 3 {

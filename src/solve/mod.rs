@@ -193,31 +193,27 @@ pub fn solve_with(net: &Network, cfg: &SolverConfig, opts: Options, obs: &mut dy
         let kept = |n: &Network| -> Vec<(bool, bool)> {
             n.edges.iter().map(|e| (e.bearing_ab.is_some(), e.bearing_ba.is_some())).collect()
         };
+        let mut again = SolverConfig {
+            angle_robust: cfg.bearings.final_kernel,
+            angle_robust_delta: cfg.bearings.final_delta,
+            ..cfg.clone()
+        };
+        // the second solve continues the first: as many iterations as it was allowed
+        again.large.warm_iterations = cfg.large.iterations;
+        let kernel_changes = again.angle_robust != cfg.angle_robust;
         let mut last_kept = None;
         for pass in 0..cfg.bearings.residual_passes.max(1) {
-            let mut prior: Vec<Option<PriorPose>> = vec![None; base.node_count()];
-            for p in &sol.poses {
-                prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
-            }
+            let prior = sol.as_prior(base.node_count());
             let mut checked = base.clone();
             counts.residual = bearings::drop_by_residual(&mut checked, &prior, &cfg.bearings);
-            let mut again = SolverConfig {
-                angle_robust: cfg.bearings.final_kernel,
-                angle_robust_delta: cfg.bearings.final_delta,
-                ..cfg.clone()
-            };
-            // the second solve continues the first: as many iterations as it was allowed
-            again.large.warm_iterations = cfg.large.iterations;
-            nlos_model = None;
-            if cfg.nlos.fit {
-                if let Some(model) = nlos::fit(&checked, &prior, &cfg.nlos) {
-                    nlos::apply(&mut checked, &model);
-                    again.nlos_bias_prior_m = model.bias_mean_m;
-                    again.nlos_bias_prior_min_share = 0.0;
-                    nlos_model = Some(model);
-                }
+            nlos_model = cfg.nlos.fit.then(|| nlos::fit(&checked, &prior, &cfg.nlos)).flatten();
+            if let Some(model) = &nlos_model {
+                nlos::apply(&mut checked, model);
             }
-            if pass == 0 && counts.residual == 0 && nlos_model.is_none() && again.angle_robust == cfg.angle_robust {
+            // (a pass without a model solves with the first solve's NLOS prior)
+            again.nlos_bias_prior_m = nlos_model.as_ref().map_or(cfg.nlos_bias_prior_m, |m| m.bias_mean_m);
+            again.nlos_bias_prior_min_share = if nlos_model.is_some() { 0.0 } else { cfg.nlos_bias_prior_min_share };
+            if pass == 0 && counts.residual == 0 && nlos_model.is_none() && !kernel_changes {
                 break;
             }
             // a later pass that keeps the bearings the last one kept would solve the same again

@@ -175,6 +175,16 @@ pub struct Solution {
 }
 
 impl Solution {
+    /// The solution as a warm start for a network of `nodes` nodes (indexed like its ids):
+    /// each placed node's position and rotation, `None` for the rest.
+    pub fn as_prior(&self, nodes: usize) -> Vec<Option<PriorPose>> {
+        let mut prior = vec![None; nodes];
+        for p in &self.poses {
+            prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
+        }
+        prior
+    }
+
     /// Each subgraph's key, by which two solves of one network are matched: (its lowest node,
     /// its count of placed nodes), by subgraph id.
     pub(crate) fn subgraph_keys(&self) -> std::collections::HashMap<usize, (usize, usize)> {

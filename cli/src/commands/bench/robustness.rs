@@ -245,10 +245,7 @@ pub fn run_scene(
                 .collect()
         };
         let truth_prior = prior_for(&net);
-        let mut cold_prior: Vec<Option<PriorPose>> = vec![None; net.node_count()];
-        for p in &sol.poses {
-            cold_prior[p.node] = Some(PriorPose { position: p.position, rotation: p.rotation });
-        }
+        let cold_prior = sol.as_prior(net.node_count());
         let cost = |s: &swarmloc::solve::Solution| s.report.components.iter().map(|c| c.final_cost).sum::<f64>();
         let from_truth = solve_with(&net, cfg, Options::warm(&truth_prior), &mut Quiet);
         let from_cold = solve_with(&net, cfg, Options::warm(&cold_prior), &mut Quiet);
