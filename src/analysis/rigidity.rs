@@ -531,7 +531,7 @@ mod tests {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: 200, rng_seed: proptest::test_runner::RngSeed::Fixed(20261222), ..ProptestConfig::default() })]
         #[test]
         fn agrees_with_eigen_analysis(seed in any::<u64>(), n in 2usize..13, p_edge in 0.2f64..0.9, p_full in 0.0f64..0.6, anchors in 0usize..3) {
             let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
