@@ -204,8 +204,8 @@ fn leaders_schedule_the_selected_edges_between_full_rounds() {
 }
 
 /// Agents that start after the first plan (processes come up at different moments) join the
-/// next plan, also when the leader is saturated: their nodes get a leader, a schedule, and the
-/// single leader's whole-map tables resume.
+/// next plan, also when the leader is saturated: their nodes get a leader, a schedule, and
+/// tables carry them.
 #[test]
 fn nodes_that_join_after_the_plan_are_planned_and_scheduled() {
     // the last agent process (8 nodes) is not up yet
@@ -224,24 +224,21 @@ fn nodes_that_join_after_the_plan_are_planned_and_scheduled() {
     assert_eq!(planned(&swarm), world.node_count(), "the late nodes are planned");
     let a = swarm.agent(3);
     assert!(a.nodes.iter().all(|n| a.scheduled_peers(n).is_some()), "the late nodes follow a selection");
-    let c = &swarm.leader(0).counters;
     let (_, last) = swarm.tables.last().unwrap();
     assert_eq!(last.poses.len(), world.node_count());
-    assert!(c.whole_map_tables * 2 > c.tables, "{c:?}");
+    let whole = swarm.tables.iter().filter(|(_, t)| t.poses.len() == world.node_count()).count();
+    assert!(whole >= 10, "{whole} tables place every node");
 }
 
-/// One leader: its single subgraph over every node is the whole map, published without a
-/// second refinement (only a basin check that found another basin gets one).
+/// One leader: its single subgraph over every node is the whole map; the stitch of one
+/// solution is that solution, and each table is timed.
 #[test]
 fn one_leader_publishes_its_whole_map_solve() {
     let (mut swarm, world) = building(1, 1, &[]);
     run_until_settled(&mut swarm, &world);
     let c = &swarm.leader(0).counters;
-    assert!(c.whole_map_tables > 0 && c.whole_map_tables <= c.tables, "{c:?}");
+    assert!(c.tables > 0 && c.stitch_us.len() as u64 == c.tables, "{c:?}");
     assert!(c.basin_agreed + c.basin_adopted > 0, "basin checks ran: {c:?}");
-    // every table is the whole-map solve except those refining an adopted check (and the
-    // first ones, before the plan covers every node)
-    assert!(c.tables - c.whole_map_tables <= c.basin_adopted + 3, "{c:?}");
 }
 
 #[test]
@@ -475,6 +472,8 @@ mod hostile {
                     oldest_sent_unix_us: 0,
                     solve_us: 0,
                     poses: (0..world.node_count()).map(|i| pose(node(world, i), 1e6)).collect(),
+                    levelled: false,
+                    critical: Vec::new(),
                 };
                 (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(s))
             }

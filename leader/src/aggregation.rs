@@ -1,16 +1,12 @@
-//! The aggregator's table: the subgraph solutions stitched, the whole map refined from the last
-//! one, the basin checks' results adopted, and the pose table published.
+//! The aggregator's table: the subgraph solutions stitched into one frame through their shared
+//! nodes and critical edges, the basin checks' results adopted, and the pose table published.
 
 use crate::basin::*;
 use crate::core::*;
-use crate::solving::*;
 use crate::stitch::*;
 use crate::Output;
-use rayon::prelude::*;
-use std::collections::{HashMap, HashSet};
-use swarmloc::model::network::Network;
+use std::collections::HashMap;
 use swarmloc::protocol::wire::{Message, PoseTable, SubgraphSolution, WirePose};
-use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::SolverConfig;
 
 impl LeaderCore {
@@ -25,10 +21,17 @@ impl LeaderCore {
         if self.table_round.is_some_and(|r| r >= newest) {
             return;
         }
-        let all_in = (0..plan.core.len() as u32).all(|k| self.solutions.get(&k).is_some_and(|s| s.round >= newest));
+        // due when every subgraph has reported since the last table, or when the first report
+        // since then has waited twice the collection window: leaders solve different rounds at
+        // their own pace, so waiting for one round from all of them would rarely end
+        let fresh = |s: &SubgraphSolution| self.table_round.is_none_or(|r| s.round > r);
+        let all_in = (0..plan.core.len() as u32).all(|k| self.solutions.get(&k).is_some_and(fresh));
         let waited = self
-            .first_solution_us
-            .get(&newest)
+            .solutions
+            .iter()
+            .filter(|(_, s)| fresh(s))
+            .filter_map(|(k, _)| self.solution_arrived_us.get(k))
+            .min()
             .is_some_and(|&t| now_us >= t.saturating_add(2 * self.cfg.collect_ms * 1000));
         if !all_in && !waited {
             return;
@@ -37,78 +40,35 @@ impl LeaderCore {
         let sols: Vec<&SubgraphSolution> = self.solutions.values().collect();
         let owner: HashMap<&str, u32> =
             plan.core.iter().enumerate().flat_map(|(k, c)| c.iter().map(move |n| (n.as_str(), k as u32))).collect();
-        let stitched = stitch(&sols, &owner);
+        let stitched = stitch(&sols, &owner, &self.cfg.stitch);
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
-        // refine the whole map on every node's latest batch
+        let mut poses = stitched.poses;
+        // a basin check that found another basin: its map is this table's where it places a
+        // node (the next solves start from it), the stitch's where it does not
+        if let Some(basin) = self.basin.take() {
+            for p in &mut poses {
+                if let Some(b) = basin.get(&p.id) {
+                    p.position = [b.position.x, b.position.y, b.position.z];
+                    p.rotation = b.rotation.as_ref().map(swarmloc::protocol::convert::quaternion_of);
+                }
+            }
+        }
+        let stitch_us = (self.clock.ms_since(t_stitch) * 1e3) as u64;
+        self.counters.record_stitch(stitch_us);
+        tracing::debug!(
+            round = newest,
+            subgraphs = sols.len(),
+            solved = stitched.solved,
+            isolated = stitched.isolated,
+            shared = stitched.shared,
+            critical = stitched.critical,
+            iterations = stitched.iterations,
+            cost_start = stitched.cost_start,
+            cost_end = stitched.cost_end,
+            stitch_us,
+            "stitched"
+        );
         let members = self.window.heard_sorted();
-        let refine_cfg = self.warm_cfg(true);
-        // one subgraph over every node, solved here from the previous map with the final map's
-        // settings: that solve is the whole map's refinement, and refining it again from the
-        // same prior would double the work per table (at 1,000 nodes, a few hundred ms)
-        let planned: HashSet<&str> = plan.core.iter().chain(&plan.halo).flatten().map(String::as_str).collect();
-        let whole_map = plan.core.len() == 1
-            && sols.len() == 1
-            && sols[0].leader == self.id
-            && self.basin.is_none()
-            && members.iter().all(|m| planned.contains(m.as_str()));
-        // the whole map's network of this tick: the refinement's, and a basin check's when one
-        // is due (built once for both, unless the prior filter changed it: a check judges the
-        // map, so it gets every angle)
-        let mut whole_net: Option<Network> = None;
-        let mut whole_net_filtered = false;
-        let mut poses = if whole_map {
-            let p = sols[0].poses.clone();
-            self.counters.whole_map_tables += 1;
-            p
-        } else {
-            // refine the stitched map, the previous map and a basin check's result when one
-            // came back; the lowest cost wins (warm subgraph solutions can drift where a
-            // subgraph is weakly connected inside; the previous map keeps a good basin). The
-            // stitched map almost never beats the previous one by the margin below (campus,
-            // 2 leaders: 2 of 254 tables; building, 3 leaders: 1 of 402), so it competes every
-            // `stitch_every_tables` tables, and whenever the previous map lacks a node
-            let had_prior = !self.prior.is_empty();
-            let prior_covers = members.iter().all(|m| self.prior.contains_key(m));
-            self.tables_since_stitched += 1;
-            let with_stitched =
-                !had_prior || !prior_covers || self.tables_since_stitched >= self.cfg.stitch_every_tables.max(1);
-            let mut starts = Vec::new();
-            if with_stitched {
-                self.tables_since_stitched = 0;
-                starts.push(stitched);
-            }
-            if had_prior {
-                starts.push(std::mem::take(&mut self.prior));
-            }
-            starts.extend(self.basin.take());
-            let mut built = self.window.network(&members, self.window_start()).0;
-            // the previous map when there is one (the rounds' prior), else the stitched one
-            let reference = &starts[usize::from(had_prior && with_stitched)];
-            let dropped = drop_impossible_bearings(&mut built, reference, self.prior_fov_limit_rad());
-            self.counters.prior_dropped_bearings += dropped as u64;
-            whole_net_filtered = dropped > 0;
-            let net = &*whole_net.insert(built);
-            // each start keeps the analysis of its slot (stitched, previous map, basin check):
-            // the whole map's pattern changes little from table to table
-            let mut analyses = std::mem::take(&mut self.stitch_analyses);
-            analyses.resize_with(starts.len(), Analysis::for_sequence);
-            let mut refined: Vec<(Vec<WirePose>, f64)> = starts
-                .par_iter()
-                .zip(analyses.par_iter_mut())
-                .map(|(s, a)| solve_network(net, s, &refine_cfg, None, Start::Warm, Some(a)))
-                .collect();
-            self.stitch_analyses = analyses;
-            // the stitched map must beat the previous map's by `stitch_switch_margin` to replace
-            // its basin: NLOS-biased objectives have near-equal minima metres apart, and a
-            // stitch of noisy subgraph solutions would otherwise make the map jump between them
-            if had_prior && with_stitched {
-                refined[0].1 *= 1.0 + self.cfg.stitch_switch_margin;
-            }
-            // a NaN cost never wins
-            let key = |c: f64| if c.is_nan() { f64::INFINITY } else { c };
-            let Some((poses, _)) = refined.into_iter().min_by(|a, b| key(a.1).total_cmp(&key(b.1))) else { return };
-            poses
-        };
         // no pose that is not finite leaves this process (every receiver would drop the table)
         let before = poses.len();
         poses.retain(|p| p.position.iter().all(|v| v.is_finite()));
@@ -155,10 +115,7 @@ impl LeaderCore {
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            let net = whole_net
-                .take()
-                .filter(|_| !whole_net_filtered)
-                .unwrap_or_else(|| self.window.network(&members, self.window_start()).0);
+            let net = self.window.network(&members, self.window_start()).0;
             out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
                 net,

@@ -67,15 +67,11 @@ pub struct LeaderConfig {
     /// current map (m): a different basin moves a group by metres, the same one by its noise
     /// and the nodes' motion since the check's round.
     pub basin_adopt_m: f64,
-    /// The aggregator's refinement of the stitched subgraph solutions replaces the refined
-    /// previous map only when its cost is lower by more than this fraction.
-    pub stitch_switch_margin: f64,
-    /// With a previous map that covers every node, the stitched subgraph solutions compete as
-    /// a start of the aggregator's refinement every this many tables (1 = every table).
-    pub stitch_every_tables: u64,
-    /// Each node's large-path `std_m` (the selected inversion of the final map's factor: 12 ms
-    /// of a 30 ms solve at 1,000 nodes) is computed once every this many tables and carried in
-    /// the tables between (1 = every table; 0 = never).
+    /// How the aggregator weighs the ties between subgraphs (see [`crate::stitch`]).
+    pub stitch: crate::stitch::StitchSettings,
+    /// Each node's large-path `std_m` (the selected inversion of its subgraph's factor: 12 ms
+    /// of a 30 ms solve at 1,000 nodes) is computed once every this many solves of the subgraph
+    /// and carried in the tables between (1 = every solve; 0 = never).
     pub uncertainty_every_tables: u64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
     /// multi-start solver, as `refine_iterations`).
@@ -135,8 +131,7 @@ impl Default for LeaderConfig {
             basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,
-            stitch_switch_margin: 0.05,
-            stitch_every_tables: 10,
+            stitch: crate::stitch::StitchSettings::default(),
             uncertainty_every_tables: 10,
             select_edges: true,
             full_round_every: 10,

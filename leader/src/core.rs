@@ -27,8 +27,10 @@ pub struct LeaderCounters {
     pub plans: u64,
     pub takeovers: u64,
     pub solve_us_total: u64,
-    /// Tables published straight from the aggregator's own single-subgraph solve.
-    pub whole_map_tables: u64,
+    /// Each table's stitch (µs): the subgraph solutions moved into one frame; the last
+    /// [`STITCH_SAMPLES`] of them, and their total.
+    pub stitch_us: Vec<u64>,
+    pub stitch_us_total: u64,
     /// Basin checks that found another basin (their map starts the next refinement) and that
     /// found the current one (dropped: refining the same map again would only cost a table).
     pub basin_adopted: u64,
@@ -41,6 +43,18 @@ pub struct LeaderCounters {
     /// and those that analysed their pattern (see `large::Analysis`).
     pub analyses_reused: u64,
     pub analyses_made: u64,
+}
+
+/// How many stitch durations the counters keep.
+pub const STITCH_SAMPLES: usize = 100_000;
+
+impl LeaderCounters {
+    pub(crate) fn record_stitch(&mut self, us: u64) {
+        if self.stitch_us.len() < STITCH_SAMPLES {
+            self.stitch_us.push(us);
+        }
+        self.stitch_us_total += us;
+    }
 }
 
 pub(crate) struct AgentSeen {
@@ -93,10 +107,9 @@ pub struct LeaderCore {
     pub(crate) links: LinkBook,
     /// per subgraph served, the last solve's symbolic analysis (see [`Analysis`])
     pub(crate) analyses: HashMap<u32, Analysis>,
-    /// the aggregator's, per start of its refinement of the stitched map
-    pub(crate) stitch_analyses: Vec<Analysis>,
-    /// tables since the stitched map last competed (see `stitch_every_tables`)
-    pub(crate) tables_since_stitched: u64,
+    /// Solves of each subgraph this process served (the large path's `std_m` comes with every
+    /// `uncertainty_every_tables`-th).
+    pub(crate) solves_of: HashMap<u32, u64>,
     /// each node's latest `std_m`, carried into the tables that do not compute it (see
     /// `uncertainty_every_tables`)
     pub(crate) last_std: HashMap<String, f64>,
@@ -118,7 +131,8 @@ pub struct LeaderCore {
     pub(crate) basin_interval: u64,
     /// A basin check's result, the start of the next map.
     pub(crate) basin: Option<HashMap<String, PriorPose>>,
-    pub(crate) first_solution_us: BTreeMap<u64, u64>,
+    /// When each subgraph's current solution arrived (µs).
+    pub(crate) solution_arrived_us: BTreeMap<u32, u64>,
     pub stats: WireStats,
     pub counters: LeaderCounters,
     /// Return every accepted batch as [`Output::Handled`] (for recording).
@@ -163,8 +177,7 @@ impl LeaderCore {
             solved_round: HashMap::new(),
             links: LinkBook::default(),
             analyses: HashMap::new(),
-            stitch_analyses: Vec::new(),
-            tables_since_stitched: 0,
+            solves_of: HashMap::new(),
             last_std: HashMap::new(),
             scheduled: HashMap::new(),
             schedules_resent_round: 0,
@@ -177,7 +190,7 @@ impl LeaderCore {
             basin_round: None,
             basin_interval: 0,
             basin: None,
-            first_solution_us: BTreeMap::new(),
+            solution_arrived_us: BTreeMap::new(),
             stats: WireStats::default(),
             counters: LeaderCounters::default(),
             emit_handled: false,
@@ -502,7 +515,7 @@ impl LeaderCore {
         if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
             return;
         }
-        self.first_solution_us.entry(s.round).or_insert(now_us);
+        self.solution_arrived_us.insert(s.subgraph, now_us);
         self.solutions.insert(s.subgraph, s);
     }
 
@@ -539,7 +552,6 @@ impl LeaderCore {
         // forget old rounds
         let keep_from = self.newest_round.saturating_sub(8);
         self.first_seen = self.first_seen.split_off(&keep_from);
-        self.first_solution_us = self.first_solution_us.split_off(&keep_from);
     }
 
     pub(crate) fn publish(&self, key: String, msg: &Message, out: &mut Vec<Output>) {

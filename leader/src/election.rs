@@ -4,7 +4,7 @@
 use crate::core::*;
 use crate::partition::*;
 use crate::Output;
-use std::collections::{HashSet, VecDeque};
+use std::collections::HashSet;
 use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, Plan, Term};
 
@@ -100,7 +100,7 @@ impl LeaderCore {
         };
         if unplanned > 0 {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
-            let (names, links) = self.window.links(VecDeque::back);
+            let (names, links) = self.window.links_seen();
             let (core, halo) = partition(&names, &links, k.max(1));
             tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, "new plan");
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));

@@ -1,10 +1,12 @@
 //! The aggregator's partition of the swarm into subgraphs with a halo of shared nodes.
 
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeSet, VecDeque};
 
 /// Partition of the measurement graph — `ids` and the `links` between them (index pairs) —
 /// into `k` connected regions (multi-source BFS from seeds spread by hop distance), each with a
-/// halo: the outside nodes with two or more links into it. Deterministic in the order of `ids`.
+/// halo: the outside nodes linked to it. Every link across a boundary is then inside both
+/// subgraphs' solves (a critical edge the aggregator stitches through), and no core node is
+/// left without its links. Deterministic in the order of `ids`.
 pub fn partition(ids: &[&str], links: &BTreeSet<(usize, usize)>, k: usize) -> (Vec<Vec<String>>, Vec<Vec<String>>) {
     let n = ids.len();
     let mut adj: Vec<BTreeSet<usize>> = vec![BTreeSet::new(); n];
@@ -58,16 +60,9 @@ pub fn partition(ids: &[&str], links: &BTreeSet<(usize, usize)>, k: usize) -> (V
     }
     let mut halo = vec![Vec::new(); seeds.len()];
     for v in 0..n {
-        let mut links: BTreeMap<usize, usize> = BTreeMap::new();
-        for &w in &adj[v] {
-            if owner[w] != owner[v] {
-                *links.entry(owner[w]).or_insert(0) += 1;
-            }
-        }
-        for (g, c) in links {
-            if c >= 2 {
-                halo[g].push(ids[v].to_string());
-            }
+        let linked: BTreeSet<usize> = adj[v].iter().map(|&w| owner[w]).filter(|&g| g != owner[v]).collect();
+        for g in linked {
+            halo[g].push(ids[v].to_string());
         }
     }
     (core, halo)

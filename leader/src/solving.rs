@@ -4,9 +4,10 @@
 use crate::core::*;
 use crate::Output;
 use rayon::prelude::*;
-use std::collections::{BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap, HashSet};
 use swarmloc::model::geometry::{Mat3, Vec3};
 use swarmloc::model::network::Network;
+use swarmloc::protocol::leader_to_leader::{CriticalEdge, WireBearing};
 use swarmloc::protocol::wire::{Message, Plan, SubgraphSolution, WirePose};
 use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::{self, Options, PriorPose, Quiet, SolverConfig};
@@ -50,11 +51,15 @@ impl LeaderCore {
         let first_seen = &self.first_seen;
         let from = self.window_start();
         let prior = &self.prior;
-        // a subgraph solution is a start for the aggregator: no uncertainty, one relocation sweep;
-        // but the aggregator's own single subgraph is the whole map (see `whole_map`)
-        let sub_cfg = self.warm_cfg(self.aggregating.is_some() && plan.core.len() == 1);
+        // a subgraph solution is the map of its core (the aggregator only moves it into the
+        // map's frame): the final map's settings, its large-path `std_m` every
+        // `uncertainty_every_tables` solves of the subgraph
+        let cfgs = [self.warm_cfg(false), self.warm_cfg(true)];
+        let std_due: HashMap<u32, bool> =
+            due.iter().map(|&(k, _)| (k, self.uncertainty_due(self.solves_of.get(&k).copied().unwrap_or(0)))).collect();
         let prior_limit = self.prior_fov_limit_rad();
-        let cfg = &sub_cfg;
+        let cfgs = &cfgs;
+        let std_due = &std_due;
         let id = &self.id;
         let clock = &*self.clock;
         let solved: Vec<_> = jobs
@@ -69,7 +74,10 @@ impl LeaderCore {
                 let dropped = drop_impossible_bearings(&mut net, prior, prior_limit);
                 let built_ms = clock.ms_since(started);
                 let counted = analysis.counts();
+                let cfg = &cfgs[usize::from(std_due[&k])];
                 let (poses, _) = solve_network(&net, prior, cfg, Some(k), Start::Warm, Some(&mut analysis));
+                let critical = critical_edges(&net, &plan.core[k as usize]);
+                let levelled = net.node_count() > 0 && net.attitude.len() == net.node_count();
                 tracing::debug!(
                     subgraph = k,
                     round = r,
@@ -89,6 +97,8 @@ impl LeaderCore {
                     oldest_sent_unix_us: oldest,
                     solve_us: (clock.ms_since(started) * 1e3) as u64,
                     poses,
+                    levelled,
+                    critical,
                 };
                 (s, net, dropped, (analysis, counted))
             })
@@ -104,6 +114,7 @@ impl LeaderCore {
                 to_select.push(Solved { subgraph: s.subgraph, round: s.round, net, poses: s.poses.clone() });
             }
             self.solved_round.insert(s.subgraph, s.round);
+            *self.solves_of.entry(s.subgraph).or_insert(0) += 1;
             self.counters.subgraph_solves += 1;
             self.counters.solve_us_total += s.solve_us;
             self.publish(self.keys.subgraph(s.subgraph), &Message::Subgraph(s.clone()), out);
@@ -146,26 +157,25 @@ impl LeaderCore {
         (self.cfg.solver.measurement.fov_deg + self.cfg.prior_fov_margin_deg).to_radians()
     }
 
-    /// Whether the next table computes each node's large-path `std_m` (see
-    /// `uncertainty_every_tables`).
-    pub(crate) fn uncertainty_due(&self) -> bool {
+    /// Whether a subgraph's solve that follows `solves` earlier ones computes its nodes'
+    /// large-path `std_m` (see `uncertainty_every_tables`).
+    pub(crate) fn uncertainty_due(&self, solves: u64) -> bool {
         let every = self.cfg.uncertainty_every_tables;
-        every > 0 && self.counters.tables.is_multiple_of(every)
+        every > 0 && solves.is_multiple_of(every)
     }
 
     /// Solver settings of the warm solves of a live round: they start near the optimum (the
     /// last map), so a looser tolerance, one alternation and no relocation sweep (the basin
-    /// checks move misplaced nodes); subgraph solutions (starts for the aggregator) skip the
-    /// uncertainty, and the final map's large-path solves compute it only for every
-    /// `uncertainty_every_tables` tables.
-    pub(crate) fn warm_cfg(&self, final_map: bool) -> SolverConfig {
+    /// checks move misplaced nodes); the small path's exact marginals on every solve, the
+    /// large path's `std_m` (a selected inversion) only when `std_due`.
+    pub(crate) fn warm_cfg(&self, std_due: bool) -> SolverConfig {
         let s = &self.cfg.solver;
         SolverConfig {
             max_iterations: self.cfg.refine_iterations,
             outer_rounds: 1,
             relocation_sweeps: 0,
             relative_tolerance: self.cfg.warm_relative_tolerance,
-            exact_std_max_nodes: if final_map { s.exact_std_max_nodes } else { 0 },
+            exact_std_max_nodes: s.exact_std_max_nodes,
             // where the map does not cover a component yet (cold start, joining nodes) one
             // angle start is enough: the basin checks try them all
             init_seeds: 1,
@@ -176,11 +186,7 @@ impl LeaderCore {
                 warm_relocation: false,
                 // the large path's `std_m` (a selected inversion) on the tables that compute it;
                 // the small path's exact marginals (≤ 300 nodes) are cheap, on every table
-                uncertainty_max_nodes: if final_map && self.uncertainty_due() {
-                    s.large.uncertainty_max_nodes
-                } else {
-                    0
-                },
+                uncertainty_max_nodes: if std_due { s.large.uncertainty_max_nodes } else { 0 },
                 ..s.large.clone()
             },
             ..s.clone()
@@ -195,6 +201,41 @@ impl LeaderCore {
     pub(crate) fn silent(&self, a: &AgentSeen) -> bool {
         a.last_round.saturating_add(self.cfg.silent_rounds) < self.newest_round
     }
+}
+
+/// The links of `net` between a node of `core` and one outside it (a halo node, which another
+/// subgraph owns), fused as `net` fused them: what the aggregator stitches subgraphs through.
+pub(crate) fn critical_edges(net: &Network, core: &[String]) -> Vec<CriticalEdge> {
+    let core: HashSet<&str> = core.iter().map(String::as_str).collect();
+    let bearing = |b: Option<swarmloc::model::network::Bearing>| {
+        b.and_then(|b| {
+            let u = b.u_body.try_normalize(1e-12)?;
+            (b.std_rad.is_finite() && b.std_rad > 0.0).then(|| WireBearing {
+                u_body: [u.x, u.y, u.z],
+                std_rad: b.std_rad.max(swarmloc::model::rules::MIN_STD),
+            })
+        })
+    };
+    net.edges
+        .iter()
+        .filter_map(|e| {
+            let (a, b) = (net.ids[e.a].as_str(), net.ids[e.b].as_str());
+            let (from, to) = match (core.contains(a), core.contains(b)) {
+                (true, false) => (e.a, e.b),
+                (false, true) => (e.b, e.a),
+                _ => return None,
+            };
+            let ok = e.range_m.is_finite() && e.range_m > 0.0 && e.range_std_m.is_finite() && e.range_std_m > 0.0;
+            ok.then(|| CriticalEdge {
+                from: net.ids[from].clone(),
+                to: net.ids[to].clone(),
+                range_m: e.range_m,
+                range_std_m: e.range_std_m.max(swarmloc::model::rules::MIN_STD),
+                bearing_from: bearing(e.bearing_from(from)),
+                bearing_to: bearing(e.bearing_from(to)),
+            })
+        })
+        .collect()
 }
 
 /// A subgraph just solved, as the next round's edge selection needs it.

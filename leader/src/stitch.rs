@@ -1,74 +1,464 @@
-//! Subgraph solutions in one frame: each moved onto the nodes it shares with those placed before
-//! it (Kabsch).
+//! Subgraph solutions in one frame. Each subgraph's frame is one rigid transform away from the
+//! map's (a yaw and a translation where the IMU levels every frame, a rotation and a
+//! translation otherwise); the transforms are solved jointly from what ties the subgraphs
+//! together: the nodes they share (a halo node's pose in its neighbour's solution against its
+//! owner's) and the critical edges between them (ranges and angles of arrival measured across
+//! the boundary). The unknowns are a handful per subgraph, so the solve costs what the
+//! subgraphs and their ties cost, not what the nodes do.
+//!
+//! Anchored subgraphs are in the world frame already and stay fixed; without anchors the
+//! largest subgraph fixes the frame. A Kabsch chain over the shared nodes gives the start;
+//! a few Gauss–Newton (Levenberg–Marquardt) steps with a Huber kernel (an NLOS range across
+//! the boundary must not bend the map) give the transforms.
 
-use std::collections::HashMap;
-use swarmloc::model::geometry::{kabsch, Vec3};
-use swarmloc::protocol::wire::SubgraphSolution;
+use nalgebra::{DMatrix, DVector};
+use std::collections::{HashMap, HashSet};
+use swarmloc::model::geometry::{kabsch, Mat3, RigidMotion, Vec3};
+use swarmloc::protocol::convert::quaternion_of;
+use swarmloc::protocol::leader_to_leader::WireBearing;
+use swarmloc::protocol::wire::{SubgraphSolution, WirePose};
 use swarmloc::solve::PriorPose;
 
-/// Brings subgraph solutions into one frame: anchored ones are already in the world frame;
-/// the others are aligned (Kabsch on shared nodes, or a shared node's rotation when fewer
-/// than three are shared) to what is placed, largest first. A node takes its pose from the
-/// subgraph that owns it (`owner`; halo poses are weakly constrained and only align), else
-/// from the first subgraph that placed it.
-pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>) -> HashMap<String, PriorPose> {
+/// How the stitch weighs what ties subgraphs together (`[stitch]` of `configs/leader.toml`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StitchSettings {
+    /// Standard deviation of a shared node's position in the solution that does not own it
+    /// (m): a halo node is held by its links into the subgraph only.
+    pub shared_std_m: f64,
+    /// ... and of its orientation (rad), where both solutions know it.
+    pub shared_rotation_std_rad: f64,
+    /// Huber threshold in standard deviations: a tie whose residual is larger pulls with a
+    /// constant force.
+    pub huber_k: f64,
+    /// Levenberg–Marquardt iterations at most.
+    pub max_iterations: usize,
+}
+
+impl Default for StitchSettings {
+    fn default() -> Self {
+        Self { shared_std_m: 0.25, shared_rotation_std_rad: 0.1, huber_k: 2.0, max_iterations: 15 }
+    }
+}
+
+/// The stitched map and what the stitch did.
+#[derive(Clone, Debug, Default)]
+pub struct Stitched {
+    /// Each node's pose, from the subgraph that owns it where that one placed it (its
+    /// `std_m`, attitude and subgraph as that solution gives them), in id order.
+    pub poses: Vec<WirePose>,
+    /// Subgraphs whose transform was solved (the others are anchored, fix the frame, or share
+    /// nothing with the rest and keep their own frame).
+    pub solved: usize,
+    /// Subgraphs tied to no other: they keep their own frame.
+    pub isolated: usize,
+    /// Ties used: shared nodes and critical edges.
+    pub shared: usize,
+    pub critical: usize,
+    pub iterations: usize,
+    /// Robust cost of the ties (whitened), at the Kabsch start and at the end.
+    pub cost_start: f64,
+    pub cost_end: f64,
+}
+
+/// A subgraph's frame in the map's: `p ↦ rotation · (p − centre) + translation`, the centre
+/// being its poses' centroid (rotating about it keeps the unknowns well conditioned far from
+/// the origin).
+#[derive(Clone, Copy, Debug)]
+struct Frame {
+    rotation: Mat3,
+    translation: Vec3,
+    centre: Vec3,
+}
+
+impl Frame {
+    fn apply(&self, p: &Vec3) -> Vec3 {
+        self.rotation * (p - self.centre) + self.translation
+    }
+    /// Moved by a small step: `d` is (rotation vector, translation), or (yaw, translation) with
+    /// 4 entries.
+    fn stepped(&self, d: &[f64]) -> Frame {
+        let (w, t) = if d.len() == 4 {
+            (Vec3::new(0.0, 0.0, d[0]), Vec3::new(d[1], d[2], d[3]))
+        } else {
+            (Vec3::new(d[0], d[1], d[2]), Vec3::new(d[3], d[4], d[5]))
+        };
+        let r = nalgebra::Rotation3::from_scaled_axis(w).into_inner();
+        Frame { rotation: r * self.rotation, translation: self.translation + t, centre: self.centre }
+    }
+}
+
+/// One tie between two subgraphs' frames (`a`, `b`: indices into the stitched solutions).
+enum Tie {
+    /// A node both place: `pa` in `a`'s frame, `pb` in its owner `b`'s.
+    Shared { a: usize, b: usize, pa: PriorPose, pb: PriorPose },
+    /// A link measured between `pa` (a node of `a`) and `pb` (one `b` owns).
+    Critical {
+        a: usize,
+        b: usize,
+        pa: PriorPose,
+        pb: PriorPose,
+        range_m: f64,
+        range_std_m: f64,
+        ua: Option<WireBearing>,
+        ub: Option<WireBearing>,
+    },
+}
+
+impl Tie {
+    fn frames(&self) -> (usize, usize) {
+        match self {
+            Tie::Shared { a, b, .. } | Tie::Critical { a, b, .. } => (*a, *b),
+        }
+    }
+
+    /// Whitened residuals under frames `fa` and `fb`.
+    fn residuals(&self, fa: &Frame, fb: &Frame, s: &StitchSettings, out: &mut Residuals) {
+        out.len = 0;
+        match self {
+            Tie::Shared { pa, pb, .. } => {
+                let d = (fa.apply(&pa.position) - fb.apply(&pb.position)) / s.shared_std_m;
+                out.push3(&d);
+                if let (Some(ra), Some(rb)) = (pa.rotation, pb.rotation) {
+                    let e = (fa.rotation * ra) * (fb.rotation * rb).transpose();
+                    let v = Vec3::new(e[(2, 1)] - e[(1, 2)], e[(0, 2)] - e[(2, 0)], e[(1, 0)] - e[(0, 1)]) * 0.5;
+                    out.push3(&(v / s.shared_rotation_std_rad));
+                }
+            }
+            Tie::Critical { pa, pb, range_m, range_std_m, ua, ub, .. } => {
+                let (xa, xb) = (fa.apply(&pa.position), fb.apply(&pb.position));
+                let d = xb - xa;
+                let n = d.norm();
+                out.push((n - range_m) / range_std_m);
+                if n < 1e-9 {
+                    return;
+                }
+                let dir = d / n;
+                if let (Some(u), Some(r)) = (ua, pa.rotation) {
+                    let pred = fa.rotation * r * Vec3::from(u.u_body);
+                    out.push3(&((dir - pred) / u.std_rad));
+                }
+                if let (Some(u), Some(r)) = (ub, pb.rotation) {
+                    let pred = fb.rotation * r * Vec3::from(u.u_body);
+                    out.push3(&((-dir - pred) / u.std_rad));
+                }
+            }
+        }
+    }
+}
+
+/// One tie's whitened residuals (at most 7: a range and two angles of arrival).
+#[derive(Clone, Copy, Default)]
+struct Residuals {
+    v: [f64; 8],
+    len: usize,
+}
+
+impl Residuals {
+    fn push(&mut self, x: f64) {
+        self.v[self.len] = x;
+        self.len += 1;
+    }
+    fn push3(&mut self, x: &Vec3) {
+        x.iter().for_each(|&x| self.push(x));
+    }
+    fn as_slice(&self) -> &[f64] {
+        &self.v[..self.len]
+    }
+    fn norm(&self) -> f64 {
+        self.as_slice().iter().map(|v| v * v).sum::<f64>().sqrt()
+    }
+}
+
+/// Huber weight of a whitened residual block of norm `r`, and its cost.
+fn huber(r: f64, k: f64) -> (f64, f64) {
+    if r <= k {
+        (1.0, 0.5 * r * r)
+    } else {
+        (k / r, k * (r - 0.5 * k))
+    }
+}
+
+/// Brings subgraph solutions into one frame (see the module's documentation). A node takes its
+/// pose from the subgraph that owns it (`owner`) where that one placed it, else from the first
+/// that did.
+pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &StitchSettings) -> Stitched {
     let mut order: Vec<&SubgraphSolution> = sols.to_vec();
     order.sort_by_key(|s| {
         (std::cmp::Reverse(s.poses.iter().any(|p| p.anchored)), std::cmp::Reverse(s.poses.len()), s.subgraph)
     });
-    let mut placed: HashMap<String, PriorPose> = HashMap::new();
-    let mut pending: Vec<&SubgraphSolution> = order;
-    let mut first = true;
-    while !pending.is_empty() {
-        let mut progress = false;
-        let mut rest = Vec::new();
-        for s in pending {
-            let anchored = s.poses.iter().any(|p| p.anchored);
-            let motion = if first || anchored {
-                Some(swarmloc::model::geometry::RigidMotion::identity())
-            } else {
-                align(s, &placed)
-            };
-            match motion {
-                Some(m) => {
-                    for p in &s.poses {
-                        let pr = p.prior();
-                        let moved = PriorPose {
-                            position: m.apply(&pr.position),
-                            rotation: pr.rotation.map(|r| m.rotation * r),
-                        };
-                        if owner.get(p.id.as_str()) == Some(&s.subgraph) {
-                            placed.insert(p.id.clone(), moved);
-                        } else {
-                            placed.entry(p.id.clone()).or_insert(moved);
-                        }
+    let m = order.len();
+    if m == 0 {
+        return Stitched::default();
+    }
+    let levelled = order.iter().all(|s| s.levelled);
+    let local: Vec<HashMap<&str, PriorPose>> =
+        order.iter().map(|s| s.poses.iter().map(|p| (p.id.as_str(), p.prior())).collect()).collect();
+    // where each node's pose comes from: its owner's solution when that one placed it
+    let mut source: HashMap<&str, usize> = HashMap::new();
+    for (k, sol) in order.iter().enumerate() {
+        for p in &sol.poses {
+            let from = source.entry(p.id.as_str()).or_insert(k);
+            if owner.get(p.id.as_str()) == Some(&sol.subgraph) {
+                *from = k;
+            }
+        }
+    }
+    // the ties: shared nodes against their source, critical edges once per link
+    let mut ties = Vec::new();
+    for (k, sol) in order.iter().enumerate() {
+        for p in &sol.poses {
+            let j = source[p.id.as_str()];
+            if j != k {
+                ties.push(Tie::Shared { a: k, b: j, pa: local[k][p.id.as_str()], pb: local[j][p.id.as_str()] });
+            }
+        }
+    }
+    let shared = ties.len();
+    let mut links: HashSet<(&str, &str)> = HashSet::new();
+    for sol in &order {
+        for e in &sol.critical {
+            let (Some(&a), Some(&b)) = (source.get(e.from.as_str()), source.get(e.to.as_str())) else { continue };
+            let pair = if e.from < e.to { (e.from.as_str(), e.to.as_str()) } else { (e.to.as_str(), e.from.as_str()) };
+            if a == b || !links.insert(pair) {
+                continue;
+            }
+            ties.push(Tie::Critical {
+                a,
+                b,
+                pa: local[a][e.from.as_str()],
+                pb: local[b][e.to.as_str()],
+                range_m: e.range_m,
+                range_std_m: e.range_std_m,
+                ua: e.bearing_from,
+                ub: e.bearing_to,
+            });
+        }
+    }
+    let critical = ties.len() - shared;
+
+    let (mut frames, as_is) = start_frames(&order, &local, levelled);
+    // the frame's gauge: anchored subgraphs, else the first (largest); subgraphs no tie reaches
+    // from them keep the frame they have
+    let mut fixed: Vec<bool> = order.iter().map(|s| s.poses.iter().any(|p| p.anchored)).collect();
+    if !fixed.iter().any(|&f| f) {
+        fixed[0] = true;
+    }
+    let mut reached = fixed.clone();
+    loop {
+        let before = reached.iter().filter(|&&r| r).count();
+        for t in &ties {
+            let (a, b) = t.frames();
+            if reached[a] || reached[b] {
+                reached[a] = true;
+                reached[b] = true;
+            }
+        }
+        if reached.iter().filter(|&&r| r).count() == before {
+            break;
+        }
+    }
+    let isolated = reached.iter().filter(|&&r| !r).count();
+    let dof = if levelled { 4 } else { 6 };
+    let mut column = vec![None; m];
+    let mut n_free = 0;
+    for k in 0..m {
+        if !fixed[k] && reached[k] {
+            column[k] = Some(n_free * dof);
+            n_free += 1;
+        }
+    }
+    let mut out = Stitched { solved: n_free, isolated, shared, critical, ..Default::default() };
+    let cost = |frames: &[Frame]| -> f64 {
+        let mut r = Residuals::default();
+        ties.iter()
+            .map(|t| {
+                let (a, b) = t.frames();
+                t.residuals(&frames[a], &frames[b], s, &mut r);
+                huber(r.norm(), s.huber_k).1
+            })
+            .sum()
+    };
+    let mut current = cost(&frames);
+    out.cost_start = current;
+    if n_free > 0 {
+        let p = n_free * dof;
+        let mut lambda: f64 = 1e-3;
+        const EPS: f64 = 1e-7;
+        let mut r0 = Residuals::default();
+        let mut rj = Residuals::default();
+        let mut jac = [[0.0; 8]; 12];
+        let mut at = [0usize; 12];
+        for _ in 0..s.max_iterations {
+            out.iterations += 1;
+            // each free frame moved by a small step along each of its unknowns, once per iteration
+            let moved: Vec<Vec<Frame>> = (0..m)
+                .map(|k| {
+                    if column[k].is_none() {
+                        return Vec::new();
                     }
-                    first = false;
-                    progress = true;
+                    (0..dof)
+                        .map(|j| {
+                            let mut d = [0.0; 6];
+                            d[j] = EPS;
+                            frames[k].stepped(&d[..dof])
+                        })
+                        .collect()
+                })
+                .collect();
+            let mut h = DMatrix::<f64>::zeros(p, p);
+            let mut g = DVector::<f64>::zeros(p);
+            for t in &ties {
+                let (a, b) = t.frames();
+                if column[a].is_none() && column[b].is_none() {
+                    continue;
                 }
-                None => rest.push(s),
+                t.residuals(&frames[a], &frames[b], s, &mut r0);
+                let (w, _) = huber(r0.norm(), s.huber_k);
+                let len = r0.len;
+                // forward differences over the (at most two) frames the tie moves
+                let mut cols = 0;
+                for (side, k) in [(0, a), (1, b)] {
+                    let Some(c) = column[k] else { continue };
+                    for j in 0..dof {
+                        let (fa, fb) = if side == 0 { (&moved[a][j], &frames[b]) } else { (&frames[a], &moved[b][j]) };
+                        t.residuals(fa, fb, s, &mut rj);
+                        for i in 0..len {
+                            jac[cols][i] = (rj.v[i] - r0.v[i]) / EPS;
+                        }
+                        at[cols] = c + j;
+                        cols += 1;
+                    }
+                }
+                for x in 0..cols {
+                    g[at[x]] += w * (0..len).map(|i| jac[x][i] * r0.v[i]).sum::<f64>();
+                    for y in 0..cols {
+                        h[(at[x], at[y])] += w * (0..len).map(|i| jac[x][i] * jac[y][i]).sum::<f64>();
+                    }
+                }
+            }
+            let mut improved = false;
+            for _ in 0..6 {
+                let mut damped = h.clone();
+                for i in 0..p {
+                    damped[(i, i)] += lambda * (h[(i, i)] + 1e-9);
+                }
+                let Some(step) = damped.cholesky().map(|c| c.solve(&(-&g))) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let trial: Vec<Frame> = (0..m)
+                    .map(|k| match column[k] {
+                        Some(c) => frames[k].stepped(&step.as_slice()[c..c + dof]),
+                        None => frames[k],
+                    })
+                    .collect();
+                let c = cost(&trial);
+                if c.is_finite() && c < current {
+                    let gain = (current - c) / current.max(1e-12);
+                    frames = trial;
+                    current = c;
+                    lambda = (lambda / 3.0).max(1e-9);
+                    // done when the cost barely moves or no frame moves by more than a
+                    // millimetre (or its rotation by a millimetre at 100 m)
+                    let rotations = if dof == 4 { 1 } else { 3 };
+                    let moves = step.iter().enumerate().any(|(i, v)| {
+                        let limit = if i % dof < rotations { 1e-5 } else { 1e-3 };
+                        v.abs() > limit
+                    });
+                    improved = gain > 1e-5 && moves;
+                    break;
+                }
+                lambda *= 10.0;
+            }
+            if !improved {
+                break;
+            }
+        }
+    }
+    out.cost_end = current;
+    for (k, sol) in order.iter().enumerate() {
+        for p in &sol.poses {
+            if source[p.id.as_str()] != k {
+                continue;
+            }
+            if as_is[k] && column[k].is_none() {
+                out.poses.push(p.clone());
+                continue;
+            }
+            let pr = local[k][p.id.as_str()];
+            let f = &frames[k];
+            let x = f.apply(&pr.position);
+            out.poses.push(WirePose {
+                position: [x.x, x.y, x.z],
+                rotation: pr.rotation.map(|r| quaternion_of(&(f.rotation * r))),
+                ..p.clone()
+            });
+        }
+    }
+    out.poses.sort_by(|a, b| a.id.cmp(&b.id));
+    out
+}
+
+/// The start: anchored subgraphs and the first as they are, each other aligned to what is
+/// placed (Kabsch on shared nodes, or a shared node's orientation when fewer than three are
+/// shared), largest first; one that shares nothing keeps its own frame. Says which frames are
+/// the solution's own (the identity).
+fn start_frames<'a>(
+    order: &[&SubgraphSolution],
+    local: &[HashMap<&'a str, PriorPose>],
+    levelled: bool,
+) -> (Vec<Frame>, Vec<bool>) {
+    let m = order.len();
+    let centre = |k: usize| {
+        let n = local[k].len().max(1) as f64;
+        local[k].values().map(|p| p.position).sum::<Vec3>() / n
+    };
+    let of = |k: usize, motion: RigidMotion| {
+        let c = centre(k);
+        Frame { rotation: motion.rotation, translation: motion.apply(&c), centre: c }
+    };
+    let mut frames: Vec<Option<Frame>> = vec![None; m];
+    let mut placed: HashMap<&'a str, PriorPose> = HashMap::new();
+    let place = |k: usize, f: &Frame, placed: &mut HashMap<&'a str, PriorPose>| {
+        for (id, p) in &local[k] {
+            placed
+                .entry(id)
+                .or_insert(PriorPose { position: f.apply(&p.position), rotation: p.rotation.map(|r| f.rotation * r) });
+        }
+    };
+    for k in 0..m {
+        if k == 0 || order[k].poses.iter().any(|p| p.anchored) {
+            let f = of(k, RigidMotion::identity());
+            place(k, &f, &mut placed);
+            frames[k] = Some(f);
+        }
+    }
+    loop {
+        let mut progress = false;
+        for k in 0..m {
+            if frames[k].is_some() {
+                continue;
+            }
+            if let Some(motion) = align(&local[k], &placed, levelled) {
+                let f = of(k, motion);
+                place(k, &f, &mut placed);
+                frames[k] = Some(f);
+                progress = true;
             }
         }
         if !progress {
-            // no shared nodes: such a subgraph keeps its own frame
-            for s in &rest {
-                for p in &s.poses {
-                    placed.entry(p.id.clone()).or_insert(p.prior());
-                }
-            }
             break;
         }
-        pending = rest;
     }
-    placed
+    let as_is = (0..m).map(|k| k == 0 || frames[k].is_none() || order[k].poses.iter().any(|p| p.anchored)).collect();
+    ((0..m).map(|k| frames[k].unwrap_or_else(|| of(k, RigidMotion::identity()))).collect(), as_is)
 }
 
-pub(crate) fn align(
-    s: &SubgraphSolution,
-    placed: &HashMap<String, PriorPose>,
-) -> Option<swarmloc::model::geometry::RigidMotion> {
+/// The motion that puts `poses` onto the `placed` ones they share.
+fn align(poses: &HashMap<&str, PriorPose>, placed: &HashMap<&str, PriorPose>, levelled: bool) -> Option<RigidMotion> {
     let shared: Vec<(PriorPose, PriorPose)> =
-        s.poses.iter().filter_map(|p| placed.get(&p.id).map(|q| (p.prior(), *q))).collect();
+        poses.iter().filter_map(|(id, p)| placed.get(id).map(|q| (*p, *q))).collect();
     if shared.is_empty() {
         return None;
     }
@@ -76,10 +466,191 @@ pub(crate) fn align(
     let to: Vec<Vec3> = shared.iter().map(|(_, b)| b.position).collect();
     let spread = from.iter().map(|p| (p - from[0]).norm()).fold(0.0, f64::max);
     if shared.len() >= 3 && spread > 1.0 {
-        return Some(kabsch(&from, &to, None, false));
+        return Some(kabsch(&from, &to, None, levelled));
     }
     // a shared node whose rotation both know fixes the rotation
     let (a, b) = shared.iter().find(|(a, b)| a.rotation.is_some() && b.rotation.is_some())?;
     let rotation = b.rotation? * a.rotation?.transpose();
-    Some(swarmloc::model::geometry::RigidMotion { rotation, translation: b.position - rotation * a.position })
+    Some(RigidMotion { rotation, translation: b.position - rotation * a.position })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::partition::partition;
+    use std::collections::BTreeSet;
+    use swarmloc::model::geometry::rot_z;
+    use swarmloc::protocol::leader_to_leader::CriticalEdge;
+    use swarmloc::protocol::wire::Term;
+
+    /// Normal draws from a fixed seed (xorshift and Box–Muller).
+    struct Noise(u64);
+    impl Noise {
+        fn uniform(&mut self) -> f64 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 11) as f64 / (1u64 << 53) as f64
+        }
+        fn normal(&mut self) -> f64 {
+            let (u, v) = (self.uniform().max(1e-300), self.uniform());
+            (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+        }
+        fn vec(&mut self, s: f64) -> Vec3 {
+            Vec3::new(self.normal(), self.normal(), self.normal()) * s
+        }
+    }
+
+    /// A field of `n` nodes partitioned into `k` subgraphs, each solved (truth plus noise) in a
+    /// frame of its own; the critical edges measured from the truth, `nlos` of them 3 m long.
+    fn scene(
+        n: usize,
+        k: usize,
+        levelled: bool,
+        nlos: usize,
+    ) -> (Vec<Vec3>, Vec<SubgraphSolution>, HashMap<String, u32>) {
+        let mut rng = Noise(0x9E37_79B9_7F4A_7C15);
+        let truth: Vec<Vec3> =
+            (0..n).map(|_| Vec3::new(200.0 * rng.uniform(), 200.0 * rng.uniform(), 10.0 * rng.uniform())).collect();
+        let yaw: Vec<f64> = (0..n).map(|_| std::f64::consts::TAU * rng.uniform()).collect();
+        let ids: Vec<String> = (0..n).map(|i| format!("n{i:04}")).collect();
+        let refs: Vec<&str> = ids.iter().map(String::as_str).collect();
+        let mut links = BTreeSet::new();
+        for a in 0..n {
+            for b in a + 1..n {
+                if (truth[a] - truth[b]).norm() < 20.0 {
+                    links.insert((a, b));
+                }
+            }
+        }
+        let (core, halo) = partition(&refs, &links, k);
+        let index: HashMap<&str, usize> = refs.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+        let mut owner = HashMap::new();
+        let mut nlos_left = nlos;
+        let sols = (0..core.len())
+            .map(|s| {
+                let frame = if levelled {
+                    rot_z(1.0 + s as f64)
+                } else {
+                    nalgebra::Rotation3::from_scaled_axis(Vec3::new(0.2, -0.1, 1.0 + s as f64)).into_inner()
+                };
+                let shift = Vec3::new(50.0 * s as f64, -30.0, 2.0 * s as f64);
+                let in_core: HashSet<usize> = core[s].iter().map(|id| index[id.as_str()]).collect();
+                let pose = |i: usize, rng: &mut Noise| {
+                    let sigma = if in_core.contains(&i) { 0.05 } else { 0.3 };
+                    let p = frame * (truth[i] + rng.vec(sigma)) + shift;
+                    let mut w = WirePose::at(ids[i].clone(), [p.x, p.y, p.z]);
+                    w.rotation = Some(quaternion_of(&(frame * rot_z(yaw[i]))));
+                    w.subgraph = s as u32;
+                    w
+                };
+                let members: Vec<usize> = core[s].iter().chain(&halo[s]).map(|id| index[id.as_str()]).collect();
+                let poses = members.iter().map(|&i| pose(i, &mut rng)).collect();
+                let mut critical = Vec::new();
+                for &(a, b) in &links {
+                    let (from, to) = match (in_core.contains(&a), in_core.contains(&b)) {
+                        (true, false) => (a, b),
+                        (false, true) => (b, a),
+                        _ => continue,
+                    };
+                    if !halo[s].contains(&ids[to]) {
+                        continue;
+                    }
+                    let d = truth[to] - truth[from];
+                    let mut range_m = d.norm() + 0.05 * rng.normal();
+                    if nlos_left > 0 {
+                        nlos_left -= 1;
+                        range_m += 3.0;
+                    }
+                    let seen = |u: Vec3, yaw: f64, rng: &mut Noise| {
+                        let v = (rot_z(yaw).transpose() * u.normalize() + rng.vec(0.03)).normalize();
+                        Some(WireBearing { u_body: [v.x, v.y, v.z], std_rad: 0.05 })
+                    };
+                    critical.push(CriticalEdge {
+                        from: ids[from].clone(),
+                        to: ids[to].clone(),
+                        range_m,
+                        range_std_m: 0.05,
+                        bearing_from: seen(d, yaw[from], &mut rng),
+                        bearing_to: seen(-d, yaw[to], &mut rng),
+                    });
+                }
+                for id in &core[s] {
+                    owner.insert(id.clone(), s as u32);
+                }
+                SubgraphSolution {
+                    plan: Term::default(),
+                    leader: "leader-0".into(),
+                    subgraph: s as u32,
+                    round: 1,
+                    oldest_sent_unix_us: 0,
+                    solve_us: 0,
+                    poses,
+                    levelled,
+                    critical,
+                }
+            })
+            .collect();
+        (truth, sols, owner)
+    }
+
+    /// Median error of `poses` against the truth once the map's free frame is taken out.
+    fn median_error(truth: &[Vec3], poses: &[WirePose], levelled: bool) -> f64 {
+        let index = |p: &WirePose| p.id[1..].parse::<usize>().unwrap();
+        let from: Vec<Vec3> = poses.iter().map(|p| p.position()).collect();
+        let to: Vec<Vec3> = poses.iter().map(|p| truth[index(p)]).collect();
+        let m = kabsch(&from, &to, None, levelled);
+        let mut e: Vec<f64> = from.iter().zip(&to).map(|(a, b)| (m.apply(a) - b).norm()).collect();
+        e.sort_by(f64::total_cmp);
+        e[e.len() / 2]
+    }
+
+    fn stitched(levelled: bool, nlos: usize, s: &StitchSettings) -> (f64, Stitched, usize) {
+        let (truth, sols, owner) = scene(1000, 4, levelled, nlos);
+        let refs: Vec<&SubgraphSolution> = sols.iter().collect();
+        let owner: HashMap<&str, u32> = owner.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let out = stitch(&refs, &owner, s);
+        (median_error(&truth, &out.poses, levelled), out, truth.len())
+    }
+
+    /// Four subgraphs of a 1,000-node field, each in a frame of its own, come back into one: every
+    /// node placed, the median error the core's noise (5 cm), with yaw-only frames and full ones.
+    #[test]
+    fn subgraphs_in_frames_of_their_own_are_stitched_into_one() {
+        for levelled in [true, false] {
+            let (e, out, n) = stitched(levelled, 0, &StitchSettings::default());
+            assert_eq!(out.poses.len(), n);
+            assert_eq!((out.solved, out.isolated), (3, 0), "levelled {levelled}");
+            assert!(out.critical > 50 && out.shared > 50, "{} critical, {} shared", out.critical, out.shared);
+            assert!(out.cost_end < out.cost_start, "{} -> {}", out.cost_start, out.cost_end);
+            assert!(e < 0.12, "levelled {levelled}: median {e:.3} m");
+        }
+    }
+
+    /// The critical edges carry the stitch: with the shared nodes weighted to nothing the map is
+    /// still one; an NLOS range of +3 m on one critical edge in ten does not bend it (Huber),
+    /// where a plain quadratic lets it move the frames.
+    #[test]
+    fn critical_edges_tie_the_frames_and_nlos_ones_do_not_bend_them() {
+        let only_edges = StitchSettings { shared_std_m: 1e3, shared_rotation_std_rad: 1e3, ..Default::default() };
+        let (e, _, _) = stitched(true, 0, &only_edges);
+        assert!(e < 0.15, "critical edges alone: median {e:.3} m");
+        let (robust, out, _) = stitched(true, 40, &only_edges);
+        let quadratic = StitchSettings { huber_k: 1e9, ..only_edges };
+        let (plain, _, _) = stitched(true, 40, &quadratic);
+        assert!(out.critical >= 200, "{} critical", out.critical);
+        assert!(robust < 0.15 && robust < plain, "Huber {robust:.3} m, quadratic {plain:.3} m");
+    }
+
+    /// One subgraph is the whole map: its solution comes back as it is.
+    #[test]
+    fn one_solution_is_the_map() {
+        let (_, sols, owner) = scene(200, 1, true, 0);
+        let owner: HashMap<&str, u32> = owner.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let out = stitch(&[&sols[0]], &owner, &StitchSettings::default());
+        let mut want = sols[0].poses.clone();
+        want.sort_by(|a, b| a.id.cmp(&b.id));
+        assert_eq!(out.poses, want);
+        assert_eq!((out.solved, out.iterations), (0, 0));
+    }
 }

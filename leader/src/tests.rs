@@ -106,31 +106,26 @@ fn the_prior_drops_angles_the_array_cannot_see() {
     assert_eq!(drop_impossible_bearings(&mut fresh(), &unrotated, 70f64.to_radians()), 0);
 }
 
-/// The final map's large-path `std_m` is computed for every `uncertainty_every_tables`
-/// tables (1: every table, 0: never), and the tables between carry each node's last one;
-/// the small path's exact marginals stay on every table, subgraph solutions get none.
+/// The large-path `std_m` of a subgraph's solve (its nodes' part of the map) is computed on
+/// every `uncertainty_every_tables`-th solve of the subgraph (1: every solve, 0: never), and
+/// the tables between carry each node's last one; the small path's exact marginals come with
+/// every solve.
 #[test]
 fn the_final_maps_std_is_computed_every_few_tables_and_carried_between() {
     let mut l = LeaderCore::new("leader-0", LeaderConfig { swarm: "t".into(), ..LeaderConfig::default() }).unwrap();
     let full = l.cfg.solver.large.uncertainty_max_nodes;
     let every = l.cfg.uncertainty_every_tables;
     assert!(every > 1 && full > 0);
-    let with_std: Vec<bool> = (0..2 * every)
-        .map(|t| {
-            l.counters.tables = t;
-            l.warm_cfg(true).large.uncertainty_max_nodes == full
-        })
-        .collect();
+    let with_std: Vec<bool> = (0..2 * every).map(|n| l.uncertainty_due(n)).collect();
     assert_eq!(with_std.iter().filter(|&&w| w).count(), 2, "{with_std:?}");
     assert!(with_std[0] && with_std[every as usize]);
-    l.counters.tables = 1;
-    assert_eq!(l.warm_cfg(true).exact_std_max_nodes, l.cfg.solver.exact_std_max_nodes);
-    assert_eq!(l.warm_cfg(false).large.uncertainty_max_nodes, 0);
-    l.cfg.uncertainty_every_tables = 1;
     assert_eq!(l.warm_cfg(true).large.uncertainty_max_nodes, full);
+    assert_eq!(l.warm_cfg(false).large.uncertainty_max_nodes, 0);
+    assert_eq!(l.warm_cfg(false).exact_std_max_nodes, l.cfg.solver.exact_std_max_nodes);
+    l.cfg.uncertainty_every_tables = 1;
+    assert!((0..5).all(|n| l.uncertainty_due(n)));
     l.cfg.uncertainty_every_tables = 0;
-    l.counters.tables = 0;
-    assert_eq!(l.warm_cfg(true).large.uncertainty_max_nodes, 0);
+    assert!(!(0..5).any(|n| l.uncertainty_due(n)));
     let pose = |id: &str, std_m: Option<f64>| WirePose {
         id: id.into(),
         position: [0.0; 3],
@@ -272,8 +267,8 @@ fn a_map_collapsed_to_one_point_does_not_poison_the_solves() {
         .iter()
         .map(|id| (id.clone(), PriorPose { position: Vec3::new(97.8, 0.0, 0.0), rotation: None }))
         .collect();
-    for final_map in [false, true] {
-        let c = l.warm_cfg(final_map);
+    for std_due in [false, true] {
+        let c = l.warm_cfg(std_due);
         let (poses, cost) = solve_network(&net, &prior, &c, Some(0), Start::Warm, None);
         assert_eq!(poses.len(), net.node_count());
         assert!(cost.is_finite() && poses.iter().all(|p| p.position.iter().all(|v| v.is_finite())), "cost {cost}");

@@ -164,6 +164,16 @@ impl MeasWindow {
     /// The nodes heard from (sorted) and the undirected links between them that one batch per
     /// node reports — `pick` chooses it (or none) — as index pairs into those names.
     pub fn links(&self, pick: impl Fn(&VecDeque<Stored>) -> Option<&Stored>) -> (Vec<&str>, BTreeSet<(usize, usize)>) {
+        self.links_of(|h| pick(h).into_iter().collect())
+    }
+
+    /// [`Self::links`] over every batch the window holds: the links measured in any of its
+    /// rounds (between full rounds, a round measures only the selected edges).
+    pub fn links_seen(&self) -> (Vec<&str>, BTreeSet<(usize, usize)>) {
+        self.links_of(|h| h.iter().collect())
+    }
+
+    fn links_of(&self, pick: impl Fn(&VecDeque<Stored>) -> Vec<&Stored>) -> (Vec<&str>, BTreeSet<(usize, usize)>) {
         let mut order: Vec<u32> =
             (0..self.names.len() as u32).filter(|&i| !self.batches[i as usize].is_empty()).collect();
         order.sort_by(|&a, &b| self.names[a as usize].cmp(&self.names[b as usize]));
@@ -174,11 +184,12 @@ impl MeasWindow {
         let mut pairs = BTreeSet::new();
         for &i in &order {
             let a = pos[i as usize];
-            let Some(b) = pick(&self.batches[i as usize]) else { continue };
-            for &(peer, _) in &b.ranges {
-                let c = pos[peer as usize];
-                if c != usize::MAX && c != a {
-                    pairs.insert((a.min(c), a.max(c)));
+            for b in pick(&self.batches[i as usize]) {
+                for &(peer, _) in &b.ranges {
+                    let c = pos[peer as usize];
+                    if c != usize::MAX && c != a {
+                        pairs.insert((a.min(c), a.max(c)));
+                    }
                 }
             }
         }

@@ -29,4 +29,32 @@ pub struct SubgraphSolution {
     pub oldest_sent_unix_us: u64,
     pub solve_us: u64,
     pub poses: Vec<WirePose>,
+    /// Every node's frame is levelled by its IMU (roll and pitch known): the subgraph's frame
+    /// differs from the world's by a yaw and a translation only.
+    pub levelled: bool,
+    /// The fused measurements between this subgraph's core and the nodes other subgraphs own
+    /// (its halo): what the aggregator stitches the subgraphs' frames through.
+    pub critical: Vec<CriticalEdge>,
+}
+
+/// One measured link between a core node of a subgraph (`from`) and a node another subgraph
+/// owns (`to`), fused over the solve's window.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CriticalEdge {
+    pub from: String,
+    pub to: String,
+    pub range_m: f64,
+    pub range_std_m: f64,
+    /// `from`'s angle of arrival of `to` (a unit vector in `from`'s body frame), and `to`'s of
+    /// `from`.
+    pub bearing_from: Option<WireBearing>,
+    pub bearing_to: Option<WireBearing>,
+}
+
+/// An angle of arrival as a unit vector in the observer's body frame, with its standard
+/// deviation (rad).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WireBearing {
+    pub u_body: [f64; 3],
+    pub std_rad: f64,
 }

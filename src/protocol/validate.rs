@@ -6,6 +6,7 @@
 //! so no receiver sees an unchecked message.
 
 use super::keys::check_chunk;
+use super::leader_to_leader::CriticalEdge;
 use super::wire::{MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, WirePose};
 use crate::model::format::RecordErrorKind;
 use crate::model::network::RangeReport;
@@ -220,7 +221,27 @@ fn poses(c: &Ctx, ps: &[WirePose]) -> Check {
 fn solution(c: &Ctx, s: &SubgraphSolution) -> Check {
     c.id("plan.leader", &s.plan.leader)?;
     c.id("leader", &s.leader)?;
-    poses(c, &s.poses)
+    poses(c, &s.poses)?;
+    c.at_most("critical", s.critical.len(), MAX_NODES)?;
+    s.critical.iter().try_for_each(|e| critical_edge(c, e))
+}
+
+fn critical_edge(c: &Ctx, e: &CriticalEdge) -> Check {
+    c.id("critical.from", &e.from)?;
+    c.id("critical.to", &e.to)?;
+    if e.from == e.to {
+        return Err(c.fail("critical.to", "self-loop", format!("'{}' linked to itself", e.from)));
+    }
+    c.rule("critical.range_m", rules::range_m(e.range_m))?;
+    c.rule("critical.range_std_m", rules::std(e.range_std_m))?;
+    for b in [e.bearing_from, e.bearing_to].into_iter().flatten() {
+        c.rule("critical.bearing.std_rad", rules::std(b.std_rad))?;
+        let n = b.u_body.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !n.is_finite() || (n - 1.0).abs() > 1e-6 {
+            return Err(c.fail("critical.bearing.u_body", "not a unit vector", format!("norm {n}")));
+        }
+    }
+    Ok(())
 }
 
 fn table(c: &Ctx, t: &PoseTable) -> Check {

@@ -836,6 +836,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         (0..a.leaders).filter_map(|k| subgraph_solving(&log_dir, &format!("leader-{k}"))).collect();
     // the leaders solve side by side: a round's subgraphs take the slowest leader's mean
     let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
+    // every table's stitch, by whichever leader aggregated it
+    let stitch_ms: Vec<f64> = solving.iter().flat_map(|s| s.stitch_us.iter().map(|&us| us as f64 / 1e3)).collect();
+    let (stitch_p50, stitch_p99) =
+        if stitch_ms.is_empty() { (f64::NAN, f64::NAN) } else { (pct(&stitch_ms, 0.5), pct(&stitch_ms, 0.99)) };
     let healthy = exited.is_empty()
         && failed_at_stop.is_empty()
         && longest_gap_s <= a.max_table_gap.as_secs_f64()
@@ -872,6 +876,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         vec![
             format!("e2e latency p50 / p99, from {STEADY_AFTER_S:.0} s after the first pose"),
             format!("{steady50:.1} / {steady99:.1} ms"),
+        ],
+        vec![
+            "aggregator's stitch per table p50 / p99".into(),
+            format!("{stitch_p50:.2} / {stitch_p99:.2} ms ({} tables)", stitch_ms.len()),
         ],
         vec![
             "subgraph solve, mean per leader (solves)".into(),
@@ -941,7 +949,7 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     }
     print!("{}", crate::table::table(&["", "value"], &rows));
     if a.json {
-        let j = serde_json::json!({
+        let mut j = serde_json::json!({
             "nodes": n,
             "localized": localized,
             "median_error_m": run_median,
@@ -981,6 +989,12 @@ pub fn run(a: LaunchArgs) -> Result<()> {
             "leader_rss_growth_mib": rss_growth_mib,
             "nonfinite_poses": nonfinite_poses,
         });
+        // the semi-distributed runtime's figures (one object literal of all would exceed the
+        // json! macro's recursion limit)
+        j["aggregator_stitch_ms_p50"] = serde_json::json!(stitch_p50);
+        j["aggregator_stitch_ms_p99"] = serde_json::json!(stitch_p99);
+        j["leaders"] = serde_json::json!(a.leaders);
+        j["hosts"] = serde_json::json!(1);
         println!("{j}");
     }
     if tables == 0 {
@@ -1013,6 +1027,8 @@ struct LeaderSolving {
     mean_ms: f64,
     /// Schedule messages it sent (a node's peers changed, or a periodic resend).
     schedules: u64,
+    /// Each table's stitch while it aggregated (µs).
+    stitch_us: Vec<u64>,
 }
 
 /// A leader's subgraph solves, their mean time and its schedules, from the counters in the
@@ -1029,6 +1045,11 @@ fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<LeaderSolving
         solves,
         mean_ms: us as f64 / solves as f64 / 1e3,
         schedules,
+        stitch_us: counters
+            .get("stitch_us")
+            .and_then(serde_json::Value::as_array)
+            .map(|v| v.iter().filter_map(serde_json::Value::as_u64).collect())
+            .unwrap_or_default(),
     })
 }
 

@@ -294,6 +294,8 @@ impl Rogue {
                     oldest_sent_unix_us: 0,
                     solve_us: 0,
                     poses: self.poses(),
+                    levelled: false,
+                    critical: Vec::new(),
                 };
                 return (self.keys.subgraph(subgraph), wire::encode(&Message::Subgraph(s)));
             }
