@@ -6,8 +6,9 @@
 //! with a halo of shared nodes ([`partition`]); subgraph `k` is served by the `k mod n`-th live
 //! leader in id order, a rule every process evaluates from the same liveliness view; leaders
 //! solve their subgraphs (in parallel, warm-started from the last map) and publish their
-//! solutions; the aggregator stitches them through their shared nodes ([`stitch`]), refines the
-//! whole map and publishes the pose table.
+//! solutions with the critical edges across their boundaries; the aggregator stitches them into
+//! one frame through their shared nodes and critical edges ([`stitch`]: one rigid transform per
+//! subgraph) and publishes the pose table.
 //!
 //! [`LeaderCore`] is the state machine: it takes messages, liveliness changes and clock readings
 //! (µs since the Unix epoch) and returns what to publish, free of I/O. [`process`] runs it over
