@@ -6,6 +6,7 @@ use crate::core::*;
 use crate::stitch::*;
 use crate::Output;
 use std::collections::HashMap;
+use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, PoseTable, SubgraphSolution, WirePose};
 use swarmloc::solve::SolverConfig;
 
@@ -38,9 +39,14 @@ impl LeaderCore {
         }
         let t_stitch = self.clock.now_s();
         let sols: Vec<&SubgraphSolution> = self.solutions.values().collect();
-        let owner: HashMap<&str, u32> =
-            plan.core.iter().enumerate().flat_map(|(k, c)| c.iter().map(move |n| (n.as_str(), k as u32))).collect();
-        let stitched = stitch(&sols, &owner, &self.cfg.stitch);
+        // which subgraph owns each node: made once per plan
+        if !self.owners.as_ref().is_some_and(|(p, _)| Arc::ptr_eq(p, &plan)) {
+            let owner: rustc_hash::FxHashMap<String, u32> =
+                plan.core.iter().enumerate().flat_map(|(k, c)| c.iter().map(move |n| (n.clone(), k as u32))).collect();
+            self.owners = Some((plan.clone(), owner));
+        }
+        let owner = &self.owners.as_ref().expect("made above").1;
+        let stitched = stitch(&sols, owner, &self.cfg.stitch);
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
         let mut poses = stitched.poses;
         // a basin check that found another basin: its map is this table's where it places a

@@ -131,6 +131,8 @@ pub struct LeaderCore {
     pub(crate) basin_interval: u64,
     /// A basin check's result, the start of the next map.
     pub(crate) basin: Option<HashMap<String, PriorPose>>,
+    /// The plan the aggregator last stitched under, and which subgraph owns each node in it.
+    pub(crate) owners: Option<(Arc<Plan>, rustc_hash::FxHashMap<String, u32>)>,
     /// When each subgraph's current solution arrived (µs).
     pub(crate) solution_arrived_us: BTreeMap<u32, u64>,
     pub stats: WireStats,
@@ -190,6 +192,7 @@ impl LeaderCore {
             basin_round: None,
             basin_interval: 0,
             basin: None,
+            owners: None,
             solution_arrived_us: BTreeMap::new(),
             stats: WireStats::default(),
             counters: LeaderCounters::default(),

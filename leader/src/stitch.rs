@@ -12,7 +12,10 @@
 //! the boundary must not bend the map) give the transforms.
 
 use nalgebra::{DMatrix, DVector};
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap, FxHashSet};
+use std::borrow::Borrow;
+use std::collections::HashMap;
+use std::hash::{BuildHasher, Hash};
 use swarmloc::model::geometry::{kabsch, Mat3, RigidMotion, Vec3};
 use swarmloc::protocol::convert::quaternion_of;
 use swarmloc::protocol::leader_to_leader::WireBearing;
@@ -147,6 +150,100 @@ impl Tie {
     }
 }
 
+impl Tie {
+    /// The residuals' derivatives along each frame's small step (rotation vector, then
+    /// translation: see [`Frame::stepped`]), row by row as [`Tie::residuals`] gives them.
+    /// A frame moved by `(ω, δt)` moves a point `q = R (p − c)` of it by `ω × q + δt` and a
+    /// direction `v` by `ω × v`.
+    fn jacobians(&self, fa: &Frame, fb: &Frame, s: &StitchSettings, ja: &mut Rows, jb: &mut Rows) {
+        ja.len = 0;
+        jb.len = 0;
+        let skew = |v: &Vec3| v.cross_matrix();
+        // rows of d(point)/d(step): [ -[q]x | I ]
+        let moves = |q: &Vec3| {
+            let mut m = nalgebra::SMatrix::<f64, 3, 6>::zeros();
+            m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-skew(q)));
+            m.fixed_view_mut::<3, 3>(0, 3).copy_from(&Mat3::identity());
+            m
+        };
+        match self {
+            Tie::Shared { pa, pb, .. } => {
+                let (qa, qb) = (fa.rotation * (pa.position - fa.centre), fb.rotation * (pb.position - fb.centre));
+                ja.push_block(&(moves(&qa) / s.shared_std_m));
+                jb.push_block(&(-moves(&qb) / s.shared_std_m));
+                if let (Some(ra), Some(rb)) = (pa.rotation, pb.rotation) {
+                    let e = (fa.rotation * ra) * (fb.rotation * rb).transpose();
+                    let tr = e.trace();
+                    let mut da = nalgebra::SMatrix::<f64, 3, 6>::zeros();
+                    let mut db = nalgebra::SMatrix::<f64, 3, 6>::zeros();
+                    da.fixed_view_mut::<3, 3>(0, 0).copy_from(&((Mat3::identity() * tr - e) * 0.5));
+                    db.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-(Mat3::identity() * tr - e.transpose()) * 0.5));
+                    ja.push_block(&(da / s.shared_rotation_std_rad));
+                    jb.push_block(&(db / s.shared_rotation_std_rad));
+                }
+            }
+            Tie::Critical { pa, pb, range_std_m, ua, ub, .. } => {
+                let (qa, qb) = (fa.rotation * (pa.position - fa.centre), fb.rotation * (pb.position - fb.centre));
+                let d = (qb + fb.translation) - (qa + fa.translation);
+                let n = d.norm();
+                let (ma, mb) = (-moves(&qa), moves(&qb));
+                if n < 1e-9 {
+                    ja.push_row(&[0.0; 6]);
+                    jb.push_row(&[0.0; 6]);
+                    return;
+                }
+                let dir = d / n;
+                ja.push_block(&(dir.transpose() * ma / *range_std_m));
+                jb.push_block(&(dir.transpose() * mb / *range_std_m));
+                let p = (Mat3::identity() - dir * dir.transpose()) / n;
+                if let (Some(u), Some(r)) = (ua, pa.rotation) {
+                    let v = fa.rotation * r * Vec3::from(u.u_body);
+                    let mut turn = nalgebra::SMatrix::<f64, 3, 6>::zeros();
+                    turn.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew(&v));
+                    ja.push_block(&((p * ma + turn) / u.std_rad));
+                    jb.push_block(&(p * mb / u.std_rad));
+                }
+                if let (Some(u), Some(r)) = (ub, pb.rotation) {
+                    let v = fb.rotation * r * Vec3::from(u.u_body);
+                    let mut turn = nalgebra::SMatrix::<f64, 3, 6>::zeros();
+                    turn.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew(&v));
+                    ja.push_block(&(-p * ma / u.std_rad));
+                    jb.push_block(&((-p * mb + turn) / u.std_rad));
+                }
+            }
+        }
+    }
+}
+
+/// A tie's residual rows' derivatives along one frame's 6 step directions.
+#[derive(Clone, Copy)]
+struct Rows {
+    v: [[f64; 6]; 8],
+    len: usize,
+}
+
+impl Default for Rows {
+    fn default() -> Self {
+        Self { v: [[0.0; 6]; 8], len: 0 }
+    }
+}
+
+impl Rows {
+    fn push_row(&mut self, r: &[f64; 6]) {
+        self.v[self.len] = *r;
+        self.len += 1;
+    }
+    fn push_block<const R: usize>(&mut self, m: &nalgebra::SMatrix<f64, R, 6>) {
+        for i in 0..R {
+            let mut r = [0.0; 6];
+            for j in 0..6 {
+                r[j] = m[(i, j)];
+            }
+            self.push_row(&r);
+        }
+    }
+}
+
 /// One tie's whitened residuals (at most 7: a range and two angles of arrival).
 #[derive(Clone, Copy, Default)]
 struct Residuals {
@@ -182,7 +279,11 @@ fn huber(r: f64, k: f64) -> (f64, f64) {
 /// Brings subgraph solutions into one frame (see the module's documentation). A node takes its
 /// pose from the subgraph that owns it (`owner`) where that one placed it, else from the first
 /// that did.
-pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &StitchSettings) -> Stitched {
+pub fn stitch<K, H>(sols: &[&SubgraphSolution], owner: &HashMap<K, u32, H>, s: &StitchSettings) -> Stitched
+where
+    K: Borrow<str> + Hash + Eq,
+    H: BuildHasher,
+{
     let mut order: Vec<&SubgraphSolution> = sols.to_vec();
     order.sort_by_key(|s| {
         (std::cmp::Reverse(s.poses.iter().any(|p| p.anchored)), std::cmp::Reverse(s.poses.len()), s.subgraph)
@@ -192,10 +293,10 @@ pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &Stitch
         return Stitched::default();
     }
     let levelled = order.iter().all(|s| s.levelled);
-    let local: Vec<HashMap<&str, PriorPose>> =
+    let local: Vec<FxHashMap<&str, PriorPose>> =
         order.iter().map(|s| s.poses.iter().map(|p| (p.id.as_str(), p.prior())).collect()).collect();
     // where each node's pose comes from: its owner's solution when that one placed it
-    let mut source: HashMap<&str, usize> = HashMap::new();
+    let mut source: FxHashMap<&str, usize> = FxHashMap::default();
     for (k, sol) in order.iter().enumerate() {
         for p in &sol.poses {
             let from = source.entry(p.id.as_str()).or_insert(k);
@@ -215,7 +316,7 @@ pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &Stitch
         }
     }
     let shared = ties.len();
-    let mut links: HashSet<(&str, &str)> = HashSet::new();
+    let mut links: FxHashSet<(&str, &str)> = FxHashSet::default();
     for sol in &order {
         for e in &sol.critical {
             let (Some(&a), Some(&b)) = (source.get(e.from.as_str()), source.get(e.to.as_str())) else { continue };
@@ -284,28 +385,14 @@ pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &Stitch
     if n_free > 0 {
         let p = n_free * dof;
         let mut lambda: f64 = 1e-3;
-        const EPS: f64 = 1e-7;
         let mut r0 = Residuals::default();
-        let mut rj = Residuals::default();
+        let (mut ja, mut jb) = (Rows::default(), Rows::default());
+        // the step's unknowns of a frame among its 6 directions: yaw and translation, or all
+        let used: &[usize] = if dof == 4 { &[2, 3, 4, 5] } else { &[0, 1, 2, 3, 4, 5] };
         let mut jac = [[0.0; 8]; 12];
         let mut at = [0usize; 12];
         for _ in 0..s.max_iterations {
             out.iterations += 1;
-            // each free frame moved by a small step along each of its unknowns, once per iteration
-            let moved: Vec<Vec<Frame>> = (0..m)
-                .map(|k| {
-                    if column[k].is_none() {
-                        return Vec::new();
-                    }
-                    (0..dof)
-                        .map(|j| {
-                            let mut d = [0.0; 6];
-                            d[j] = EPS;
-                            frames[k].stepped(&d[..dof])
-                        })
-                        .collect()
-                })
-                .collect();
             let mut h = DMatrix::<f64>::zeros(p, p);
             let mut g = DVector::<f64>::zeros(p);
             for t in &ties {
@@ -314,17 +401,15 @@ pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &Stitch
                     continue;
                 }
                 t.residuals(&frames[a], &frames[b], s, &mut r0);
+                t.jacobians(&frames[a], &frames[b], s, &mut ja, &mut jb);
                 let (w, _) = huber(r0.norm(), s.huber_k);
                 let len = r0.len;
-                // forward differences over the (at most two) frames the tie moves
                 let mut cols = 0;
-                for (side, k) in [(0, a), (1, b)] {
+                for (rows, k) in [(&ja, a), (&jb, b)] {
                     let Some(c) = column[k] else { continue };
-                    for j in 0..dof {
-                        let (fa, fb) = if side == 0 { (&moved[a][j], &frames[b]) } else { (&frames[a], &moved[b][j]) };
-                        t.residuals(fa, fb, s, &mut rj);
+                    for (j, &dir) in used.iter().enumerate() {
                         for i in 0..len {
-                            jac[cols][i] = (rj.v[i] - r0.v[i]) / EPS;
+                            jac[cols][i] = rows.v[i][dir];
                         }
                         at[cols] = c + j;
                         cols += 1;
@@ -406,7 +491,7 @@ pub fn stitch(sols: &[&SubgraphSolution], owner: &HashMap<&str, u32>, s: &Stitch
 /// the solution's own (the identity).
 fn start_frames<'a>(
     order: &[&SubgraphSolution],
-    local: &[HashMap<&'a str, PriorPose>],
+    local: &[FxHashMap<&'a str, PriorPose>],
     levelled: bool,
 ) -> (Vec<Frame>, Vec<bool>) {
     let m = order.len();
@@ -419,8 +504,8 @@ fn start_frames<'a>(
         Frame { rotation: motion.rotation, translation: motion.apply(&c), centre: c }
     };
     let mut frames: Vec<Option<Frame>> = vec![None; m];
-    let mut placed: HashMap<&'a str, PriorPose> = HashMap::new();
-    let place = |k: usize, f: &Frame, placed: &mut HashMap<&'a str, PriorPose>| {
+    let mut placed: FxHashMap<&'a str, PriorPose> = FxHashMap::default();
+    let place = |k: usize, f: &Frame, placed: &mut FxHashMap<&'a str, PriorPose>| {
         for (id, p) in &local[k] {
             placed
                 .entry(id)
@@ -456,7 +541,11 @@ fn start_frames<'a>(
 }
 
 /// The motion that puts `poses` onto the `placed` ones they share.
-fn align(poses: &HashMap<&str, PriorPose>, placed: &HashMap<&str, PriorPose>, levelled: bool) -> Option<RigidMotion> {
+fn align(
+    poses: &FxHashMap<&str, PriorPose>,
+    placed: &FxHashMap<&str, PriorPose>,
+    levelled: bool,
+) -> Option<RigidMotion> {
     let shared: Vec<(PriorPose, PriorPose)> =
         poses.iter().filter_map(|(id, p)| placed.get(id).map(|q| (*p, *q))).collect();
     if shared.is_empty() {
@@ -478,7 +567,7 @@ fn align(poses: &HashMap<&str, PriorPose>, placed: &HashMap<&str, PriorPose>, le
 mod tests {
     use super::*;
     use crate::partition::partition;
-    use std::collections::BTreeSet;
+    use std::collections::{BTreeSet, HashSet};
     use swarmloc::model::geometry::rot_z;
     use swarmloc::protocol::leader_to_leader::CriticalEdge;
     use swarmloc::protocol::wire::Term;
@@ -652,5 +741,68 @@ mod tests {
         want.sort_by(|a, b| a.id.cmp(&b.id));
         assert_eq!(out.poses, want);
         assert_eq!((out.solved, out.iterations), (0, 0));
+    }
+
+    /// The derivatives the solve uses are those of the residuals: against forward differences
+    /// on every tie of a scene, with full rotations.
+    #[test]
+    fn the_ties_derivatives_match_their_residuals() {
+        let (_, sols, owner) = scene(300, 3, false, 0);
+        let refs: Vec<&SubgraphSolution> = sols.iter().collect();
+        let owner: HashMap<&str, u32> = owner.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        let s = StitchSettings::default();
+        let local: Vec<FxHashMap<&str, PriorPose>> =
+            refs.iter().map(|s| s.poses.iter().map(|p| (p.id.as_str(), p.prior())).collect()).collect();
+        let (frames, _) = start_frames(&refs, &local, false);
+        let frames: Vec<Frame> = frames.iter().map(|f| f.stepped(&[0.1, -0.2, 0.3, 1.0, 2.0, -1.0])).collect();
+        let mut checked = 0;
+        for (k, sol) in refs.iter().enumerate() {
+            for e in &sol.critical {
+                let Some(j) = refs.iter().position(|s| owner.get(e.to.as_str()) == Some(&s.subgraph)) else { continue };
+                let ties = [
+                    Tie::Critical {
+                        a: k,
+                        b: j,
+                        pa: local[k][e.from.as_str()],
+                        pb: local[j][e.to.as_str()],
+                        range_m: e.range_m,
+                        range_std_m: e.range_std_m,
+                        ua: e.bearing_from,
+                        ub: e.bearing_to,
+                    },
+                    Tie::Shared { a: k, b: j, pa: local[k][e.to.as_str()], pb: local[j][e.to.as_str()] },
+                ];
+                for t in &ties {
+                    let (fa, fb) = (&frames[k], &frames[j]);
+                    let (mut ja, mut jb) = (Rows::default(), Rows::default());
+                    t.jacobians(fa, fb, &s, &mut ja, &mut jb);
+                    let (mut r0, mut r1) = (Residuals::default(), Residuals::default());
+                    t.residuals(fa, fb, &s, &mut r0);
+                    assert_eq!((ja.len, jb.len), (r0.len, r0.len));
+                    for side in 0..2 {
+                        for dir in 0..6 {
+                            let mut d = [0.0; 6];
+                            d[dir] = 1e-7;
+                            if side == 0 {
+                                t.residuals(&fa.stepped(&d), fb, &s, &mut r1);
+                            } else {
+                                t.residuals(fa, &fb.stepped(&d), &s, &mut r1);
+                            }
+                            let rows = if side == 0 { &ja } else { &jb };
+                            for i in 0..r0.len {
+                                let numeric = (r1.v[i] - r0.v[i]) / 1e-7;
+                                let analytic = rows.v[i][dir];
+                                assert!(
+                                    (numeric - analytic).abs() <= 1e-3 * (1.0 + numeric.abs()),
+                                    "side {side} direction {dir} row {i}: {numeric} against {analytic}"
+                                );
+                            }
+                        }
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 100, "{checked} ties");
     }
 }
