@@ -54,8 +54,7 @@ impl LeaderCore {
         if let Some(basin) = self.basin.take() {
             for p in &mut poses {
                 if let Some(b) = basin.get(&p.id) {
-                    p.position = [b.position.x, b.position.y, b.position.z];
-                    p.rotation = b.rotation.as_ref().map(swarmloc::protocol::convert::quaternion_of);
+                    p.set_pose(b);
                 }
             }
         }
@@ -74,14 +73,13 @@ impl LeaderCore {
             stitch_us,
             "stitched"
         );
-        let members = self.window.heard_sorted();
         // no pose that is not finite leaves this process (every receiver would drop the table)
         let before = poses.len();
         poses.retain(|p| p.position.iter().all(|v| v.is_finite()));
         if poses.len() < before {
             tracing::warn!(dropped = before - poses.len(), "poses that are not finite left out of the table");
         }
-        poses.sort_by(|a, b| a.id.cmp(&b.id));
+        // (in id order: the stitch's)
         carry_std(&mut poses, &mut self.last_std);
         let lost: Vec<String> =
             self.agents.iter().filter(|(_, a)| !a.alive || self.silent(a)).map(|(id, _)| id.clone()).collect();
@@ -121,7 +119,7 @@ impl LeaderCore {
         if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
             self.basin_pending = true;
             self.basin_round = Some(newest);
-            let net = self.window.network(&members, self.window_start()).0;
+            let net = self.window.network(&self.window.heard_sorted(), self.window_start()).0;
             out.push(Output::Job(Box::new(BasinJob {
                 round: newest,
                 net,

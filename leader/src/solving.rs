@@ -39,12 +39,14 @@ impl LeaderCore {
             return Vec::new();
         }
         // each subgraph's solve reuses its last symbolic analysis (see `large::Analysis`)
-        let jobs: Vec<(u32, u64, Vec<String>, Analysis)> = due
+        // ... and computes its nodes' large-path `std_m` every `uncertainty_every_tables` solves
+        let jobs: Vec<(u32, u64, Vec<String>, Analysis, bool)> = due
             .iter()
             .map(|&(k, r)| {
                 let mut members = plan.core[k as usize].clone();
                 members.extend(plan.halo[k as usize].iter().cloned());
-                (k, r, members, self.analyses.remove(&k).unwrap_or_else(Analysis::for_sequence))
+                let std_due = self.uncertainty_due(self.solves_of.get(&k).copied().unwrap_or(0));
+                (k, r, members, self.analyses.remove(&k).unwrap_or_else(Analysis::for_sequence), std_due)
             })
             .collect();
         let window = &self.window;
@@ -52,19 +54,15 @@ impl LeaderCore {
         let from = self.window_start();
         let prior = &self.prior;
         // a subgraph solution is the map of its core (the aggregator only moves it into the
-        // map's frame): the final map's settings, its large-path `std_m` every
-        // `uncertainty_every_tables` solves of the subgraph
+        // map's frame): the final map's settings
         let cfgs = [self.warm_cfg(false), self.warm_cfg(true)];
-        let std_due: HashMap<u32, bool> =
-            due.iter().map(|&(k, _)| (k, self.uncertainty_due(self.solves_of.get(&k).copied().unwrap_or(0)))).collect();
         let prior_limit = self.prior_fov_limit_rad();
         let cfgs = &cfgs;
-        let std_due = &std_due;
         let id = &self.id;
         let clock = &*self.clock;
         let solved: Vec<_> = jobs
             .into_par_iter()
-            .map(|(k, r, members, mut analysis)| {
+            .map(|(k, r, members, mut analysis, std_due)| {
                 let started = clock.now_s();
                 let (mut net, oldest) = window.network(&members, from);
                 // how long the round waited before this solve began (its first batch here, its
@@ -74,7 +72,7 @@ impl LeaderCore {
                 let dropped = drop_impossible_bearings(&mut net, prior, prior_limit);
                 let built_ms = clock.ms_since(started);
                 let counted = analysis.counts();
-                let cfg = &cfgs[usize::from(std_due[&k])];
+                let cfg = &cfgs[usize::from(std_due)];
                 let (poses, _) = solve_network(&net, prior, cfg, Some(k), Start::Warm, Some(&mut analysis));
                 let critical = critical_edges(&net, &plan.core[k as usize]);
                 let levelled = net.node_count() > 0 && net.attitude.len() == net.node_count();

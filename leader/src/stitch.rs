@@ -17,8 +17,7 @@ use std::borrow::Borrow;
 use std::collections::HashMap;
 use std::hash::{BuildHasher, Hash};
 use swarmloc::model::geometry::{kabsch, Mat3, RigidMotion, Vec3};
-use swarmloc::protocol::convert::quaternion_of;
-use swarmloc::protocol::leader_to_leader::WireBearing;
+use swarmloc::protocol::leader_to_leader::{CriticalEdge, WireBearing};
 use swarmloc::protocol::wire::{SubgraphSolution, WirePose};
 use swarmloc::solve::PriorPose;
 
@@ -109,6 +108,20 @@ enum Tie {
 }
 
 impl Tie {
+    /// The critical edge `e` from a node of `a` to one of `b` (as `local` places them).
+    fn critical(a: usize, b: usize, e: &CriticalEdge, local: &[FxHashMap<&str, PriorPose>]) -> Tie {
+        Tie::Critical {
+            a,
+            b,
+            pa: local[a][e.from.as_str()],
+            pb: local[b][e.to.as_str()],
+            range_m: e.range_m,
+            range_std_m: e.range_std_m,
+            ua: e.bearing_from,
+            ub: e.bearing_to,
+        }
+    }
+
     fn frames(&self) -> (usize, usize) {
         match self {
             Tie::Shared { a, b, .. } | Tie::Critical { a, b, .. } => (*a, *b),
@@ -324,16 +337,7 @@ where
             if a == b || !links.insert(pair) {
                 continue;
             }
-            ties.push(Tie::Critical {
-                a,
-                b,
-                pa: local[a][e.from.as_str()],
-                pb: local[b][e.to.as_str()],
-                range_m: e.range_m,
-                range_std_m: e.range_std_m,
-                ua: e.bearing_from,
-                ub: e.bearing_to,
-            });
+            ties.push(Tie::critical(a, b, e, &local));
         }
     }
     let critical = ties.len() - shared;
@@ -473,12 +477,12 @@ where
             }
             let pr = local[k][p.id.as_str()];
             let f = &frames[k];
-            let x = f.apply(&pr.position);
-            out.poses.push(WirePose {
-                position: [x.x, x.y, x.z],
-                rotation: pr.rotation.map(|r| quaternion_of(&(f.rotation * r))),
-                ..p.clone()
+            let mut moved = p.clone();
+            moved.set_pose(&PriorPose {
+                position: f.apply(&pr.position),
+                rotation: pr.rotation.map(|r| f.rotation * r),
             });
+            out.poses.push(moved);
         }
     }
     out.poses.sort_by(|a, b| a.id.cmp(&b.id));
@@ -569,7 +573,7 @@ mod tests {
     use crate::partition::partition;
     use std::collections::{BTreeSet, HashSet};
     use swarmloc::model::geometry::rot_z;
-    use swarmloc::protocol::leader_to_leader::CriticalEdge;
+    use swarmloc::protocol::convert::quaternion_of;
     use swarmloc::protocol::wire::Term;
 
     /// Normal draws from a fixed seed (xorshift and Box–Muller).
@@ -760,16 +764,7 @@ mod tests {
             for e in &sol.critical {
                 let Some(j) = refs.iter().position(|s| owner.get(e.to.as_str()) == Some(&s.subgraph)) else { continue };
                 let ties = [
-                    Tie::Critical {
-                        a: k,
-                        b: j,
-                        pa: local[k][e.from.as_str()],
-                        pb: local[j][e.to.as_str()],
-                        range_m: e.range_m,
-                        range_std_m: e.range_std_m,
-                        ua: e.bearing_from,
-                        ub: e.bearing_to,
-                    },
+                    Tie::critical(k, j, e, &local),
                     Tie::Shared { a: k, b: j, pa: local[k][e.to.as_str()], pb: local[j][e.to.as_str()] },
                 ];
                 for t in &ties {

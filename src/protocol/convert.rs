@@ -65,6 +65,12 @@ impl WirePose {
         PriorPose { position: self.position(), rotation: self.rotation.as_ref().map(rotation_of) }
     }
 
+    /// The same node's record at `p`'s position and rotation (the rest kept).
+    pub fn set_pose(&mut self, p: &PriorPose) {
+        self.position = [p.position.x, p.position.y, p.position.z];
+        self.rotation = p.rotation.as_ref().map(quaternion_of);
+    }
+
     /// (yaw, pitch, roll) when known, else (None, pitch, roll) from the IMU.
     pub fn ypr(&self) -> (Option<f64>, Option<f64>, Option<f64>) {
         match (self.rotation, self.roll_pitch) {
