@@ -280,6 +280,36 @@ fn longest_gap_us(swarm: &Swarm, from_us: u64) -> u64 {
     times.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0)
 }
 
+/// Once planned, each leader hears its subgraphs' cores and halos, not the swarm: its inbound
+/// measurement bytes are its cores' own batches and its halos' copies (bundle framing aside),
+/// and together the leaders hear each batch about once per subgraph that solves it.
+#[test]
+fn leaders_hear_only_their_subgraphs() {
+    let (mut swarm, world) = building(3, 1, &[]);
+    run_until_settled(&mut swarm, &world);
+    for _ in 0..200 {
+        swarm.step(5_000);
+    }
+    let plan = swarm.leader(0).plan().expect("planned").clone();
+    assert_eq!(plan.core.len(), 3);
+    let n = world.node_count() as u64;
+    let mut cores = 0;
+    for k in 0..3 {
+        let c = &swarm.leader(k).counters;
+        assert!(c.core_batch_bytes > 0 && c.inbound_to_round > c.inbound_from_round + 20, "leader {k}: {c:?}");
+        let share = c.inbound_meas_bytes as f64 / c.core_batch_bytes as f64;
+        let members = (c.served_core_nodes + c.served_halo_nodes) as f64 / c.served_core_nodes as f64;
+        assert!(
+            share >= 0.95 && share <= 1.25 * members,
+            "leader {k}: {share:.2}× its cores' bytes ({members:.2}× their nodes)"
+        );
+        assert!(c.served_core_nodes < n, "leader {k} serves a part");
+        cores += c.served_core_nodes;
+    }
+    assert_eq!(cores, n, "every node is some leader's");
+    assert_eq!(swarm.tables.last().unwrap().1.poses.len(), world.node_count());
+}
+
 /// An aggregator stopped while it holds its token (SIGSTOP) is passed over within 3 s; resumed,
 /// it finds the newer term and yields instead of fighting for the map.
 #[test]
@@ -474,8 +504,12 @@ mod hostile {
                     poses: (0..world.node_count()).map(|i| pose(node(world, i), 1e6)).collect(),
                     levelled: false,
                     critical: Vec::new(),
+                    silent: Vec::new(),
+                    round_edges: 0,
+                    round_latency_ms: 0.0,
+                    links: None,
                 };
-                (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(s))
+                (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(Box::new(s)))
             }
             Attack::Schedule { node: i, epoch } => {
                 let s = Schedule {

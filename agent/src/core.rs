@@ -55,6 +55,14 @@ pub struct AgentCore {
     /// round it last spoke in.
     term: Term,
     term_round: u64,
+    /// The subgraphs the current plan puts each hosted node in (its core's first, then those
+    /// whose halo it is in), and that plan's term and round. A node no plan names publishes
+    /// under the one-chunk keys the aggregator hears.
+    parts: HashMap<String, Vec<u32>>,
+    /// A plan under a newer term than the tables': followed once that term's first table or
+    /// schedule comes (a plan that only claims a newer term would otherwise redirect the
+    /// batches away from the leaders that serve them).
+    pending_plan: Option<swarmloc::protocol::wire::Plan>,
 }
 
 /// Rounds after which a term that has said nothing gives way to an older one.
@@ -81,6 +89,8 @@ impl AgentCore {
             published: 0,
             term: Term::default(),
             term_round: 0,
+            parts: HashMap::new(),
+            pending_plan: None,
         })
     }
 
@@ -89,7 +99,14 @@ impl AgentCore {
     }
 
     pub fn subscriptions(&self) -> Vec<String> {
-        self.nodes.iter().flat_map(|n| [self.keys.schedule(n), self.keys.pose(n)]).collect()
+        let mut v: Vec<String> = self.nodes.iter().flat_map(|n| [self.keys.schedule(n), self.keys.pose(n)]).collect();
+        v.push(self.keys.plan());
+        v
+    }
+
+    /// The subgraphs whose keys `node`'s batches go under (empty: the plan does not name it).
+    pub fn parts(&self, node: &str) -> &[u32] {
+        self.parts.get(node).map_or(&[], Vec::as_slice)
     }
 
     /// A record from the device driver (the `Lines` source); other sources ignore it.
@@ -129,6 +146,19 @@ impl AgentCore {
                 }
                 Vec::new()
             }
+            Message::Plan(p) => {
+                // the plan of the tables' term, the latest to arrive (its aggregator publishes
+                // it again when it hears one in its name that it did not issue); one of a newer
+                // term waits for that term's tables
+                if p.term == self.term {
+                    self.take_plan(&p);
+                } else if p.term > self.term && p.term.within_step_of(self.term.epoch) {
+                    self.pending_plan = Some(p);
+                } else {
+                    self.stats.refuse("plan from an older term, or at a far epoch");
+                }
+                Vec::new()
+            }
             Message::Poses(t) => {
                 if !self.current_term(&t.term) {
                     self.stats.refuse("table from an older term, or at a far epoch");
@@ -143,6 +173,26 @@ impl AgentCore {
         }
     }
 
+    /// Which subgraphs the plan puts each hosted node in.
+    fn take_plan(&mut self, p: &swarmloc::protocol::wire::Plan) {
+        let hosted: std::collections::HashSet<&str> = self.nodes.iter().map(String::as_str).collect();
+        let mut parts: HashMap<String, Vec<u32>> = HashMap::new();
+        for (k, core) in p.core.iter().enumerate() {
+            for n in core.iter().filter(|n| hosted.contains(n.as_str())) {
+                parts.entry(n.clone()).or_default().insert(0, k as u32);
+            }
+        }
+        for (k, halo) in p.halo.iter().enumerate() {
+            for n in halo.iter().filter(|n| hosted.contains(n.as_str())) {
+                let v = parts.entry(n.clone()).or_default();
+                if !v.contains(&(k as u32)) {
+                    v.push(k as u32);
+                }
+            }
+        }
+        self.parts = parts;
+    }
+
     /// Whether `term` is at least the newest seen, at most
     /// [`swarmloc::protocol::term::EPOCH_STEP`] epochs beyond it
     /// (then it is the newest). A newest term that has said nothing for [`TERM_LAPSE_ROUNDS`]
@@ -155,6 +205,9 @@ impl AgentCore {
         }
         if *term != self.term {
             self.term = term.clone();
+            if let Some(p) = self.pending_plan.take_if(|p| p.term == *term) {
+                self.take_plan(&p);
+            }
         }
         self.term_round = round;
         true
@@ -200,22 +253,45 @@ impl AgentCore {
                 }
             }
         }
-        let mut batches = self.measure(round, round - first, t, now_us);
+        let batches = self.measure(round, round - first, t, now_us);
         self.published += batches.len() as u64;
-        // one message per round: a bundle when this process hosts several nodes
-        if self.bundles() && !batches.is_empty() {
-            let host = self.host_id();
-            let bundle = Message::MeasBundle(MeasBundle { host: host.clone(), batches });
-            told.push(Output::Publish { key: self.keys.meas(&host), bytes: wire::encode(&bundle) });
-            return told;
-        }
-        told.extend(
-            batches.pop().map(|b| Output::Publish {
-                key: self.keys.meas(&b.node),
-                bytes: wire::encode(&Message::Measurements(b)),
-            }),
-        );
+        self.publish(batches, &mut told);
         told
+    }
+
+    /// One message per key per round: the batches of the nodes no plan names under the
+    /// one-chunk key, and those of each subgraph the plan puts hosted nodes in under its key
+    /// (a node in a halo goes out once more for each subgraph that shares it) — a bundle when
+    /// this process hosts several nodes, the batch itself when it hosts one.
+    fn publish(&self, batches: Vec<MeasBatch>, out: &mut Vec<Output>) {
+        let mut unplanned = Vec::new();
+        let mut by_part: BTreeMap<u32, Vec<MeasBatch>> = BTreeMap::new();
+        for b in batches {
+            match self.parts.get(&b.node).map(Vec::as_slice) {
+                None | Some([]) => unplanned.push(b),
+                Some(ks) => {
+                    for &k in &ks[1..] {
+                        by_part.entry(k).or_default().push(b.clone());
+                    }
+                    by_part.entry(ks[0]).or_default().push(b);
+                }
+            }
+        }
+        let host = self.host_id();
+        let mut send = |key_of: &dyn Fn(&str) -> String, mut batches: Vec<MeasBatch>| {
+            if self.bundles() {
+                if !batches.is_empty() {
+                    let bundle = Message::MeasBundle(MeasBundle { host: host.clone(), batches });
+                    out.push(Output::Publish { key: key_of(&host), bytes: wire::encode(&bundle) });
+                }
+            } else if let Some(b) = batches.pop() {
+                out.push(Output::Publish { key: key_of(&b.node), bytes: wire::encode(&Message::Measurements(b)) });
+            }
+        };
+        send(&|sender| self.keys.meas(sender), unplanned);
+        for (k, batches) in by_part {
+            send(&|sender| self.keys.meas_part(k, sender), batches);
+        }
     }
 
     /// Whether this process publishes its nodes' batches as one bundle (it hosts several).
@@ -405,5 +481,70 @@ mod tests {
             later.extend(told(&a.tick(at(r))));
         }
         assert_eq!(later, [(10, None), (11, Some(vec!["p1".to_string()]))]);
+    }
+
+    /// Before a plan a bundle goes under the host's one-chunk key; once the plan names the
+    /// nodes, one bundle per subgraph they are in, a halo node in each subgraph that shares it,
+    /// and a node the plan leaves out still under the one-chunk key.
+    #[test]
+    fn batches_go_under_the_subgraphs_the_plan_puts_them_in() {
+        let cfg = AgentConfig { swarm: "t".into(), round_period_ms: 50, epoch_unix_us: 1_000_000 };
+        let src = Source::Lines { pending: Vec::new(), statics: Vec::new() };
+        let nodes = vec!["a".to_string(), "b".into(), "c".into()];
+        let mut agent = AgentCore::new(cfg, nodes, src).unwrap();
+        let at = |round: u64| 1_000_000 + round * 50_000 + 10;
+        let sent = |outs: Vec<Output>| -> Vec<(String, Vec<String>)> {
+            outs.into_iter()
+                .filter_map(|o| match o {
+                    Output::Publish { key, bytes } => match wire::decode(&bytes) {
+                        Ok((Message::MeasBundle(m), _)) => Some((key, m.batches.into_iter().map(|b| b.node).collect())),
+                        _ => None,
+                    },
+                    _ => None,
+                })
+                .collect()
+        };
+        let batches = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        assert_eq!(sent(agent.tick(at(1))), [("swarmloc/t/meas/host-a".to_string(), batches(&["a", "b", "c"]))]);
+        let plan = swarmloc::protocol::wire::Plan {
+            term: Term { epoch: 1, leader: "l".into() },
+            round: 1,
+            core: vec![vec!["a".into(), "x".into()], vec!["b".into()]],
+            halo: vec![vec!["b".into()], vec!["a".into(), "y".into()]],
+        };
+        assert!(agent.on_message("swarmloc/t/plan", &wire::encode(&Message::Plan(plan.clone()))).is_empty());
+        assert_eq!(agent.parts("a"), &[] as &[u32], "a plan waits for its term's first table");
+        let table = swarmloc::protocol::wire::PoseTable {
+            term: plan.term.clone(),
+            round: 1,
+            t: 0.05,
+            oldest_sent_unix_us: 0,
+            published_unix_us: 0,
+            poses: Vec::new(),
+            lost: Vec::new(),
+            round_latency_ms: 0.0,
+            edges: 0,
+        };
+        agent.on_message("swarmloc/t/poses", &wire::encode(&Message::Poses(table)));
+        assert_eq!((agent.parts("a"), agent.parts("b"), agent.parts("c")), (&[0, 1][..], &[1, 0][..], &[][..]));
+        assert_eq!(
+            sent(agent.tick(at(2))),
+            [
+                ("swarmloc/t/meas/host-a".to_string(), batches(&["c"])),
+                ("swarmloc/t/meas/0000/host-a".to_string(), batches(&["a", "b"])),
+                ("swarmloc/t/meas/0001/host-a".to_string(), batches(&["a", "b"])),
+            ]
+        );
+        // a plan of an older term is not followed, nor one of a newer term before its tables
+        let old =
+            swarmloc::protocol::wire::Plan { term: Term { epoch: 0, leader: "l".into() }, round: 9, ..plan.clone() };
+        agent.on_message("swarmloc/t/plan", &wire::encode(&Message::Plan(old)));
+        let swapped = swarmloc::protocol::wire::Plan {
+            term: Term { epoch: 2, leader: "m".into() },
+            core: vec![vec!["b".into()], vec!["a".into()]],
+            ..plan
+        };
+        agent.on_message("swarmloc/t/plan", &wire::encode(&Message::Plan(swapped)));
+        assert_eq!(agent.parts("a"), &[0, 1]);
     }
 }

@@ -8,7 +8,7 @@ use crate::Output;
 use std::collections::HashMap;
 use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, PoseTable, SubgraphSolution, WirePose};
-use swarmloc::solve::SolverConfig;
+use swarmloc::solve::PriorPose;
 
 impl LeaderCore {
     /// The aggregator: stitch the subgraph solutions and publish the map when a round is in.
@@ -49,15 +49,6 @@ impl LeaderCore {
         let stitched = stitch(&sols, owner, &self.cfg.stitch);
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
         let mut poses = stitched.poses;
-        // a basin check that found another basin: its map is this table's where it places a
-        // node (the next solves start from it), the stitch's where it does not
-        if let Some(basin) = self.basin.take() {
-            for p in &mut poses {
-                if let Some(b) = basin.get(&p.id) {
-                    p.set_pose(b);
-                }
-            }
-        }
         let stitch_us = (self.clock.ms_since(t_stitch) * 1e3) as u64;
         self.counters.record_stitch(stitch_us);
         tracing::debug!(
@@ -81,9 +72,23 @@ impl LeaderCore {
         }
         // (in id order: the stitch's)
         carry_std(&mut poses, &mut self.last_std);
-        let lost: Vec<String> =
-            self.agents.iter().filter(|(_, a)| !a.alive || self.silent(a)).map(|(id, _)| id.clone()).collect();
-        let (edges, latency) = self.round_edges(newest);
+        // lost: its token is gone, or its leader has not heard from it for `silent_rounds` (this
+        // process hears only the nodes of its own subgraphs and those no plan names)
+        let reported: std::collections::HashSet<&str> =
+            sols.iter().flat_map(|s| &s.silent).map(String::as_str).collect();
+        let lost: Vec<String> = self
+            .agents
+            .iter()
+            .filter(|(id, a)| {
+                let heard_here = owner.get(*id).is_none_or(|&k| self.leader_of(k) == Some(&self.id));
+                !a.alive || reported.contains(id.as_str()) || (heard_here && self.silent(a))
+            })
+            .map(|(id, _)| id.clone())
+            .collect();
+        // the edges each subgraph's core measured, and the longest subgraph's schedule (they
+        // measure side by side)
+        let edges = sols.iter().map(|s| s.round_edges).sum();
+        let latency = sols.iter().map(|s| s.round_latency_ms).fold(0.0, f64::max);
         let table = PoseTable {
             term,
             round: newest,
@@ -114,61 +119,48 @@ impl LeaderCore {
                 self.publish(self.keys.pose(&p.id), &Message::Poses(single), out);
             }
         }
-        let interval = self.basin_interval.max(self.cfg.basin_check_rounds);
-        let check_due = self.basin_round.is_none_or(|r| newest >= r.saturating_add(interval));
-        if !self.basin_pending && check_due && self.cfg.basin_check_rounds > 0 {
-            self.basin_pending = true;
-            self.basin_round = Some(newest);
-            let net = self.window.network(&self.window.heard_sorted(), self.window_start()).0;
-            out.push(Output::Job(Box::new(BasinJob {
-                round: newest,
-                net,
-                prior: self.prior.clone(),
-                cfg: SolverConfig {
-                    large: swarmloc::solve::LargeConfig {
-                        repair_passes: self.cfg.basin_repair_passes,
-                        ..self.cfg.solver.large.clone()
-                    },
-                    ..self.cfg.solver.clone()
-                },
-            })));
-        }
         out.drain(..).for_each(emit);
     }
 
-    /// A basin check came back: the next map starts from it, unless it landed in the current
-    /// map's basin (see [`same_basin`]), where refining it again would only cost a table — and
-    /// the next check waits twice as long (up to `basin_check_max_rounds`).
+    /// A basin check came back: the subgraph's next solve starts from it, unless it landed in
+    /// the current map's basin (see [`same_basin`]), where solving from it would only repeat
+    /// the map — and the subgraph's next check waits twice as long (up to
+    /// `basin_check_max_rounds`).
     pub fn on_basin_result(&mut self, r: BasinResult) {
-        self.basin_pending = false;
-        if self.aggregating.is_none() {
+        let serving = self.plan.as_ref().is_some_and(|p| (r.subgraph as usize) < p.core.len())
+            && self.leader_of(r.subgraph) == Some(&self.id);
+        let first = self.cfg.basin_check_rounds;
+        let max = self.cfg.basin_check_max_rounds.max(first);
+        let costly = r.poses.len() >= self.cfg.solver.large.min_nodes;
+        // the core's basin: a halo node, held by few links inside the subgraph, may sit in
+        // either of two places that its own subgraph tells apart
+        let core: HashMap<String, PriorPose> = match &self.plan {
+            Some(p) if serving => {
+                p.core[r.subgraph as usize].iter().filter_map(|id| Some((id.clone(), *r.poses.get(id)?))).collect()
+            }
+            _ => HashMap::new(),
+        };
+        let agreed = same_basin(&core, &self.prior, self.cfg.basin_adopt_m);
+        let Some(b) = self.basins.get_mut(&r.subgraph) else { return };
+        b.pending = false;
+        if !serving {
             return;
         }
-        let first = self.cfg.basin_check_rounds;
-        if same_basin(&r.poses, &self.prior, self.cfg.basin_adopt_m) {
+        if agreed {
             self.counters.basin_agreed += 1;
-            let costly = r.poses.len() >= self.cfg.solver.large.min_nodes;
-            self.basin_interval = if costly {
-                (2 * self.basin_interval.max(first)).min(self.cfg.basin_check_max_rounds.max(first))
-            } else {
-                first
-            };
-            tracing::debug!(round = r.round, next_in_rounds = self.basin_interval, "basin check agreed with the map");
+            b.interval = if costly { (2 * b.interval.max(first)).min(max) } else { first };
+            tracing::debug!(
+                subgraph = r.subgraph,
+                round = r.round,
+                next_in_rounds = b.interval,
+                "basin check agreed with the map"
+            );
         } else {
             self.counters.basin_adopted += 1;
-            self.basin_interval = first;
-            tracing::debug!(round = r.round, nodes = r.poses.len(), "basin check adopted");
-            self.basin = Some(r.poses);
+            b.interval = first;
+            tracing::debug!(subgraph = r.subgraph, round = r.round, nodes = r.poses.len(), "basin check adopted");
+            b.found = Some(r.poses);
         }
-    }
-
-    /// Edges measured in `round` and their schedule length under the latency model.
-    pub(crate) fn round_edges(&self, round: u64) -> (u32, f64) {
-        // that round's batch of each node (newer rounds may have come in since: the window
-        // keeps the last few, so the round is looked up, not assumed to be the latest)
-        let (names, pairs) = self.window.links(|h| h.iter().rev().find(|b| b.round == round));
-        let edges: Vec<(usize, usize)> = pairs.into_iter().collect();
-        (edges.len() as u32, swarmloc::rounds::schedule::round_latency_ms(&edges, names.len(), self.cfg.slot_ms))
     }
 }
 

@@ -51,7 +51,8 @@ pub struct LeaderConfig {
     pub warm_large_iterations: usize,
     /// Publish each node's pose on its own key as well as the table.
     pub per_node_poses: bool,
-    /// The aggregator checks its map's basin this often (rounds; 0 = never), see [`BasinJob`].
+    /// Each leader checks the basin of each subgraph it serves this often (rounds; 0 = never),
+    /// see [`BasinJob`].
     pub basin_check_rounds: u64,
     /// While checks agree with a map of `solver.large.min_nodes` nodes or more (where a check, a
     /// cold solve of the whole map, is costly), the interval doubles up to this (rounds); a
@@ -73,6 +74,10 @@ pub struct LeaderConfig {
     /// of a 30 ms solve at 1,000 nodes) is computed once every this many solves of the subgraph
     /// and carried in the tables between (1 = every solve; 0 = never).
     pub uncertainty_every_tables: u64,
+    /// A leader sends the links it has seen measured with every this many solutions of a
+    /// subgraph (the first included): the aggregator, which hears only its own subgraphs and
+    /// the nodes no plan names, partitions the swarm from them.
+    pub links_every_solves: u64,
     /// LM stops a warm solve when a step lowers the cost by less than this fraction (the
     /// multi-start solver, as `refine_iterations`).
     pub warm_relative_tolerance: f64,
@@ -133,6 +138,7 @@ impl Default for LeaderConfig {
             warm_relative_tolerance: 1e-4,
             stitch: crate::stitch::StitchSettings::default(),
             uncertainty_every_tables: 10,
+            links_every_solves: 20,
             select_edges: true,
             full_round_every: 10,
             link_memory_rounds: 60,

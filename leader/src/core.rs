@@ -43,6 +43,20 @@ pub struct LeaderCounters {
     /// and those that analysed their pattern (see `large::Analysis`).
     pub analyses_reused: u64,
     pub analyses_made: u64,
+    /// What this process heard on measurement keys since its subscriptions last changed (see
+    /// [`LeaderCore::hearing`]): messages and bytes, and the bytes of the batches of the core
+    /// nodes it serves (each once, as [`wire::batch_len`] counts them) — the swarm's traffic
+    /// about its subgraphs, against which its inbound traffic is measured. Before a plan every
+    /// leader hears every node; after, each its subgraphs' cores and halos.
+    pub inbound_meas_messages: u64,
+    pub inbound_meas_bytes: u64,
+    pub core_batch_bytes: u64,
+    /// The rounds those counters cover (the newest round heard when they started, and now), and
+    /// the nodes of the cores and halos served meanwhile.
+    pub inbound_from_round: u64,
+    pub inbound_to_round: u64,
+    pub served_core_nodes: u64,
+    pub served_halo_nodes: u64,
 }
 
 /// How many stitch durations the counters keep.
@@ -55,6 +69,17 @@ impl LeaderCounters {
         }
         self.stitch_us_total += us;
     }
+}
+
+/// The basin checks of one subgraph: one is out, the round of the last, the rounds until the
+/// next (see `basin_check_max_rounds`), and the map of one that found another basin (the start
+/// of the subgraph's next solve).
+#[derive(Default)]
+pub(crate) struct BasinState {
+    pub(crate) pending: bool,
+    pub(crate) round: Option<u64>,
+    pub(crate) interval: u64,
+    pub(crate) found: Option<HashMap<String, PriorPose>>,
 }
 
 pub(crate) struct AgentSeen {
@@ -79,6 +104,9 @@ pub struct LeaderCore {
     pub(crate) started_us: Option<u64>,
     /// A term in this aggregator's name outranks its own: issue a newer one.
     pub(crate) reassert: bool,
+    /// A plan in this aggregator's name that it did not issue went out: publish its own again
+    /// (at most once a round).
+    pub(crate) republish_plan: bool,
     /// The last tick (µs), and when a tick last came after a stop longer than
     /// `stalled_aggregator_ms` (the process was stopped, or hung).
     pub(crate) last_tick_us: Option<u64>,
@@ -124,13 +152,15 @@ pub struct LeaderCore {
     pub(crate) aggregating: Option<Term>,
     pub(crate) solutions: BTreeMap<u32, SubgraphSolution>,
     pub(crate) table_round: Option<u64>,
-    /// A basin check is out (see [`BasinJob`]).
-    pub(crate) basin_pending: bool,
-    pub(crate) basin_round: Option<u64>,
-    /// Rounds between basin checks now (see `basin_check_max_rounds`).
-    pub(crate) basin_interval: u64,
-    /// A basin check's result, the start of the next map.
-    pub(crate) basin: Option<HashMap<String, PriorPose>>,
+    /// The basin checks of each subgraph this process serves (see [`crate::basin`]).
+    pub(crate) basins: HashMap<u32, BasinState>,
+    /// The links each subgraph's leader last reported seeing measured (see
+    /// `links_every_solves`): what the aggregator partitions the swarm from.
+    pub(crate) reported_links: BTreeMap<u32, swarmloc::protocol::leader_to_leader::SeenLinks>,
+    /// The measurement keys this process subscribes to, and the core nodes of the subgraphs it
+    /// serves (see [`LeaderCore::hearing`]).
+    pub(crate) heard_patterns: Vec<String>,
+    pub(crate) served_core: HashSet<String>,
     /// The plan the aggregator last stitched under, and which subgraph owns each node in it.
     pub(crate) owners: Option<(Arc<Plan>, rustc_hash::FxHashMap<String, u32>)>,
     /// When each subgraph's current solution arrived (µs).
@@ -163,6 +193,7 @@ impl LeaderCore {
             awaited: None,
             started_us: None,
             reassert: false,
+            republish_plan: false,
             last_tick_us: None,
             resumed_us: None,
             round_clock,
@@ -188,10 +219,10 @@ impl LeaderCore {
             aggregating: None,
             solutions: BTreeMap::new(),
             table_round: None,
-            basin_pending: false,
-            basin_round: None,
-            basin_interval: 0,
-            basin: None,
+            basins: HashMap::new(),
+            reported_links: BTreeMap::new(),
+            heard_patterns: Vec::new(),
+            served_core: HashSet::new(),
             owners: None,
             solution_arrived_us: BTreeMap::new(),
             stats: WireStats::default(),
@@ -215,17 +246,53 @@ impl LeaderCore {
     /// `require_tokens`, measurements only from known nodes and hosts; everything else is.
     pub fn gate(&self) -> swarmloc::transport::Gate {
         let senders = self.senders.clone();
-        let meas = self.keys.meas("");
+        let keys = self.keys.clone();
         let on = self.cfg.require_tokens;
         Arc::new(move |key: &str| {
-            let Some(chunk) = key.strip_prefix(&meas) else { return true };
-            !on || senders.read().is_ok_and(|s| s.admits(chunk))
+            // the sender is the last chunk, under a subgraph or not
+            !on || !keys.is_meas(key) || senders.read().is_ok_and(|s| s.admits(Keys::last_chunk(key)))
         })
     }
 
-    /// The key expressions this process subscribes to.
+    /// The key expressions this process subscribes to, measurements aside (see
+    /// [`Self::hearing`]).
     pub fn subscriptions(&self) -> Vec<String> {
-        vec![self.keys.meas_all(), self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
+        vec![self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
+    }
+
+    /// The measurement keys this process is to hear, when they changed since it last asked:
+    /// before a plan every node's; then those of the subgraphs it serves (their cores and
+    /// halos), and the aggregator's also the nodes no plan names yet. Its inbound counters start
+    /// again with each change.
+    pub fn hearing(&mut self) -> Option<Vec<String>> {
+        let mut patterns = Vec::new();
+        let mut core = HashSet::new();
+        let mut halo = 0;
+        match self.plan.clone() {
+            // every node, planned or not: a leader that (re)starts among others learns the
+            // swarm before it may aggregate
+            None => patterns.push(self.keys.meas_any()),
+            Some(plan) => {
+                if self.is_aggregator() || self.aggregating.is_some() {
+                    patterns.push(self.keys.meas_all());
+                }
+                for k in (0..plan.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)) {
+                    patterns.push(self.keys.meas_part_all(k));
+                    core.extend(plan.core[k as usize].iter().cloned());
+                    halo += plan.halo[k as usize].len();
+                }
+            }
+        }
+        if patterns == self.heard_patterns {
+            return None;
+        }
+        let c = &mut self.counters;
+        (c.inbound_meas_messages, c.inbound_meas_bytes, c.core_batch_bytes) = (0, 0, 0);
+        (c.inbound_from_round, c.inbound_to_round) = (self.newest_round, self.newest_round);
+        (c.served_core_nodes, c.served_halo_nodes) = (core.len() as u64, halo as u64);
+        self.served_core = core;
+        self.heard_patterns = patterns.clone();
+        Some(patterns)
     }
 
     /// The leaders that serve: live, not passed over, in id order.
@@ -304,6 +371,10 @@ impl LeaderCore {
 
     /// A message arrived on `key`, decoded by the transport.
     pub fn on_decoded(&mut self, key: &str, d: Decoded, now_us: u64) -> Vec<Output> {
+        if self.keys.is_meas(key) {
+            self.counters.inbound_meas_messages += 1;
+            self.counters.inbound_meas_bytes += d.len as u64;
+        }
         let Some(msg) = self.stats.count(key, d) else { return Vec::new() };
         match msg {
             Message::Measurements(b) => {
@@ -327,7 +398,7 @@ impl LeaderCore {
                 Vec::new()
             }
             Message::Subgraph(s) => {
-                self.accept_solution(s, now_us);
+                self.accept_solution(*s, now_us);
                 Vec::new()
             }
             Message::Poses(t) => {
@@ -372,11 +443,16 @@ impl LeaderCore {
         self.newest_round = self.newest_round.max(b.round);
         let a = self.agents.entry(b.node.clone()).or_insert(AgentSeen { alive: true, last_round: b.round });
         a.last_round = a.last_round.max(b.round);
-        match self.window.push(&b) {
+        let intake = self.window.push(&b);
+        match intake {
             Intake::NewNode => self.last_new_node_round = b.round,
             Intake::Accepted => {}
             Intake::Stale => self.stats.stale += 1,
         }
+        if intake != Intake::Stale && self.served_core.contains(&b.node) {
+            self.counters.core_batch_bytes += wire::batch_len(&b) as u64;
+        }
+        self.counters.inbound_to_round = self.newest_round;
         self.emit_handled.then_some(Output::Handled(b))
     }
 
@@ -394,6 +470,8 @@ impl LeaderCore {
             if !self.plan.as_ref().is_some_and(|q| q.term == p.term && q.round == p.round) {
                 self.stats.refuse("plan in this leader's name");
                 self.outbid(&p.term);
+                // agents follow the latest plan of the tables' term: the real one again
+                self.republish_plan = true;
             }
             return;
         }
@@ -414,6 +492,10 @@ impl LeaderCore {
         if newer && self.aggregating.as_ref().is_none_or(|t| p.term > *t) {
             if self.aggregating.take().is_some() {
                 tracing::info!(term = ?p.term, "a newer aggregator took over");
+            }
+            if self.plan.as_ref().is_none_or(|q| q.core != p.core) {
+                // another partition: its subgraphs' basins are checked afresh
+                self.basins.clear();
             }
             self.plan = Some(Arc::new(p));
         } else if !newer {
@@ -495,7 +577,7 @@ impl LeaderCore {
         }
     }
 
-    pub(crate) fn accept_solution(&mut self, s: SubgraphSolution, now_us: u64) {
+    pub(crate) fn accept_solution(&mut self, mut s: SubgraphSolution, now_us: u64) {
         let Some(plan) = &self.plan else { return };
         if self.aggregating.is_none() || s.plan != plan.term || s.subgraph as usize >= plan.core.len() {
             self.stats.stale += 1;
@@ -514,6 +596,9 @@ impl LeaderCore {
         if !s.poses.iter().all(|p| members.contains(p.id.as_str())) {
             self.stats.refuse("solution places nodes outside its subgraph");
             return;
+        }
+        if let Some(l) = s.links.take() {
+            self.reported_links.insert(s.subgraph, l);
         }
         if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
             return;

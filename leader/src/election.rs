@@ -4,7 +4,7 @@
 use crate::core::*;
 use crate::partition::*;
 use crate::Output;
-use std::collections::HashSet;
+use std::collections::{BTreeSet, HashMap, HashSet};
 use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, Plan, Term};
 
@@ -33,6 +33,35 @@ impl LeaderCore {
         }
     }
 
+    /// The nodes and links the aggregator knows of: those it hears itself (its own subgraphs,
+    /// the nodes no plan names, and before a plan everyone) and those the other subgraphs'
+    /// leaders last reported (see `links_every_solves`); ids sorted, links as index pairs.
+    pub(crate) fn swarm_links(&self) -> (Vec<String>, BTreeSet<(usize, usize)>) {
+        let (own_ids, own_pairs) = self.window.links_seen();
+        let mut ids: Vec<String> = own_ids.iter().map(|s| s.to_string()).collect();
+        for l in self.reported_links.values() {
+            ids.extend(l.ids.iter().cloned());
+        }
+        ids.sort();
+        ids.dedup();
+        let index: HashMap<&str, usize> = ids.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect();
+        let mut pairs = BTreeSet::new();
+        let mut add = |a: &str, b: &str| {
+            if let (Some(&i), Some(&j)) = (index.get(a), index.get(b)) {
+                pairs.insert((i.min(j), i.max(j)));
+            }
+        };
+        for &(a, b) in &own_pairs {
+            add(own_ids[a], own_ids[b]);
+        }
+        for l in self.reported_links.values() {
+            for &(a, b) in &l.pairs {
+                add(&l.ids[a as usize], &l.ids[b as usize]);
+            }
+        }
+        (ids, pairs)
+    }
+
     /// Aggregator election and the plan.
     pub(crate) fn elect(&mut self, now_us: u64, out: &mut Vec<Output>) {
         self.watch_aggregator(now_us);
@@ -58,7 +87,6 @@ impl LeaderCore {
             tracing::info!(id = %self.id, epoch = term.epoch, "elected aggregator");
             self.counters.takeovers += 1;
             self.solutions.clear();
-            self.basin_interval = self.cfg.basin_check_rounds;
             // keep the partition of the previous aggregator: its subgraphs are re-served
             if let Some(p) = self.plan.as_mut().map(Arc::make_mut) {
                 p.term = term.clone();
@@ -73,6 +101,14 @@ impl LeaderCore {
             }
         }
         let Some(term) = self.aggregating.clone() else { return };
+        if self.republish_plan && self.plan_published_round < self.newest_round {
+            self.republish_plan = false;
+            if let Some(p) = self.plan.as_deref() {
+                self.publish(self.keys.plan(), &Message::Plan(p.clone()), out);
+                self.plan_published_round = self.newest_round;
+                self.counters.plans += 1;
+            }
+        }
         // a (re)plan once a round has been collected, or when unplanned nodes appear. Any
         // round of the last few counts: a leader busy solving takes each round's first batch
         // in just before it ticks, so the newest round has always "just arrived" — waiting for
@@ -100,13 +136,13 @@ impl LeaderCore {
         };
         if unplanned > 0 {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
-            let (names, links) = self.window.links_seen();
+            let (names, links) = self.swarm_links();
+            let names: Vec<&str> = names.iter().map(String::as_str).collect();
             let (core, halo) = partition(&names, &links, k.max(1));
             tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, "new plan");
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
-            self.basin_round = None;
-            self.basin_interval = self.cfg.basin_check_rounds;
+            self.basins.clear();
         } else if self.newest_round < self.plan_published_round.saturating_add(self.cfg.replan_every_rounds) {
             return;
         }

@@ -22,6 +22,8 @@ pub enum Jobs {
 pub struct LeaderProcess<T: Transport> {
     core: LeaderCore,
     transport: T,
+    /// The measurement keys subscribed to now (see [`LeaderCore::hearing`]).
+    hearing: Vec<String>,
     jobs: Jobs,
     done_tx: mpsc::Sender<BasinResult>,
     done_rx: mpsc::Receiver<BasinResult>,
@@ -31,14 +33,36 @@ impl<T: Transport> LeaderProcess<T> {
     /// Subscribes what the core listens to and the swarm's liveliness, then declares this
     /// leader's token (last: others see it once it can receive).
     pub fn start(core: LeaderCore, mut transport: T, jobs: Jobs) -> Result<Self, TransportError> {
-        // measurements are decoded only from known nodes and hosts (see `LeaderCore::gate`)
         for pattern in core.subscriptions() {
-            transport.subscribe_gated(&pattern, core.gate())?;
+            transport.subscribe(&pattern)?;
         }
         transport.watch_tokens(&core.keys().alive_all())?;
-        transport.declare_token(&core.keys().alive(Role::Leader, &core.id))?;
         let (done_tx, done_rx) = mpsc::channel();
-        Ok(Self { core, transport, jobs, done_tx, done_rx })
+        let mut p = Self { core, transport, jobs, hearing: Vec::new(), done_tx, done_rx };
+        p.follow_plan()?;
+        p.transport.declare_token(&p.core.keys().alive(Role::Leader, &p.core.id))?;
+        Ok(p)
+    }
+
+    /// Subscribes to the measurement keys the core is to hear now and drops the others (see
+    /// [`LeaderCore::hearing`]); measurements are decoded only from known nodes and hosts (see
+    /// [`LeaderCore::gate`]). A subscription that fails is logged and tried again at the next
+    /// change.
+    fn follow_plan(&mut self) -> Result<(), TransportError> {
+        let Some(wanted) = self.core.hearing() else { return Ok(()) };
+        for p in self.hearing.iter().filter(|p| !wanted.contains(p)) {
+            self.transport.unsubscribe(p);
+        }
+        let mut result = Ok(());
+        for p in wanted.iter().filter(|p| !self.hearing.contains(p)) {
+            if let Err(e) = self.transport.subscribe_gated(p, self.core.gate()) {
+                tracing::warn!(pattern = %p, error = %e, "subscribing to a subgraph's measurements failed");
+                result = Err(e);
+            }
+        }
+        tracing::debug!(id = %self.core.id, hearing = ?wanted, "measurement subscriptions");
+        self.hearing = wanted;
+        result
     }
 
     pub fn core(&self) -> &LeaderCore {
@@ -83,6 +107,7 @@ impl<T: Transport> LeaderProcess<T> {
             route(&mut self.transport, &mut jobs, sink, o);
         }
         self.run_jobs(jobs);
+        let _ = self.follow_plan();
         count
     }
 
@@ -93,6 +118,7 @@ impl<T: Transport> LeaderProcess<T> {
         let transport = &mut self.transport;
         self.core.tick_into(now_us, &mut |o| route(transport, &mut jobs, sink, o));
         self.run_jobs(jobs);
+        let _ = self.follow_plan();
     }
 
     /// [`Self::receive`], then [`Self::tick`].

@@ -210,7 +210,8 @@ pub fn run(a: LeaderArgs) -> Result<()> {
     let counters = serde_json::to_string(&core.counters).unwrap_or_default();
     let wire = serde_json::to_string(&core.stats).unwrap_or_default();
     let record_errors = outputs.record.as_ref().map_or(0, |r| r.errors);
-    tracing::info!(id = %core.id, %counters, %wire, queue_drops, record_errors, "leader stopped");
+    let cpu_ms = swarmloc::transport::process::cpu_time_ms().unwrap_or(f64::NAN);
+    tracing::info!(id = %core.id, %counters, %wire, queue_drops, record_errors, cpu_ms, "leader stopped");
     if record_errors > 0 {
         anyhow::bail!("{record_errors} recording writes failed (see the log)");
     }

@@ -1,13 +1,15 @@
 //! The subgraphs a leader serves: when a round is complete, the window of measurements it
 //! fuses, the warm solve from the latest map, and the prior angle filter.
 
+use crate::basin::BasinJob;
 use crate::core::*;
+use crate::window::MeasWindow;
 use crate::Output;
 use rayon::prelude::*;
 use std::collections::{BTreeSet, HashMap, HashSet};
 use swarmloc::model::geometry::{Mat3, Vec3};
 use swarmloc::model::network::Network;
-use swarmloc::protocol::leader_to_leader::{CriticalEdge, WireBearing};
+use swarmloc::protocol::leader_to_leader::{CriticalEdge, SeenLinks, WireBearing};
 use swarmloc::protocol::wire::{Message, Plan, SubgraphSolution, WirePose};
 use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::{self, Options, PriorPose, Quiet, SolverConfig};
@@ -39,14 +41,31 @@ impl LeaderCore {
             return Vec::new();
         }
         // each subgraph's solve reuses its last symbolic analysis (see `large::Analysis`)
-        // ... and computes its nodes' large-path `std_m` every `uncertainty_every_tables` solves
-        let jobs: Vec<(u32, u64, Vec<String>, Analysis, bool)> = due
+        // ... computes its nodes' large-path `std_m` every `uncertainty_every_tables` solves,
+        // reports the links seen every `links_every_solves`, and starts from the map of a basin
+        // check that found another basin
+        let links_every = self.cfg.links_every_solves;
+        let jobs: Vec<SolveJob> = due
             .iter()
             .map(|&(k, r)| {
                 let mut members = plan.core[k as usize].clone();
                 members.extend(plan.halo[k as usize].iter().cloned());
-                let std_due = self.uncertainty_due(self.solves_of.get(&k).copied().unwrap_or(0));
-                (k, r, members, self.analyses.remove(&k).unwrap_or_else(Analysis::for_sequence), std_due)
+                let solves = self.solves_of.get(&k).copied().unwrap_or(0);
+                let prior = self.basins.get_mut(&k).and_then(|b| b.found.take()).map(|found| {
+                    let mut p: HashMap<String, PriorPose> =
+                        members.iter().filter_map(|m| Some((m.clone(), *self.prior.get(m)?))).collect();
+                    p.extend(found);
+                    p
+                });
+                SolveJob {
+                    subgraph: k,
+                    round: r,
+                    members,
+                    analysis: self.analyses.remove(&k).unwrap_or_else(Analysis::for_sequence),
+                    std_due: self.uncertainty_due(solves),
+                    links_due: links_every > 0 && solves.is_multiple_of(links_every),
+                    prior,
+                }
             })
             .collect();
         let window = &self.window;
@@ -60,9 +79,20 @@ impl LeaderCore {
         let cfgs = &cfgs;
         let id = &self.id;
         let clock = &*self.clock;
+        let slot_ms = self.cfg.slot_ms;
+        let silent: Vec<Vec<String>> = due
+            .iter()
+            .map(|&(k, _)| {
+                let core = plan.core[k as usize].iter();
+                core.filter(|m| self.agents.get(*m).is_some_and(|a| self.silent(a))).cloned().collect()
+            })
+            .collect();
         let solved: Vec<_> = jobs
             .into_par_iter()
-            .map(|(k, r, members, mut analysis, std_due)| {
+            .zip(silent)
+            .map(|(job, silent)| {
+                let SolveJob { subgraph: k, round: r, members, mut analysis, std_due, links_due, prior: own } = job;
+                let prior = own.as_ref().unwrap_or(prior);
                 let started = clock.now_s();
                 let (mut net, oldest) = window.network(&members, from);
                 // how long the round waited before this solve began (its first batch here, its
@@ -75,6 +105,15 @@ impl LeaderCore {
                 let cfg = &cfgs[usize::from(std_due)];
                 let (poses, _) = solve_network(&net, prior, cfg, Some(k), Start::Warm, Some(&mut analysis));
                 let critical = critical_edges(&net, &plan.core[k as usize]);
+                let core: HashSet<&str> = plan.core[k as usize].iter().map(String::as_str).collect();
+                let (round_edges, round_latency_ms) = round_edges(window, r, &core, slot_ms);
+                let links = links_due.then(|| {
+                    let (ids, pairs) = window.links_seen();
+                    SeenLinks {
+                        ids: ids.into_iter().map(str::to_string).collect(),
+                        pairs: pairs.into_iter().map(|(a, b)| (a as u32, b as u32)).collect(),
+                    }
+                });
                 let levelled = net.node_count() > 0 && net.attitude.len() == net.node_count();
                 tracing::debug!(
                     subgraph = k,
@@ -97,12 +136,17 @@ impl LeaderCore {
                     poses,
                     levelled,
                     critical,
+                    silent,
+                    round_edges,
+                    round_latency_ms,
+                    links,
                 };
                 (s, net, dropped, (analysis, counted))
             })
             .collect();
         let mut to_select = Vec::new();
         for (s, net, dropped, (analysis, (reused, made))) in solved {
+            self.check_basin(&s, &net, out);
             let (now_reused, now_made) = analysis.counts();
             self.counters.analyses_reused += now_reused - reused;
             self.counters.analyses_made += now_made - made;
@@ -115,12 +159,40 @@ impl LeaderCore {
             *self.solves_of.entry(s.subgraph).or_insert(0) += 1;
             self.counters.subgraph_solves += 1;
             self.counters.solve_us_total += s.solve_us;
-            self.publish(self.keys.subgraph(s.subgraph), &Message::Subgraph(s.clone()), out);
+            self.publish(self.keys.subgraph(s.subgraph), &Message::Subgraph(Box::new(s.clone())), out);
             if self.aggregating.is_some() {
                 self.accept_solution(s, now_us);
             }
         }
         to_select
+    }
+
+    /// A basin check of subgraph `s.subgraph` on the network it was just solved from, when one
+    /// is due (every `basin_check_rounds`, backing off while they agree) and none is out.
+    fn check_basin(&mut self, s: &SubgraphSolution, net: &Network, out: &mut Vec<Output>) {
+        if self.cfg.basin_check_rounds == 0 {
+            return;
+        }
+        let first = self.cfg.basin_check_rounds;
+        let b = self.basins.entry(s.subgraph).or_default();
+        let interval = b.interval.max(first);
+        if b.pending || b.round.is_some_and(|r| s.round < r.saturating_add(interval)) {
+            return;
+        }
+        b.pending = true;
+        b.round = Some(s.round);
+        let prior = net.ids.iter().filter_map(|id| Some((id.clone(), *self.prior.get(id)?))).collect();
+        let large = swarmloc::solve::LargeConfig {
+            repair_passes: self.cfg.basin_repair_passes,
+            ..self.cfg.solver.large.clone()
+        };
+        out.push(Output::Job(Box::new(BasinJob {
+            subgraph: s.subgraph,
+            round: s.round,
+            net: net.clone(),
+            prior,
+            cfg: SolverConfig { large, ..self.cfg.solver.clone() },
+        })));
     }
 
     /// The newest round of subgraph `k` that is complete (every member reported) or whose
@@ -199,6 +271,32 @@ impl LeaderCore {
     pub(crate) fn silent(&self, a: &AgentSeen) -> bool {
         a.last_round.saturating_add(self.cfg.silent_rounds) < self.newest_round
     }
+}
+
+/// What one subgraph's solve is given.
+struct SolveJob {
+    subgraph: u32,
+    round: u64,
+    members: Vec<String>,
+    analysis: Analysis,
+    std_due: bool,
+    links_due: bool,
+    /// The start of the solve where it is not the map: a basin check's that found another basin.
+    prior: Option<HashMap<String, PriorPose>>,
+}
+
+/// The edges `core` measured in `round` as the window holds them (a link to a node outside
+/// `core` counted when the core's end has the lower id: the subgraph on the other side counts
+/// it otherwise), and their schedule length under the latency model (`slot_ms` per slot).
+pub(crate) fn round_edges(window: &MeasWindow, round: u64, core: &HashSet<&str>, slot_ms: f64) -> (u32, f64) {
+    // that round's batch of each node (newer rounds may have come in since: the window keeps
+    // the last few, so the round is looked up, not assumed to be the latest)
+    let (names, pairs) = window.links(|h| h.iter().rev().find(|b| b.round == round));
+    let counted = |a: &str, b: &str| core.contains(a) && (core.contains(b) || a < b);
+    let edges: Vec<(usize, usize)> =
+        pairs.into_iter().filter(|&(a, b)| counted(names[a], names[b]) || counted(names[b], names[a])).collect();
+    let latency = swarmloc::rounds::schedule::round_latency_ms(&edges, names.len(), slot_ms);
+    (edges.len() as u32, latency)
 }
 
 /// The links of `net` between a node of `core` and one outside it (a halo node, which another

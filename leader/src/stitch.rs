@@ -681,6 +681,10 @@ mod tests {
                     poses,
                     levelled,
                     critical,
+                    silent: Vec::new(),
+                    round_edges: 0,
+                    round_latency_ms: 0.0,
+                    links: None,
                 }
             })
             .collect();

@@ -26,35 +26,60 @@ fn a_basin_check_is_adopted_only_when_it_moves_a_node_beyond_the_tolerance() {
     new_node.insert("n9".into(), pose(0.0));
     assert!(!same_basin(&new_node, &map, 2.0), "a node the map lacks is news");
     assert!(!same_basin(&map, &HashMap::new(), 2.0), "no map yet: adopt");
+    // the same shape in another frame (a subgraph's frame is free) is the same basin
+    let turned =
+        |p: &PriorPose| PriorPose { position: Vec3::new(10.0 - p.position.y, 5.0 + p.position.x, 1.0), rotation: None };
+    let square: HashMap<String, PriorPose> = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y))| (format!("s{i}"), PriorPose { position: Vec3::new(x, y, 0.0), rotation: None }))
+        .collect();
+    let moved: HashMap<String, PriorPose> = square.iter().map(|(id, p)| (id.clone(), turned(p))).collect();
+    assert!(same_basin(&moved, &square, 0.1));
+    // ... but one corner folded across the diagonal is not
+    let mut folded = moved.clone();
+    folded.insert("s2".into(), turned(&PriorPose { position: Vec3::new(0.4, 0.1, 0.0), rotation: None }));
+    assert!(!same_basin(&folded, &square, 2.0));
 }
 
-/// Agreeing checks space the next ones out (×2 up to the maximum); an adopted one starts
-/// again from the first interval.
+/// Agreeing checks space a subgraph's next ones out (×2 up to the maximum); an adopted one
+/// starts again from the first interval, and its map is the start of the subgraph's next solve.
 #[test]
 fn basin_checks_back_off_while_they_agree() {
     let mut cfg =
         LeaderConfig { swarm: "t".into(), basin_check_rounds: 10, basin_check_max_rounds: 40, ..Default::default() };
+    let serving = |l: &mut LeaderCore| {
+        let nodes = (0..3).map(|i| format!("n{i}")).collect();
+        l.plan =
+            Some(std::sync::Arc::new(Plan { term: Term::default(), round: 0, core: vec![nodes], halo: vec![vec![]] }));
+        l.basins.insert(0, BasinState::default());
+    };
     let mut small = LeaderCore::new("leader-1", cfg.clone()).unwrap();
-    cfg.solver.large.min_nodes = 3; // a "large" map of three nodes
+    cfg.solver.large.min_nodes = 3; // a "large" subgraph of three nodes
     let mut l = LeaderCore::new("leader-0", cfg).unwrap();
-    l.aggregating = Some(Term::default());
+    serving(&mut l);
     let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
     l.prior = (0..3).map(|i| (format!("n{i}"), pose(i as f64))).collect();
-    let agree = BasinResult { round: 1, poses: l.prior.clone() };
+    let agree = BasinResult { subgraph: 0, round: 1, poses: l.prior.clone() };
     let mut intervals = Vec::new();
     for _ in 0..4 {
         l.on_basin_result(agree.clone());
-        intervals.push(l.basin_interval);
+        intervals.push(l.basins[&0].interval);
     }
     assert_eq!(intervals, [20, 40, 40, 40]);
-    small.aggregating = Some(Term::default());
+    serving(&mut small);
     small.prior = l.prior.clone();
     small.on_basin_result(agree.clone());
-    assert_eq!(small.basin_interval, 10, "a small map's checks are cheap: no back-off");
+    assert_eq!(small.basins[&0].interval, 10, "a small subgraph's checks are cheap: no back-off");
     let mut moved = l.prior.clone();
     moved.insert("n1".into(), pose(9.0));
-    l.on_basin_result(BasinResult { round: 2, poses: moved });
-    assert_eq!((l.basin_interval, l.counters.basin_adopted, l.counters.basin_agreed), (10, 1, 4));
+    l.on_basin_result(BasinResult { subgraph: 0, round: 2, poses: moved.clone() });
+    assert_eq!((l.basins[&0].interval, l.counters.basin_adopted, l.counters.basin_agreed), (10, 1, 4));
+    assert_eq!(l.basins[&0].found.as_ref(), Some(&moved), "the next solve starts from it");
+    // a check of a subgraph this process no longer serves is dropped
+    l.plan = None;
+    l.on_basin_result(BasinResult { subgraph: 0, round: 3, poses: l.prior.clone() });
+    assert_eq!((l.counters.basin_adopted, l.counters.basin_agreed), (1, 4));
 }
 
 fn batch(node: &str, peer: &str, round: u64) -> MeasBatch {
@@ -157,8 +182,13 @@ fn round_edges_are_those_of_the_round_asked_for() {
     }
     // round 4 measures only a–b
     l.on_message(&keys.meas("a"), &encode(&Message::Measurements(batch("a", "b", 4))), 4 * 50_000);
-    assert_eq!(l.round_edges(2).0, 2, "round 2 had a–b and b–c");
-    assert_eq!(l.round_edges(4).0, 1);
+    let all: std::collections::HashSet<&str> = ["a", "b", "c"].into();
+    assert_eq!(round_edges(&l.window, 2, &all, 50.0).0, 2, "round 2 had a–b and b–c");
+    assert_eq!(round_edges(&l.window, 4, &all, 50.0).0, 1);
+    // a subgraph of a alone counts a–b (a has the lower id); one of b alone counts b–c only
+    assert_eq!(round_edges(&l.window, 2, &["a"].into(), 50.0).0, 1);
+    assert_eq!(round_edges(&l.window, 2, &["b"].into(), 50.0).0, 1);
+    assert_eq!(round_edges(&l.window, 2, &["c"].into(), 50.0).0, 0);
 }
 
 /// The agents' tokens, as the transport reports them.

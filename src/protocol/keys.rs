@@ -4,6 +4,11 @@
 //! swarmloc/<swarm>/meas/<node>        measurement batches an agent publishes each round
 //! swarmloc/<swarm>/meas/host-<node>   ...or, from an agent hosting several nodes, one bundle of
 //!                                     all their batches per round (<node>: its first node)
+//! swarmloc/<swarm>/meas/<NNNN>/<node> ...once the plan puts a node in subgraph NNNN (its core
+//! swarmloc/<swarm>/meas/<NNNN>/host-<node>  or its halo): its batch under that subgraph, once
+//!                                     per subgraph it is in, so that each leader subscribes to
+//!                                     exactly the subgraphs it serves; the one-chunk keys above
+//!                                     carry the nodes no plan names yet (the aggregator's)
 //! swarmloc/<swarm>/schedule/<node>    the edges a node is to measure (from its leader)
 //! swarmloc/<swarm>/plan               the partition into subgraphs (from the aggregator)
 //! swarmloc/<swarm>/subgraph/<NNNN>    a leader's solution of one subgraph
@@ -82,8 +87,29 @@ impl Keys {
     pub fn meas(&self, node: &str) -> String {
         format!("{}/meas/{node}", self.root)
     }
+    /// The batches of the nodes no plan names yet (one-chunk keys).
     pub fn meas_all(&self) -> String {
         format!("{}/meas/*", self.root)
+    }
+    /// `sender`'s batches of the nodes subgraph `k` solves (see the table above).
+    pub fn meas_part(&self, k: u32, sender: &str) -> String {
+        format!("{}/meas/{k:04}/{sender}", self.root)
+    }
+    /// Every batch subgraph `k` solves.
+    pub fn meas_part_all(&self, k: u32) -> String {
+        format!("{}/meas/{k:04}/*", self.root)
+    }
+    /// `sender`'s batches under any subgraph (an access-control rule).
+    pub fn meas_part_any(&self, sender: &str) -> String {
+        format!("{}/meas/*/{sender}", self.root)
+    }
+    /// Every measurement key, planned or not.
+    pub fn meas_any(&self) -> String {
+        format!("{}/meas/**", self.root)
+    }
+    /// Whether `key` carries measurements.
+    pub fn is_meas(&self, key: &str) -> bool {
+        key.strip_prefix(self.root.as_str()).is_some_and(|r| r.starts_with("/meas/"))
     }
     pub fn schedule(&self, node: &str) -> String {
         format!("{}/schedule/{node}", self.root)
@@ -162,6 +188,11 @@ mod tests {
         let k = Keys::new("demo").unwrap();
         assert_eq!(k.meas("n07"), "swarmloc/demo/meas/n07");
         assert_eq!(k.subgraph(3), "swarmloc/demo/subgraph/0003");
+        assert_eq!(k.meas_part(3, "host-n1"), "swarmloc/demo/meas/0003/host-n1");
+        assert!(crate::transport::key_matches(&k.meas_part_all(3), &k.meas_part(3, "n1")));
+        assert!(!crate::transport::key_matches(&k.meas_all(), &k.meas_part(3, "n1")));
+        assert!(crate::transport::key_matches(&k.meas_any(), &k.meas_part(3, "n1")));
+        assert!(k.is_meas(&k.meas_part(3, "n1")) && k.is_meas(&k.meas("n1")) && !k.is_meas(&k.plan()));
         assert_eq!(k.parse_alive(&k.alive(Role::Leader, "l1")), Some((Role::Leader, "l1")));
         assert_eq!(k.parse_alive("swarmloc/other/alive/leader/l1"), None);
         assert_eq!(k.parse_alive(&k.hosted("host-n1", "n2")), Some((Role::Host, "host-n1/n2")));

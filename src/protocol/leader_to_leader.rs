@@ -35,6 +35,23 @@ pub struct SubgraphSolution {
     /// The fused measurements between this subgraph's core and the nodes other subgraphs own
     /// (its halo): what the aggregator stitches the subgraphs' frames through.
     pub critical: Vec<CriticalEdge>,
+    /// Core nodes this leader has not heard from for its `silent_rounds`: the aggregator,
+    /// which does not hear them, reports them lost.
+    pub silent: Vec<String>,
+    /// Edges the subgraph's core measured in this round (a link across a boundary is counted by
+    /// the side of its lower id) and their schedule length under the latency model.
+    pub round_edges: u32,
+    pub round_latency_ms: f64,
+    /// Every link this leader has seen measured, on every `links_every_solves`-th solve: what
+    /// the aggregator, which hears only its own subgraphs, partitions the swarm from.
+    pub links: Option<SeenLinks>,
+}
+
+/// Links seen measured: node ids and undirected links between them as index pairs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SeenLinks {
+    pub ids: Vec<String>,
+    pub pairs: Vec<(u32, u32)>,
 }
 
 /// One measured link between a core node of a subgraph (`from`) and a node another subgraph

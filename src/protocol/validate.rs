@@ -223,7 +223,21 @@ fn solution(c: &Ctx, s: &SubgraphSolution) -> Check {
     c.id("leader", &s.leader)?;
     poses(c, &s.poses)?;
     c.at_most("critical", s.critical.len(), MAX_NODES)?;
-    s.critical.iter().try_for_each(|e| critical_edge(c, e))
+    s.critical.iter().try_for_each(|e| critical_edge(c, e))?;
+    c.at_most("silent", s.silent.len(), MAX_NODES)?;
+    s.silent.iter().try_for_each(|n| c.id("silent", n))?;
+    c.rule("round_latency_ms", rules::finite(s.round_latency_ms))?;
+    if let Some(l) = &s.links {
+        c.at_most("links.ids", l.ids.len(), MAX_NODES)?;
+        c.at_most("links.pairs", l.pairs.len(), MAX_NODES * 64)?;
+        l.ids.iter().try_for_each(|n| c.id("links.ids", n))?;
+        let n = l.ids.len() as u32;
+        if let Some(&(a, b)) = l.pairs.iter().find(|&&(a, b)| a >= n || b >= n || a == b) {
+            let why = format!("pair ({a}, {b}) of {n} ids");
+            return Err(c.fail("links.pairs", "not a link between two of its ids", why));
+        }
+    }
+    Ok(())
 }
 
 fn critical_edge(c: &Ctx, e: &CriticalEdge) -> Check {

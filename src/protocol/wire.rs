@@ -39,7 +39,7 @@ pub enum Message {
     Measurements(MeasBatch),
     Plan(Plan),
     Schedule(Schedule),
-    Subgraph(SubgraphSolution),
+    Subgraph(Box<SubgraphSolution>),
     Poses(PoseTable),
     /// Appended: the batches of one round of every node an agent process hosts, in one
     /// message (a process simulating many nodes would otherwise publish one per node).
@@ -67,6 +67,16 @@ pub fn encode(msg: &Message) -> Vec<u8> {
         .expect("encoding a header cannot fail");
     out.extend(bincode::serde::encode_to_vec(msg, config()).expect("encoding plain data cannot fail"));
     out
+}
+
+/// The bytes `batch` takes inside a message (a bundle's share of it), counted without
+/// encoding it: what a leader's inbound traffic is compared with.
+pub fn batch_len(batch: &MeasBatch) -> usize {
+    let mut w = bincode::enc::write::SizeWriter::default();
+    match bincode::serde::encode_into_writer(batch, &mut w, config()) {
+        Ok(()) => w.bytes_written,
+        Err(_) => 0,
+    }
 }
 
 /// Decodes a message; `Ok((msg, extra))` with `extra` bytes left over after the body.
@@ -221,6 +231,12 @@ mod tests {
         let flat = (&r.to, p.range_m, p.range_std_m, p.azimuth_rad, p.elevation_rad, p.angle_std_rad, p.los);
         let nested = bincode::serde::encode_to_vec(r, config()).unwrap();
         assert_eq!(nested, bincode::serde::encode_to_vec(flat, config()).unwrap());
+    }
+
+    #[test]
+    fn a_batch_s_length_is_its_encoding_s() {
+        let Message::Measurements(b) = batch() else { unreachable!() };
+        assert_eq!(batch_len(&b), bincode::serde::encode_to_vec(&b, config()).unwrap().len());
     }
 
     #[test]

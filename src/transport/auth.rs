@@ -10,7 +10,7 @@
 //!
 //! | role | may publish | may declare the token | may subscribe to |
 //! |---|---|---|---|
-//! | agent | `meas/<node>`, `meas/host-<first node>` for its nodes | `alive/agent/<node>`, `alive/host/host-<first>/<node>` | `schedule/<node>`, `pose/<node>` of its nodes |
+//! | agent | `meas/<node>`, `meas/host-<first node>`, `meas/*/<node>`, `meas/*/host-<first node>` for its nodes | `alive/agent/<node>`, `alive/host/host-<first>/<node>` | `schedule/<node>`, `pose/<node>` of its nodes, `plan` |
 //! | leader | `plan`, `subgraph/*`, `poses`, `pose/*`, `schedule/*` | `alive/leader/<id>` | everything of the swarm |
 //! | reader | nothing | nothing | everything of the swarm |
 //!
@@ -418,9 +418,14 @@ pub fn access_control(keys: &Keys, identities: &[Identity], common_name: impl Fn
                 let host = format!("host-{}", i.nodes.first().map_or("", String::as_str));
                 let mut puts: Vec<String> = i.nodes.iter().map(|n| keys.meas(n)).collect();
                 puts.push(keys.meas(&host));
+                // ...and the same under any subgraph the plan puts them in
+                puts.extend(i.nodes.iter().map(|n| keys.meas_part_any(n)));
+                puts.push(keys.meas_part_any(&host));
                 let mut tokens: Vec<String> = i.nodes.iter().map(|n| keys.alive(Role::Agent, n)).collect();
                 tokens.extend(i.nodes.iter().map(|n| keys.hosted(&host, n)));
-                let reads = i.nodes.iter().flat_map(|n| [keys.schedule(n), keys.pose(n)]).collect();
+                let mut reads: Vec<String> = i.nodes.iter().flat_map(|n| [keys.schedule(n), keys.pose(n)]).collect();
+                // the plan says which subgraphs' keys its nodes' batches go under
+                reads.push(keys.plan());
                 (puts, tokens, reads)
             }
             AuthRole::Reader | AuthRole::Router => (Vec::new(), Vec::new(), Vec::new()),
@@ -566,7 +571,14 @@ mod tests {
         let puts = rules.iter().find(|r| r["id"] == "agent-a1-put").unwrap();
         assert_eq!(
             puts["key_exprs"],
-            json!(["swarmloc/s1/meas/n1", "swarmloc/s1/meas/n2", "swarmloc/s1/meas/host-n1"])
+            json!([
+                "swarmloc/s1/meas/n1",
+                "swarmloc/s1/meas/n2",
+                "swarmloc/s1/meas/host-n1",
+                "swarmloc/s1/meas/*/n1",
+                "swarmloc/s1/meas/*/n2",
+                "swarmloc/s1/meas/*/host-n1"
+            ])
         );
         // every configuration written is one zenoh accepts, and one `check_secure` passes
         for stem in ["router-hub", "agent-a1", "leader-l1"] {

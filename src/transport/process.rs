@@ -46,3 +46,29 @@ pub fn init_tracing() {
         .with_writer(std::io::stderr)
         .try_init();
 }
+
+/// CPU time this process has used, all threads, user and system (ms), from Linux's
+/// `/proc/self/stat`; `None` elsewhere.
+pub fn cpu_time_ms() -> Option<f64> {
+    cpu_ms_of(&std::fs::read_to_string("/proc/self/stat").ok()?)
+}
+
+/// `utime + stime` of a `/proc/<pid>/stat` line, in its fixed 100 Hz ticks, as ms.
+fn cpu_ms_of(stat: &str) -> Option<f64> {
+    // the fields after the command name (which may hold spaces and parentheses)
+    let rest = &stat[stat.rfind(')')? + 1..];
+    let mut f = rest.split_whitespace().skip(11);
+    let (utime, stime): (u64, u64) = (f.next()?.parse().ok()?, f.next()?.parse().ok()?);
+    Some((utime + stime) as f64 * 10.0)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cpu_time_is_read_past_a_command_name_with_spaces() {
+        let line = "4242 (swarm loc (x)) S 1 4242 4242 0 -1 4194560 900 0 0 0 123 45 0 0 20 0 9 0 77";
+        assert_eq!(super::cpu_ms_of(line), Some(1680.0));
+        assert_eq!(super::cpu_ms_of("garbage"), None);
+        assert!(super::cpu_time_ms().is_some(), "Linux has /proc/self/stat");
+    }
+}

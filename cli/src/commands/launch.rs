@@ -360,6 +360,10 @@ impl Observed {
 
     fn remember(&mut self, b: MeasBatch, window: usize) {
         let h = self.history.entry(b.node.clone()).or_default();
+        // a node in a halo is published once more for each subgraph that shares it
+        if h.iter().any(|o| o.round == b.round) {
+            return;
+        }
         h.push_back(Arc::new(b));
         while h.len() > window.max(1) + HISTORY_SLACK_ROUNDS {
             h.pop_front();
@@ -418,10 +422,11 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         .map(|i| world.ids[i].clone())
         .chain((0..n).step_by(per).map(|start| format!("host-{}", world.ids[start])))
         .collect();
-    let meas_prefix = keys.meas("");
+    // (every measurement key: planned nodes' batches go under their subgraphs)
+    let meas_keys = keys.clone();
     transport.subscribe_gated(
-        &keys.meas_all(),
-        Arc::new(move |key: &str| key.strip_prefix(&meas_prefix).is_none_or(|c| senders.contains(c))),
+        &keys.meas_any(),
+        Arc::new(move |key: &str| !meas_keys.is_meas(key) || senders.contains(Keys::last_chunk(key))),
     )?;
     transport.subscribe(&keys.poses())?;
     let common = |extra: &[String], stem: &str| -> Vec<String> {
@@ -838,6 +843,8 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     let solving_ms = solving.iter().map(|s| s.mean_ms).fold(f64::NAN, f64::max);
     // every table's stitch, by whichever leader aggregated it
     let stitch_ms: Vec<f64> = solving.iter().flat_map(|s| s.stitch_us.iter().map(|&us| us as f64 / 1e3)).collect();
+    let rounds_run = (a.duration.as_secs_f64() * 1000.0 / a.period_ms.max(1) as f64).max(1.0);
+    let share_max = solving.iter().filter_map(LeaderSolving::inbound_share).fold(f64::NAN, f64::max);
     let (stitch_p50, stitch_p99) =
         if stitch_ms.is_empty() { (f64::NAN, f64::NAN) } else { (pct(&stitch_ms, 0.5), pct(&stitch_ms, 0.99)) };
     let healthy = exited.is_empty()
@@ -931,6 +938,22 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         ],
     ];
     let mut rows = rows;
+    // per leader: what it heard (since its subscriptions last changed) and its CPU time
+    for l in &solving {
+        let r = l.rounds.max(1) as f64;
+        rows.push(vec![
+            format!("{}: subgraph nodes (core + halo); per round heard, CPU", l.id),
+            format!(
+                "{} + {}; {:.1} messages, {:.1} KiB ({} its cores' own), {:.1} ms",
+                l.core_nodes,
+                l.halo_nodes,
+                l.inbound_messages as f64 / r,
+                l.inbound_bytes as f64 / r / 1024.0,
+                l.inbound_share().map_or("-".into(), |x| format!("{x:.2}×")),
+                l.cpu_ms / rounds_run
+            ),
+        ]);
+    }
     rows.push(vec![
         format!(
             "tables per second from {:.0} s{}: mean / fewest in a second",
@@ -995,6 +1018,24 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         j["aggregator_stitch_ms_p99"] = serde_json::json!(stitch_p99);
         j["leaders"] = serde_json::json!(a.leaders);
         j["hosts"] = serde_json::json!(1);
+        j["leader_inbound_share_max"] = serde_json::json!(share_max);
+        j["leader_inbound"] = solving
+            .iter()
+            .map(|s| {
+                let r = s.rounds.max(1) as f64;
+                serde_json::json!({
+                    "id": s.id,
+                    "core_nodes": s.core_nodes,
+                    "halo_nodes": s.halo_nodes,
+                    "rounds": s.rounds,
+                    "messages_per_round": s.inbound_messages as f64 / r,
+                    "bytes_per_round": s.inbound_bytes as f64 / r,
+                    "core_bytes_per_round": s.core_batch_bytes as f64 / r,
+                    "share": s.inbound_share(),
+                    "cpu_ms_per_round": s.cpu_ms / rounds_run,
+                })
+            })
+            .collect();
         println!("{j}");
     }
     if tables == 0 {
@@ -1029,6 +1070,25 @@ struct LeaderSolving {
     schedules: u64,
     /// Each table's stitch while it aggregated (µs).
     stitch_us: Vec<u64>,
+    /// What it heard on measurement keys since its subscriptions last changed (see the leader's
+    /// counters): messages and bytes over `rounds` rounds, against the bytes of its cores' own
+    /// batches, and the nodes of the cores and halos it served; its CPU time over the run.
+    inbound_messages: u64,
+    inbound_bytes: u64,
+    core_batch_bytes: u64,
+    rounds: u64,
+    core_nodes: u64,
+    halo_nodes: u64,
+    cpu_ms: f64,
+}
+
+impl LeaderSolving {
+    /// Its inbound measurement bytes over the swarm's bytes about the core nodes it serves
+    /// (1: it hears exactly its part; halos and bundle framing add to it); `None` when it
+    /// served no core.
+    fn inbound_share(&self) -> Option<f64> {
+        (self.core_batch_bytes > 0).then(|| self.inbound_bytes as f64 / self.core_batch_bytes as f64)
+    }
 }
 
 /// A leader's subgraph solves, their mean time and its schedules, from the counters in the
@@ -1050,6 +1110,13 @@ fn subgraph_solving(log_dir: &std::path::Path, id: &str) -> Option<LeaderSolving
             .and_then(serde_json::Value::as_array)
             .map(|v| v.iter().filter_map(serde_json::Value::as_u64).collect())
             .unwrap_or_default(),
+        inbound_messages: field("inbound_meas_messages").unwrap_or(0),
+        inbound_bytes: field("inbound_meas_bytes").unwrap_or(0),
+        core_batch_bytes: field("core_batch_bytes").unwrap_or(0),
+        rounds: field("inbound_to_round").unwrap_or(0).saturating_sub(field("inbound_from_round").unwrap_or(0)),
+        core_nodes: field("served_core_nodes").unwrap_or(0),
+        halo_nodes: field("served_halo_nodes").unwrap_or(0),
+        cpu_ms: logged_json(line, "cpu_ms").and_then(|v| v.as_f64()).unwrap_or(f64::NAN),
     })
 }
 

@@ -296,8 +296,12 @@ impl Rogue {
                     poses: self.poses(),
                     levelled: false,
                     critical: Vec::new(),
+                    silent: Vec::new(),
+                    round_edges: 0,
+                    round_latency_ms: 0.0,
+                    links: None,
                 };
-                return (self.keys.subgraph(subgraph), wire::encode(&Message::Subgraph(s)));
+                return (self.keys.subgraph(subgraph), wire::encode(&Message::Subgraph(Box::new(s))));
             }
             _ => {
                 let node = self.node();
