@@ -131,7 +131,6 @@ impl LeaderCore {
             && self.leader_of(r.subgraph) == Some(&self.id);
         let first = self.cfg.basin_check_rounds;
         let max = self.cfg.basin_check_max_rounds.max(first);
-        let costly = r.poses.len() >= self.cfg.solver.large.min_nodes;
         // the core's basin: a halo node, held by few links inside the subgraph, may sit in
         // either of two places that its own subgraph tells apart
         let core: HashMap<String, PriorPose> = match &self.plan {
@@ -148,7 +147,7 @@ impl LeaderCore {
         }
         if agreed {
             self.counters.basin_agreed += 1;
-            b.interval = if costly { (2 * b.interval.max(first)).min(max) } else { first };
+            b.interval = (2 * b.interval.max(first)).min(max);
             tracing::debug!(
                 subgraph = r.subgraph,
                 round = r.round,

@@ -54,10 +54,10 @@ pub struct LeaderConfig {
     /// Each leader checks the basin of each subgraph it serves this often (rounds; 0 = never),
     /// see [`BasinJob`].
     pub basin_check_rounds: u64,
-    /// While checks agree with a map of `solver.large.min_nodes` nodes or more (where a check, a
-    /// cold solve of the whole map, is costly), the interval doubles up to this (rounds); a
-    /// check that is adopted, a new plan or a take-over start again from `basin_check_rounds`.
-    /// Smaller maps are checked every `basin_check_rounds`.
+    /// While a subgraph's checks agree with the map, its interval doubles up to this (rounds):
+    /// each leader checks each subgraph it serves, so the checks' work grows with the number of
+    /// subgraphs; a check that is adopted, a new plan or a take-over start again from
+    /// `basin_check_rounds`.
     pub basin_check_max_rounds: u64,
     /// The searches after convergence a basin check (a cold large-path solve) runs: its
     /// `[large] repair_passes` (the relocation's repair always runs). They doubled a 1,000-node

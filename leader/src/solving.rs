@@ -174,7 +174,14 @@ impl LeaderCore {
             return;
         }
         let first = self.cfg.basin_check_rounds;
-        let b = self.basins.entry(s.subgraph).or_default();
+        // the subgraphs' first checks spread over the first interval (the leaders' checks would
+        // otherwise come together, and double together, all competing for the same cores)
+        let subgraphs = self.plan.as_ref().map_or(1, |p| p.core.len().max(1)) as u64;
+        let offset = first * (s.subgraph as u64 % subgraphs) / subgraphs;
+        let b = self.basins.entry(s.subgraph).or_insert_with(|| BasinState {
+            round: Some((s.round + offset).saturating_sub(first)),
+            ..Default::default()
+        });
         let interval = b.interval.max(first);
         if b.pending || b.round.is_some_and(|r| s.round < r.saturating_add(interval)) {
             return;

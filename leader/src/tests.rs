@@ -46,7 +46,7 @@ fn a_basin_check_is_adopted_only_when_it_moves_a_node_beyond_the_tolerance() {
 /// starts again from the first interval, and its map is the start of the subgraph's next solve.
 #[test]
 fn basin_checks_back_off_while_they_agree() {
-    let mut cfg =
+    let cfg =
         LeaderConfig { swarm: "t".into(), basin_check_rounds: 10, basin_check_max_rounds: 40, ..Default::default() };
     let serving = |l: &mut LeaderCore| {
         let nodes = (0..3).map(|i| format!("n{i}")).collect();
@@ -54,8 +54,6 @@ fn basin_checks_back_off_while_they_agree() {
             Some(std::sync::Arc::new(Plan { term: Term::default(), round: 0, core: vec![nodes], halo: vec![vec![]] }));
         l.basins.insert(0, BasinState::default());
     };
-    let mut small = LeaderCore::new("leader-1", cfg.clone()).unwrap();
-    cfg.solver.large.min_nodes = 3; // a "large" subgraph of three nodes
     let mut l = LeaderCore::new("leader-0", cfg).unwrap();
     serving(&mut l);
     let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
@@ -67,10 +65,6 @@ fn basin_checks_back_off_while_they_agree() {
         intervals.push(l.basins[&0].interval);
     }
     assert_eq!(intervals, [20, 40, 40, 40]);
-    serving(&mut small);
-    small.prior = l.prior.clone();
-    small.on_basin_result(agree.clone());
-    assert_eq!(small.basins[&0].interval, 10, "a small subgraph's checks are cheap: no back-off");
     let mut moved = l.prior.clone();
     moved.insert("n1".into(), pose(9.0));
     l.on_basin_result(BasinResult { subgraph: 0, round: 2, poses: moved.clone() });
