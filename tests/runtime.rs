@@ -127,6 +127,45 @@ fn launch_localizes_and_survives_a_leader_and_an_agent() {
     assert!(left.is_empty(), "shared-memory files left behind: {left:?}");
 }
 
+/// A swarm over two emulated hosts (network namespaces, one router each, linked; a CPU quota
+/// each): leaders and agents on both, tables from leaders of both hosts stitched, and nothing
+/// left behind — namespaces, bridge, cgroups. Needs root (CI runs as root).
+#[test]
+fn a_swarm_over_two_emulated_hosts_localizes_and_leaves_nothing_behind() {
+    if let Some(why) = swarmloc_cli::hosts::unsupported() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let _shm = SHM.lock().unwrap_or_else(|e| e.into_inner());
+    let child = bin()
+        .args(["launch", "--preset", "building", "--leaders", "3", "--hosts", "2", "--duration", "10s", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run launch");
+    let pid = child.id();
+    let out = child.wait_with_output().expect("launch ran");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "launch failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let j = last_json(&stdout);
+    assert_eq!((j["hosts"].as_u64(), j["leaders"].as_u64()), (Some(2), Some(3)), "{j}");
+    assert!(j["host_cpus"].as_f64().is_some_and(|c| c > 0.0), "{j}");
+    assert!(j["localized"].as_u64().unwrap() >= 31, "{j}");
+    assert!(j["median_error_m"].as_f64().unwrap() < 2.0, "{j}");
+    // every leader served a part, on whichever host it ran
+    let inbound = j["leader_inbound"].as_array().expect("per-leader inbound");
+    assert_eq!(inbound.len(), 3, "{j}");
+    assert!(inbound.iter().all(|l| l["core_nodes"].as_u64().unwrap_or(0) > 0), "{j}");
+    let netns = std::process::Command::new("ip").args(["netns", "list"]).output().unwrap();
+    let left = String::from_utf8_lossy(&netns.stdout);
+    assert!(!left.contains(&format!("swarmloc-{pid}-")), "namespaces left behind: {left}");
+    let links = std::process::Command::new("ip").args(["-br", "link"]).output().unwrap();
+    assert!(!String::from_utf8_lossy(&links.stdout).contains(&format!("slb{pid} ")), "the bridge was left behind");
+    for base in ["/sys/fs/cgroup", "/sys/fs/cgroup/cpu"] {
+        assert!(!std::path::Path::new(&format!("{base}/swarmloc-{pid}-h0")).exists(), "a cgroup left in {base}");
+    }
+}
+
 /// The router killed and started again 3 s later, and a `watch` reader stopped for 4 s, in one
 /// authenticated room swarm: tables come again over zenoh after the router is back, they come
 /// from one term by the end, and the run goes on (no process exited, no wait for a table over

@@ -7,6 +7,7 @@
 pub mod args;
 pub mod commands;
 pub mod files;
+pub mod hosts;
 pub mod plot;
 pub mod progress;
 pub mod table;

@@ -13,6 +13,7 @@
 //! | agent | `meas/<node>`, `meas/host-<first node>`, `meas/*/<node>`, `meas/*/host-<first node>` for its nodes | `alive/agent/<node>`, `alive/host/host-<first>/<node>` | `schedule/<node>`, `pose/<node>` of its nodes, `plan` |
 //! | leader | `plan`, `subgraph/*`, `poses`, `pose/*`, `schedule/*` | `alive/leader/<id>` | everything of the swarm |
 //! | reader | nothing | nothing | everything of the swarm |
+//! | router | everything of the swarm (what its own clients may) | the same | the same |
 //!
 //! (keys under `swarmloc/<swarm>/`; see [`crate::protocol::keys`]).
 
@@ -334,13 +335,14 @@ const LEADER_LEASE_MS: u64 = 300;
 /// What a client's and a router's configurations share: `mode`, mutual TLS with `issued`'s
 /// certificate (on the side its mode uses), QUIC or TLS links, the lease, no multicast.
 fn base_config(mode: &str, ca: &Path, issued: &Issued) -> Value {
-    let side = if mode == "router" { "listen" } else { "connect" };
+    // a router listens, and connects to the routers of other sites (see `--connect`)
+    let sides: &[&str] = if mode == "router" { &["listen", "connect"] } else { &["connect"] };
     let mut tls = json!({ "root_ca_certificate": path_str(ca), "enable_mtls": true });
-    tls[format!("{side}_private_key")] = path_str(&issued.key).into();
-    tls[format!("{side}_certificate")] = path_str(&issued.certificate).into();
-    if mode == "client" {
-        tls["verify_name_on_connect"] = true.into();
+    for side in sides {
+        tls[format!("{side}_private_key")] = path_str(&issued.key).into();
+        tls[format!("{side}_certificate")] = path_str(&issued.certificate).into();
     }
+    tls["verify_name_on_connect"] = true.into();
     let lease = if issued.identity.role == AuthRole::Leader { LEADER_LEASE_MS } else { LEASE_MS };
     json!({
         "mode": mode,
@@ -404,6 +406,25 @@ pub fn access_control(keys: &Keys, identities: &[Identity], common_name: impl Fn
     ];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
+    // routers linked to each other (the sites of one swarm) pass on what their own clients
+    // were allowed: everything of the swarm, both ways
+    let routers: Vec<String> = identities.iter().filter(|i| i.role == AuthRole::Router).map(&common_name).collect();
+    if !routers.is_empty() {
+        let all_messages = [
+            "put",
+            "delete",
+            "declare_subscriber",
+            "declare_queryable",
+            "query",
+            "reply",
+            "liveliness_token",
+            "declare_liveliness_subscriber",
+            "liveliness_query",
+        ];
+        rules.push(rule("routers", &["ingress", "egress"], &all_messages, vec![all.clone()]));
+        subjects.push(json!({ "id": "routers", "cert_common_names": routers }));
+        policies.push(json!({ "id": "routers", "rules": ["routers"], "subjects": ["routers"] }));
+    }
     for i in identities.iter().filter(|i| i.role != AuthRole::Router) {
         let subject = i.stem();
         subjects.push(json!({ "id": subject, "cert_common_names": [common_name(i)] }));

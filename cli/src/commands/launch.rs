@@ -3,6 +3,7 @@
 //! failover measured as it runs and against the same measurements solved offline.
 
 use crate::args::parse_duration;
+use crate::hosts::EmulatedHosts;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -98,6 +99,15 @@ pub struct LaunchArgs {
     /// connects to on loopback, and any process on this machine can join the swarm
     #[arg(long)]
     pub insecure: bool,
+    /// Split the swarm over this many hosts emulated on this machine (Linux, root): each its own
+    /// network namespace with its own router (linked to the first host's, as sites of one
+    /// deployment), leaders and agent processes placed on the hosts in turn, each host under
+    /// its own CPU quota
+    #[arg(long, default_value_t = 1)]
+    pub hosts: usize,
+    /// Each emulated host's CPU quota (cores) [default: the machine's cores over --hosts]
+    #[arg(long)]
+    pub host_cpus: Option<f64>,
 }
 
 /// Where a launch's processes meet: by default a `swarmloc router` child with mutual TLS and
@@ -105,6 +115,8 @@ pub struct LaunchArgs {
 /// directory by a throwaway authority); with --insecure, launch's own session as a peer.
 struct Hub {
     endpoint: String,
+    /// With emulated hosts, each host's router (the first is `endpoint`).
+    sites: Vec<String>,
     /// The authority's directory (`None`: insecure).
     certs: Option<PathBuf>,
 }
@@ -112,14 +124,20 @@ struct Hub {
 impl Hub {
     /// The zenoh flags of the process whose identity is `stem` (`<role>-<id>`).
     fn args(&self, stem: &str) -> Vec<String> {
+        self.args_on(stem, 0)
+    }
+
+    /// [`Self::args`] of a process on emulated host `host`: it connects to its host's router.
+    fn args_on(&self, stem: &str, host: usize) -> Vec<String> {
+        let endpoint = self.sites.get(host).unwrap_or(&self.endpoint).clone();
         match &self.certs {
             Some(dir) => vec![
                 "--zenoh-config".into(),
                 dir.join(format!("{stem}.json5")).display().to_string(),
                 "--connect".into(),
-                self.endpoint.clone(),
+                endpoint,
             ],
-            None => vec!["--connect".into(), self.endpoint.clone(), "--insecure".into()],
+            None => vec!["--connect".into(), endpoint, "--insecure".into()],
         }
     }
 
@@ -136,22 +154,38 @@ impl Hub {
     }
 }
 
-/// Issues every identity of the launch (router, leaders, agents with their nodes, two readers)
-/// into `dir`.
-fn issue_identities(dir: &std::path::Path, swarm: &str, leaders: usize, hosts: &[Vec<String>]) -> Result<()> {
+/// Issues every identity of the launch (its routers, leaders, agents with their nodes, two
+/// readers) into `dir`. `sites`: each emulated host's address (its router `router-h<k>`
+/// listens there); none: one router, `router-hub`, on loopback.
+fn issue_identities(
+    dir: &std::path::Path,
+    swarm: &str,
+    leaders: usize,
+    hosts: &[Vec<String>],
+    sites: &[String],
+) -> Result<()> {
     let ca = Authority::init(dir, swarm)?;
     let ep = ["quic/127.0.0.1:0".to_string()];
-    let mut ids = vec![Identity::new(AuthRole::Router, "hub", &[])];
-    ids.extend((0..leaders).map(|k| Identity::new(AuthRole::Leader, &format!("leader-{k}"), &[])));
+    if sites.is_empty() {
+        let names = ["localhost".to_string(), "127.0.0.1".to_string()];
+        ca.issue(&Identity::new(AuthRole::Router, "hub", &[]), &names, &ep, 30)?;
+    }
+    for (k, ip) in sites.iter().enumerate() {
+        let id = Identity::new(AuthRole::Router, &format!("h{k}"), &[]);
+        ca.issue(&id, std::slice::from_ref(ip), &[format!("quic/{ip}:{SITE_PORT}")], 30)?;
+    }
+    let mut ids: Vec<Identity> =
+        (0..leaders).map(|k| Identity::new(AuthRole::Leader, &format!("leader-{k}"), &[])).collect();
     ids.extend(hosts.iter().enumerate().map(|(k, nodes)| Identity::new(AuthRole::Agent, &format!("{k:03}"), nodes)));
     ids.extend(["launch", "watch"].iter().map(|r| Identity::new(AuthRole::Reader, r, &[])));
-    let names = ["localhost".to_string(), "127.0.0.1".to_string()];
     for i in &ids {
-        let names: &[String] = if i.role == AuthRole::Router { &names } else { &[] };
-        ca.issue(i, names, &ep, 30)?;
+        ca.issue(i, &[], &ep, 30)?;
     }
     Ok(())
 }
+
+/// The port each emulated host's router listens on (QUIC), at its host's address.
+const SITE_PORT: u16 = 7448;
 
 /// Starts the router of `dir` (on `listen` when given, else where it was issued to) and waits
 /// for the endpoint it listens on.
@@ -162,12 +196,28 @@ fn start_router(
     listen: Option<&str>,
     log_dir: &std::path::Path,
 ) -> Result<(Proc, String)> {
-    let mut args =
-        vec!["router".to_string(), "--zenoh-config".into(), dir.join("router-hub.json5").display().to_string()];
+    start_router_on(None, exe, name, &dir.join("router-hub.json5"), listen, &[], log_dir)
+}
+
+/// [`start_router`] of the configuration `config`, on emulated host `on` when given, linked to
+/// the routers `connect`.
+fn start_router_on(
+    on: Option<(&EmulatedHosts, usize)>,
+    exe: &std::path::Path,
+    name: &str,
+    config: &std::path::Path,
+    listen: Option<&str>,
+    connect: &[String],
+    log_dir: &std::path::Path,
+) -> Result<(Proc, String)> {
+    let mut args = vec!["router".to_string(), "--zenoh-config".into(), config.display().to_string()];
     if let Some(l) = listen {
         args.extend(["--listen".into(), l.to_string()]);
     }
-    let mut p = spawn(exe, name, &args, log_dir)?;
+    for c in connect {
+        args.extend(["--connect".into(), c.clone()]);
+    }
+    let mut p = spawn_on(on, exe, name, &args, log_dir)?;
     let out = log_dir.join(format!("{name}.out"));
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
@@ -292,9 +342,24 @@ impl Drop for Procs {
 }
 
 fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path::Path) -> Result<Proc> {
+    spawn_on(None, exe, name, args, log_dir)
+}
+
+/// [`spawn`] on emulated host `on` (its network namespace and CPU quota) when given.
+fn spawn_on(
+    on: Option<(&EmulatedHosts, usize)>,
+    exe: &std::path::Path,
+    name: &str,
+    args: &[String],
+    log_dir: &std::path::Path,
+) -> Result<Proc> {
     let log = std::fs::File::create(log_dir.join(format!("{name}.log")))?;
     let out = std::fs::File::create(log_dir.join(format!("{name}.out")))?;
-    let child = Command::new(exe)
+    let mut command = match on {
+        Some((hosts, h)) => hosts.command(h, exe),
+        None => Command::new(exe),
+    };
+    let child = command
         .args(args)
         .stdin(Stdio::piped())
         .stdout(out)
@@ -302,7 +367,14 @@ fn spawn(exe: &std::path::Path, name: &str, args: &[String], log_dir: &std::path
         .env("RUST_LOG", std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()))
         .spawn()
         .with_context(|| format!("starting {name}"))?;
-    Ok(Proc { name: name.into(), child, killed: false, exited: None, stopped: false })
+    let mut p = Proc { name: name.into(), child, killed: false, exited: None, stopped: false };
+    if let Some((hosts, h)) = on {
+        if let Err(e) = hosts.confine(h, p.child.id()) {
+            let _ = p.child.kill();
+            return Err(e.context(format!("{name}: its host's CPU quota")));
+        }
+    }
+    Ok(p)
 }
 
 /// Rounds of measurements kept beyond the window, per node.
@@ -399,17 +471,55 @@ pub fn run(a: LaunchArgs) -> Result<()> {
 
     let stop = stop_signal(false);
     let hosts: Vec<Vec<String>> = (0..n).step_by(per).map(|s| world.ids[s..(s + per).min(n)].to_vec()).collect();
+    // emulated hosts first: dropped last, once every process on them has stopped
+    let sites = if a.hosts > 1 {
+        if a.insecure {
+            bail!("--hosts needs TLS: --insecure is for loopback only");
+        }
+        if a.restart_router_at.is_some() {
+            bail!("--restart-router-at restarts the one router: not with --hosts");
+        }
+        let cores = std::thread::available_parallelism().map_or(1, |c| c.get()) as f64;
+        let cpus = a.host_cpus.unwrap_or(cores / a.hosts as f64);
+        if !(cpus.is_finite() && cpus > 0.0) {
+            bail!("--host-cpus must be a positive number of cores");
+        }
+        Some(EmulatedHosts::create(std::process::id(), a.hosts, cpus)?)
+    } else {
+        None
+    };
+    let host_of = |k: usize| sites.as_ref().map(|s| (s, k % s.count()));
     let mut infra = Procs(Vec::new());
     let (hub, mut transport) = if a.insecure {
         let t = ZenohTransport::open(&ZenohArgs { insecure: true, ..Default::default() })?;
         let endpoint = t.locators().into_iter().next().context("the launch session has no locator")?;
-        (Hub { endpoint, certs: None }, t)
+        (Hub { endpoint, sites: Vec::new(), certs: None }, t)
     } else {
         let dir = log_dir.join("certs");
-        issue_identities(&dir, &swarm, a.leaders, &hosts)?;
-        let (router, endpoint) = start_router(&exe, "router", &dir, None, &log_dir)?;
-        infra.0.push(router);
-        let hub = Hub { endpoint, certs: Some(dir) };
+        let addresses: Vec<String> =
+            sites.as_ref().map_or(Vec::new(), |s| (0..s.count()).map(|h| s.address(h)).collect());
+        issue_identities(&dir, &swarm, a.leaders, &hosts, &addresses)?;
+        let mut endpoints = Vec::new();
+        match &sites {
+            None => {
+                let (router, endpoint) = start_router(&exe, "router", &dir, None, &log_dir)?;
+                infra.0.push(router);
+                endpoints.push(endpoint);
+            }
+            Some(s) => {
+                // each host's router, linked to the first host's (a star of sites)
+                for h in 0..s.count() {
+                    let config = dir.join(format!("router-h{h}.json5"));
+                    let link: Vec<String> = endpoints.first().cloned().into_iter().collect();
+                    let name = format!("router-h{h}");
+                    let (router, _) = start_router_on(Some((s, h)), &exe, &name, &config, None, &link, &log_dir)?;
+                    infra.0.push(router);
+                    endpoints.push(format!("quic/{}:{SITE_PORT}", s.address(h)));
+                }
+            }
+        }
+        let sites = if endpoints.len() > 1 { endpoints.clone() } else { Vec::new() };
+        let hub = Hub { endpoint: endpoints[0].clone(), sites, certs: Some(dir) };
         let t = ZenohTransport::open(&hub.observer())?;
         (hub, t)
     };
@@ -429,10 +539,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         Arc::new(move |key: &str| !meas_keys.is_meas(key) || senders.contains(Keys::last_chunk(key))),
     )?;
     transport.subscribe(&keys.poses())?;
-    let common = |extra: &[String], stem: &str| -> Vec<String> {
+    let common = |extra: &[String], stem: &str, host: usize| -> Vec<String> {
         let mut v = extra.to_vec();
         v.extend(["--swarm".into(), swarm.clone(), "--stop-on-stdin-eof".into()]);
-        v.extend(hub.args(stem));
+        v.extend(hub.args_on(stem, host));
         v
     };
     let mut procs = Procs(Vec::new());
@@ -448,7 +558,9 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         if let Some(d) = &a.record {
             args.extend(["--record".into(), d.display().to_string()]);
         }
-        procs.0.push(spawn(&exe, &id, &common(&args, &format!("leader-{id}")), &log_dir)?);
+        let on = host_of(k);
+        let host = on.map_or(0, |(_, h)| h);
+        procs.0.push(spawn_on(on, &exe, &id, &common(&args, &format!("leader-{id}"), host), &log_dir)?);
     }
     let mut agent_of_node = HashMap::new();
     for (k, start) in (0..n).step_by(per).enumerate() {
@@ -466,7 +578,10 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         for i in start..end {
             agent_of_node.insert(world.ids[i].clone(), procs.0.len());
         }
-        procs.0.push(spawn(&exe, &format!("agent-{k:03}"), &common(&args, &format!("agent-{k:03}")), &log_dir)?);
+        let on = host_of(k);
+        let host = on.map_or(0, |(_, h)| h);
+        let stem = format!("agent-{k:03}");
+        procs.0.push(spawn_on(on, &exe, &stem, &common(&args, &stem, host), &log_dir)?);
     }
     let agents = procs.0.len() - a.leaders;
     eprintln!(
@@ -482,6 +597,16 @@ pub fn run(a: LaunchArgs) -> Result<()> {
     );
     if let Some(dir) = &hub.certs {
         eprintln!("launch: a router with mutual TLS and access control; identities in {}", dir.display());
+    }
+    if let Some(s) = &sites {
+        eprintln!(
+            "launch: {} emulated hosts of {:.2} cores each (network namespaces {}..{}); leader k and agent process k on host k mod {}",
+            s.count(),
+            s.cpus,
+            s.address(0),
+            s.address(s.count() - 1),
+            s.count()
+        );
     }
 
     let reader = PoseTableReader::new(Some(&prefix), &keys.shm_service())?;
@@ -1017,7 +1142,8 @@ pub fn run(a: LaunchArgs) -> Result<()> {
         j["aggregator_stitch_ms_p50"] = serde_json::json!(stitch_p50);
         j["aggregator_stitch_ms_p99"] = serde_json::json!(stitch_p99);
         j["leaders"] = serde_json::json!(a.leaders);
-        j["hosts"] = serde_json::json!(1);
+        j["hosts"] = serde_json::json!(sites.as_ref().map_or(1, EmulatedHosts::count));
+        j["host_cpus"] = serde_json::json!(sites.as_ref().map(|s| s.cpus));
         j["leader_inbound_share_max"] = serde_json::json!(share_max);
         j["leader_inbound"] = solving
             .iter()

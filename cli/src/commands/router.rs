@@ -14,6 +14,10 @@ pub struct RouterArgs {
     /// Endpoints to listen on [default: the --zenoh-config file's, else tcp/127.0.0.1:7447]
     #[arg(long)]
     pub listen: Vec<String>,
+    /// Routers of other sites to link to (e.g. quic/10.0.1.1:7448): one swarm over several
+    /// networks, each site's processes connected to its own router
+    #[arg(long)]
+    pub connect: Vec<String>,
     /// A zenoh JSON5 config: the router-<id>.json5 `swarmloc certs issue --role router` wrote
     /// (mutual TLS, access control)
     #[arg(long)]
@@ -32,7 +36,7 @@ pub fn run(a: RouterArgs) -> Result<()> {
     let z = ZenohArgs {
         mode: Some("router".into()),
         listen,
-        connect: Vec::new(),
+        connect: a.connect.clone(),
         zenoh_config: a.zenoh_config.clone(),
         multicast: false,
         insecure: a.insecure,
