@@ -97,35 +97,45 @@ fn bundles_of_several_nodes_feed_the_pipeline() {
     assert_eq!(l.stats.refused.get("bundle under another host's key"), Some(&1), "{:?}", l.stats.refused);
 }
 
+/// The last table against the same measurements solved offline, whole (one objective for both:
+/// the cold solve's second pass, which drops the bearings its first solution disagrees with and
+/// weighs the rest by another kernel, is off): the cost of the live map refined on them over the
+/// offline optimum's, and both maps' median errors.
+fn live_against_offline(swarm: &Swarm, world: &World) -> (f64, f64, f64) {
+    let (_, table) = swarm.tables.last().expect("pose tables flow").clone();
+    let mut cfg = LeaderConfig::default().fused_solver();
+    cfg.bearings.residual_sigma = 0.0;
+    cfg.bearings.final_kernel = cfg.angle_robust;
+    let net = Network::from_records(&window_records(swarm, table.round, 10), &cfg.measurement);
+    let offline = solve(&net, &cfg, &mut Quiet);
+    let prior: Vec<_> = net.ids.iter().map(|id| table.poses.iter().find(|p| &p.id == id).map(|p| p.prior())).collect();
+    let live_refined = solve_with(&net, &cfg, Options::warm(&prior), &mut Quiet);
+    let live: Vec<_> = table.poses.iter().map(|p| p.record(table.t)).collect();
+    let (e_live, _) = evaluate(&truth(world), &live);
+    let (e_off, _) = evaluate(&truth(world), &pose_records(&net, &offline, 0.0));
+    (cost(&live_refined) / cost(&offline), e_live.median_3d_m, e_off.median_3d_m)
+}
+
+/// Three leaders, three subgraphs stitched: every node localized, the live map as accurate as
+/// the same measurements solved offline as a whole (a stitched map is not the whole map's
+/// optimum: its cost on the whole window runs 0-40 % above, yet its error is no larger — the
+/// NLOS-biased objective's minimum is not the truth), and through the aggregator's death.
 #[test]
 fn the_pipeline_matches_the_offline_solver_and_survives_a_leader() {
     let (mut swarm, world) = building(3, 1, &[]);
-    for _ in 0..300 {
-        swarm.step(5_000); // 1.5 s: 30 rounds
+    for _ in 0..360 {
+        swarm.step(5_000); // 1.8 s: 36 rounds (the leaders listen 0.3 s before one aggregates)
     }
     let (_, table) = swarm.tables.last().expect("pose tables flow").clone();
     assert_eq!(table.poses.len(), world.node_count(), "every node is localized");
+    assert_eq!(swarm.leader(0).plan().map(|p| p.core.len()), Some(3), "one subgraph per leader");
     // the round's schedule under the latency model, from that round's batches
     assert!(
         swarm.tables.iter().all(|(_, t)| t.edges > 0 && t.round_latency_ms > 0.0),
         "a table without its round's edges"
     );
-    // the same measurements solved offline: the live map is as good an optimum of the
-    // objective (cost) and as accurate
-    // (one objective for both: the cold solve's second pass, which drops the bearings its first
-    // solution disagrees with and weighs the rest by another kernel, is off)
-    let mut cfg = LeaderConfig::default().fused_solver();
-    cfg.bearings.residual_sigma = 0.0;
-    cfg.bearings.final_kernel = cfg.angle_robust;
-    let net = Network::from_records(&window_records(&swarm, table.round, 10), &cfg.measurement);
-    let offline = solve(&net, &cfg, &mut Quiet);
-    let prior: Vec<_> = net.ids.iter().map(|id| table.poses.iter().find(|p| &p.id == id).map(|p| p.prior())).collect();
-    let live_refined = solve_with(&net, &cfg, Options::warm(&prior), &mut Quiet);
-    assert!(cost(&live_refined) <= cost(&offline) * 1.05, "live {} vs offline {}", cost(&live_refined), cost(&offline));
-    let live: Vec<_> = table.poses.iter().map(|p| p.record(table.t)).collect();
-    let (e_live, _) = evaluate(&truth(&world), &live);
-    let (e_off, _) = evaluate(&truth(&world), &pose_records(&net, &offline, 0.0));
-    assert!(e_live.median_3d_m < 1.6, "live median {} m (offline {} m)", e_live.median_3d_m, e_off.median_3d_m);
+    let (_, e_live, e_off) = live_against_offline(&swarm, &world);
+    assert!(e_live < 1.6 && e_live <= 1.1 * e_off + 0.1, "live median {e_live} m (offline {e_off} m)");
 
     // the aggregator (leader-0) dies: leader-1 takes over, every subgraph is served again
     let before = swarm.tables.len();
@@ -239,6 +249,11 @@ fn one_leader_publishes_its_whole_map_solve() {
     let c = &swarm.leader(0).counters;
     assert!(c.tables > 0 && c.stitch_us.len() as u64 == c.tables, "{c:?}");
     assert!(c.basin_agreed + c.basin_adopted > 0, "basin checks ran: {c:?}");
+    // one subgraph is the whole map: the live map is as good an optimum of the objective as the
+    // offline solve of the same measurements, and as accurate
+    let (ratio, e_live, e_off) = live_against_offline(&swarm, &world);
+    assert!(ratio <= 1.05, "live cost {ratio:.3}x the offline optimum's");
+    assert!(e_live < 1.6, "live median {e_live} m (offline {e_off} m)");
 }
 
 #[test]
@@ -508,6 +523,7 @@ mod hostile {
                     round_edges: 0,
                     round_latency_ms: 0.0,
                     links: None,
+                    network: None,
                 };
                 (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(Box::new(s)))
             }

@@ -8,7 +8,6 @@ use crate::Output;
 use std::collections::HashMap;
 use std::sync::Arc;
 use swarmloc::protocol::wire::{Message, PoseTable, SubgraphSolution, WirePose};
-use swarmloc::solve::PriorPose;
 
 impl LeaderCore {
     /// The aggregator: stitch the subgraph solutions and publish the map when a round is in.
@@ -49,6 +48,15 @@ impl LeaderCore {
         let stitched = stitch(&sols, owner, &self.cfg.stitch);
         let oldest = sols.iter().filter(|s| s.round == newest).map(|s| s.oldest_sent_unix_us).min().unwrap_or(0);
         let mut poses = stitched.poses;
+        // a whole-map check that found another basin: its map is this table's where it places
+        // a node (the next solves start from it), the stitch's where it does not
+        if let Some(basin) = self.basin.take() {
+            for p in &mut poses {
+                if let Some(b) = basin.get(&p.id) {
+                    p.set_pose(b);
+                }
+            }
+        }
         let stitch_us = (self.clock.ms_since(t_stitch) * 1e3) as u64;
         self.counters.record_stitch(stitch_us);
         tracing::debug!(
@@ -119,27 +127,46 @@ impl LeaderCore {
                 self.publish(self.keys.pose(&p.id), &Message::Poses(single), out);
             }
         }
+        self.check_map_basin(newest, out);
         out.drain(..).for_each(emit);
     }
 
-    /// A basin check came back: the subgraph's next solve starts from it, unless it landed in
-    /// the current map's basin (see [`same_basin`]), where solving from it would only repeat
-    /// the map — and the subgraph's next check waits twice as long (up to
+    /// A basin check of the whole map, when one is due (as a subgraph's, see `check_basin`),
+    /// none is out, the plan has several subgraphs (one subgraph's check is the whole map's)
+    /// and every subgraph's leader has reported its network.
+    fn check_map_basin(&mut self, round: u64, out: &mut Vec<Output>) {
+        let Some(plan) = &self.plan else { return };
+        let first = self.cfg.basin_check_rounds;
+        let b = &self.map_basin;
+        if first == 0 || plan.core.len() < 2 || b.pending {
+            return;
+        }
+        if b.round.is_some_and(|r| round < r.saturating_add(b.interval.max(first))) {
+            return;
+        }
+        if (0..plan.core.len() as u32).any(|k| !self.reported_networks.contains_key(&k)) {
+            return;
+        }
+        let parts: Vec<_> = self.reported_networks.values().collect();
+        let net = whole_network(&parts);
+        self.map_basin.pending = true;
+        self.map_basin.round = Some(round);
+        let cfg = self.basin_cfg();
+        out.push(Output::Job(Box::new(BasinJob { subgraph: WHOLE_MAP, round, net, prior: self.prior.clone(), cfg })));
+    }
+
+    /// A basin check came back: the subgraph's next solve starts from it when it found another,
+    /// better basin (see [`adopts`]); else solving from it would only repeat the map — and the subgraph's next check waits twice as long (up to
     /// `basin_check_max_rounds`).
     pub fn on_basin_result(&mut self, r: BasinResult) {
+        if r.subgraph == WHOLE_MAP {
+            return self.on_map_basin(r);
+        }
         let serving = self.plan.as_ref().is_some_and(|p| (r.subgraph as usize) < p.core.len())
             && self.leader_of(r.subgraph) == Some(&self.id);
         let first = self.cfg.basin_check_rounds;
         let max = self.cfg.basin_check_max_rounds.max(first);
-        // the core's basin: a halo node, held by few links inside the subgraph, may sit in
-        // either of two places that its own subgraph tells apart
-        let core: HashMap<String, PriorPose> = match &self.plan {
-            Some(p) if serving => {
-                p.core[r.subgraph as usize].iter().filter_map(|id| Some((id.clone(), *r.poses.get(id)?))).collect()
-            }
-            _ => HashMap::new(),
-        };
-        let agreed = same_basin(&core, &self.prior, self.cfg.basin_adopt_m);
+        let agreed = !adopts(&r, &self.prior, self.cfg.basin_adopt_margin, self.cfg.basin_adopt_m);
         let Some(b) = self.basins.get_mut(&r.subgraph) else { return };
         b.pending = false;
         if !serving {
@@ -159,6 +186,28 @@ impl LeaderCore {
             b.interval = first;
             tracing::debug!(subgraph = r.subgraph, round = r.round, nodes = r.poses.len(), "basin check adopted");
             b.found = Some(r.poses);
+        }
+    }
+
+    /// The aggregator's whole-map check came back: its map, moved onto the current one's
+    /// frame, is the next table's if it found another, better basin (see [`adopts`]).
+    fn on_map_basin(&mut self, r: BasinResult) {
+        self.map_basin.pending = false;
+        if self.aggregating.is_none() {
+            return;
+        }
+        let first = self.cfg.basin_check_rounds;
+        let max = self.cfg.basin_check_max_rounds.max(first);
+        let b = &mut self.map_basin;
+        if !adopts(&r, &self.prior, self.cfg.basin_adopt_margin, self.cfg.basin_adopt_m) {
+            self.counters.map_basin_agreed += 1;
+            b.interval = (2 * b.interval.max(first)).min(max);
+            tracing::debug!(round = r.round, next_in_rounds = b.interval, "whole-map basin check agreed with the map");
+        } else {
+            self.counters.map_basin_adopted += 1;
+            b.interval = first;
+            tracing::debug!(round = r.round, nodes = r.poses.len(), "whole-map basin check adopted");
+            self.basin = Some(onto_map(&r.poses, &self.prior));
         }
     }
 }

@@ -32,8 +32,9 @@ pub struct LeaderConfig {
     /// An aggregator that holds its token but publishes no table for this long (ms), after
     /// tables have come, is passed over: the next leader takes over.
     pub stalled_aggregator_ms: u64,
-    /// A leader that starts while other leaders are alive listens this long (ms) before it takes
-    /// over as aggregator, so that a restarted one learns the swarm's epoch from their tables.
+    /// A leader that starts listens this long (ms) before it may take over as aggregator: leaders
+    /// started together see each other first, and a restarted one learns the swarm's epoch from
+    /// the others' tables.
     pub join_ms: u64,
     /// Exchange slot of the latency model (ms).
     pub slot_ms: f64,
@@ -64,9 +65,12 @@ pub struct LeaderConfig {
     /// check on the worker thread, which competes with the round's solve: campus p99 125–140 ms
     /// with the solver's 4, 77–95 ms with none, the same median (0.19 m).
     pub basin_repair_passes: usize,
-    /// A basin check's map is adopted only when it places some node farther than this from the
-    /// current map (m): a different basin moves a group by metres, the same one by its noise
-    /// and the nodes' motion since the check's round.
+    /// A basin check's map is adopted only when its cost is lower than the current map's,
+    /// refined on the same network, by more than this fraction, and it moves some node farther
+    /// than `basin_adopt_m` (m) from the current map or turns one by more than 45° (or it places
+    /// a node the map lacks): a different basin moves or turns a group, the same one moves by
+    /// its noise and the nodes' motion since the check's round.
+    pub basin_adopt_margin: f64,
     pub basin_adopt_m: f64,
     /// How the aggregator weighs the ties between subgraphs (see [`crate::stitch`]).
     pub stitch: crate::stitch::StitchSettings,
@@ -133,6 +137,7 @@ impl Default for LeaderConfig {
             basin_check_rounds: 10,
             basin_check_max_rounds: 80,
             basin_repair_passes: 0,
+            basin_adopt_margin: 0.02,
             basin_adopt_m: 2.0,
             window_rounds: 10,
             warm_relative_tolerance: 1e-4,

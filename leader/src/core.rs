@@ -31,10 +31,13 @@ pub struct LeaderCounters {
     /// [`STITCH_SAMPLES`] of them, and their total.
     pub stitch_us: Vec<u64>,
     pub stitch_us_total: u64,
-    /// Basin checks that found another basin (their map starts the next refinement) and that
-    /// found the current one (dropped: refining the same map again would only cost a table).
+    /// A subgraph's basin checks that found another basin (its next solve starts from their
+    /// map) and that found the current one; the aggregator's of the whole map likewise (their
+    /// map is the next table's).
     pub basin_adopted: u64,
     pub basin_agreed: u64,
+    pub map_basin_adopted: u64,
+    pub map_basin_agreed: u64,
     /// Schedules sent (a node's peers changed, or the periodic re-send).
     pub schedules: u64,
     /// Bearings the prior angle filter dropped (subgraph solves and the aggregator's).
@@ -154,6 +157,12 @@ pub struct LeaderCore {
     pub(crate) table_round: Option<u64>,
     /// The basin checks of each subgraph this process serves (see [`crate::basin`]).
     pub(crate) basins: HashMap<u32, BasinState>,
+    /// The aggregator's checks of the whole map's basin (with several subgraphs), on the
+    /// networks the leaders last reported; a check that found another basin is the next
+    /// table's map.
+    pub(crate) map_basin: BasinState,
+    pub(crate) reported_networks: BTreeMap<u32, swarmloc::protocol::leader_to_leader::SubgraphNetwork>,
+    pub(crate) basin: Option<HashMap<String, PriorPose>>,
     /// The links each subgraph's leader last reported seeing measured (see
     /// `links_every_solves`): what the aggregator partitions the swarm from.
     pub(crate) reported_links: BTreeMap<u32, swarmloc::protocol::leader_to_leader::SeenLinks>,
@@ -220,6 +229,9 @@ impl LeaderCore {
             solutions: BTreeMap::new(),
             table_round: None,
             basins: HashMap::new(),
+            map_basin: BasinState::default(),
+            reported_networks: BTreeMap::new(),
+            basin: None,
             reported_links: BTreeMap::new(),
             heard_patterns: Vec::new(),
             served_core: HashSet::new(),
@@ -599,6 +611,9 @@ impl LeaderCore {
         }
         if let Some(l) = s.links.take() {
             self.reported_links.insert(s.subgraph, l);
+        }
+        if let Some(n) = s.network.take() {
+            self.reported_networks.insert(s.subgraph, n);
         }
         if self.solutions.get(&s.subgraph).is_some_and(|o| o.round >= s.round) {
             return;

@@ -76,10 +76,11 @@ impl LeaderCore {
         }
         self.reassert = false;
         if self.aggregating.is_none() {
-            // a process that just started among other leaders listens first: a restarted
-            // aggregator learns the swarm's epoch from their tables before it issues a term
-            let others = self.leaders.len() > 1;
-            if others && self.started_us.is_some_and(|s| now_us < s.saturating_add(self.cfg.join_ms * 1000)) {
+            // a process that just started listens first: leaders started together see each
+            // other's tokens before one of them issues a term (each would otherwise take one,
+            // and plan for the leaders it knew), and a restarted aggregator learns the swarm's
+            // epoch from the others' tables
+            if self.started_us.is_some_and(|s| now_us < s.saturating_add(self.cfg.join_ms * 1000)) {
                 return;
             }
             self.max_epoch = self.max_epoch.saturating_add(1);
@@ -134,15 +135,22 @@ impl LeaderCore {
         } else {
             0
         };
-        if unplanned > 0 {
+        // ...or when more leaders serve than the plan has subgraphs (it was made before they
+        // joined): the idle ones take a part
+        let idle = replan_due
+            && self.cfg.subgraphs == 0
+            && self.plan.as_ref().is_some_and(|p| self.serving_leaders().count() > p.core.len());
+        if unplanned > 0 || idle {
             let k = if self.cfg.subgraphs > 0 { self.cfg.subgraphs } else { self.leaders.len() };
             let (names, links) = self.swarm_links();
             let names: Vec<&str> = names.iter().map(String::as_str).collect();
             let (core, halo) = partition(&names, &links, k.max(1));
-            tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, "new plan");
+            tracing::info!(subgraphs = core.len(), nodes = names.len(), unplanned, idle, "new plan");
             self.plan = Some(Arc::new(Plan { term, round: self.newest_round, core, halo }));
             self.solutions.clear();
             self.basins.clear();
+            self.reported_networks.clear();
+            self.map_basin = Default::default();
         } else if self.newest_round < self.plan_published_round.saturating_add(self.cfg.replan_every_rounds) {
             return;
         }

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use std::collections::{BTreeSet, HashMap, HashSet};
 use swarmloc::model::geometry::{Mat3, Vec3};
 use swarmloc::model::network::Network;
-use swarmloc::protocol::leader_to_leader::{CriticalEdge, SeenLinks, WireBearing};
+use swarmloc::protocol::leader_to_leader::{FusedEdge, SeenLinks, SubgraphNetwork, WireBearing};
 use swarmloc::protocol::wire::{Message, Plan, SubgraphSolution, WirePose};
 use swarmloc::solve::levelled::Analysis;
 use swarmloc::solve::{self, Options, PriorPose, Quiet, SolverConfig};
@@ -107,6 +107,7 @@ impl LeaderCore {
                 let critical = critical_edges(&net, &plan.core[k as usize]);
                 let core: HashSet<&str> = plan.core[k as usize].iter().map(String::as_str).collect();
                 let (round_edges, round_latency_ms) = round_edges(window, r, &core, slot_ms);
+                let network = links_due.then(|| subgraph_network(&net, &plan.core[k as usize]));
                 let links = links_due.then(|| {
                     let (ids, pairs) = window.links_seen();
                     SeenLinks {
@@ -140,6 +141,7 @@ impl LeaderCore {
                     round_edges,
                     round_latency_ms,
                     links,
+                    network,
                 };
                 (s, net, dropped, (analysis, counted))
             })
@@ -170,7 +172,9 @@ impl LeaderCore {
     /// A basin check of subgraph `s.subgraph` on the network it was just solved from, when one
     /// is due (every `basin_check_rounds`, backing off while they agree) and none is out.
     fn check_basin(&mut self, s: &SubgraphSolution, net: &Network, out: &mut Vec<Output>) {
-        if self.cfg.basin_check_rounds == 0 {
+        // with several subgraphs the aggregator checks the whole map (see `check_map_basin`): a
+        // subgraph alone may prefer a boundary the whole does not
+        if self.cfg.basin_check_rounds == 0 || self.plan.as_ref().is_some_and(|p| p.core.len() > 1) {
             return;
         }
         let first = self.cfg.basin_check_rounds;
@@ -189,17 +193,24 @@ impl LeaderCore {
         b.pending = true;
         b.round = Some(s.round);
         let prior = net.ids.iter().filter_map(|id| Some((id.clone(), *self.prior.get(id)?))).collect();
-        let large = swarmloc::solve::LargeConfig {
-            repair_passes: self.cfg.basin_repair_passes,
-            ..self.cfg.solver.large.clone()
-        };
+        let cfg = self.basin_cfg();
         out.push(Output::Job(Box::new(BasinJob {
             subgraph: s.subgraph,
             round: s.round,
             net: net.clone(),
             prior,
-            cfg: SolverConfig { large, ..self.cfg.solver.clone() },
+            cfg,
         })));
+    }
+
+    /// A basin check's solver settings: the solver's own (a cold multi-start), with
+    /// `basin_repair_passes`.
+    pub(crate) fn basin_cfg(&self) -> SolverConfig {
+        let large = swarmloc::solve::LargeConfig {
+            repair_passes: self.cfg.basin_repair_passes,
+            ..self.cfg.solver.large.clone()
+        };
+        SolverConfig { large, ..self.cfg.solver.clone() }
     }
 
     /// The newest round of subgraph `k` that is complete (every member reported) or whose
@@ -308,7 +319,31 @@ pub(crate) fn round_edges(window: &MeasWindow, round: u64, core: &HashSet<&str>,
 
 /// The links of `net` between a node of `core` and one outside it (a halo node, which another
 /// subgraph owns), fused as `net` fused them: what the aggregator stitches subgraphs through.
-pub(crate) fn critical_edges(net: &Network, core: &[String]) -> Vec<CriticalEdge> {
+pub(crate) fn critical_edges(net: &Network, core: &[String]) -> Vec<FusedEdge> {
+    fused_edges(net, core, false)
+}
+
+/// `net` as the aggregator's whole-map basin check needs it: every edge with an end in `core`,
+/// and the core's anchors and attitudes.
+pub(crate) fn subgraph_network(net: &Network, core: &[String]) -> SubgraphNetwork {
+    let in_core: HashSet<&str> = core.iter().map(String::as_str).collect();
+    let mine = |i: &usize| in_core.contains(net.ids[*i].as_str());
+    let mut anchors: Vec<(String, [f64; 3], f64)> = net
+        .anchors
+        .iter()
+        .filter(|(i, _)| mine(i))
+        .map(|(&i, a)| (net.ids[i].clone(), [a.position.x, a.position.y, a.position.z], a.std_m))
+        .collect();
+    let mut attitudes: Vec<(String, f64, f64)> =
+        net.attitude.iter().filter(|(i, _)| mine(i)).map(|(&i, &(r, p))| (net.ids[i].clone(), r, p)).collect();
+    anchors.sort_by(|a, b| a.0.cmp(&b.0));
+    attitudes.sort_by(|a, b| a.0.cmp(&b.0));
+    SubgraphNetwork { edges: fused_edges(net, core, true), anchors, attitudes }
+}
+
+/// The fused edges of `net` with an end in `core` (`from` in it): those to nodes outside it,
+/// and with `inside` those within it too.
+fn fused_edges(net: &Network, core: &[String], inside: bool) -> Vec<FusedEdge> {
     let core: HashSet<&str> = core.iter().map(String::as_str).collect();
     let bearing = |b: Option<swarmloc::model::network::Bearing>| {
         b.and_then(|b| {
@@ -326,14 +361,18 @@ pub(crate) fn critical_edges(net: &Network, core: &[String]) -> Vec<CriticalEdge
             let (from, to) = match (core.contains(a), core.contains(b)) {
                 (true, false) => (e.a, e.b),
                 (false, true) => (e.b, e.a),
+                (true, true) if inside => (e.a, e.b),
                 _ => return None,
             };
             let ok = e.range_m.is_finite() && e.range_m > 0.0 && e.range_std_m.is_finite() && e.range_std_m > 0.0;
-            ok.then(|| CriticalEdge {
+            ok.then(|| FusedEdge {
                 from: net.ids[from].clone(),
                 to: net.ids[to].clone(),
                 range_m: e.range_m,
                 range_std_m: e.range_std_m.max(swarmloc::model::rules::MIN_STD),
+                los: e.los,
+                nlos_reports: e.nlos_reports as u32,
+                reports: e.reports as u32,
                 bearing_from: bearing(e.bearing_from(from)),
                 bearing_to: bearing(e.bearing_from(to)),
             })

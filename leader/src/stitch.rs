@@ -17,7 +17,7 @@ use std::borrow::Borrow;
 use std::collections::HashMap;
 use std::hash::{BuildHasher, Hash};
 use swarmloc::model::geometry::{kabsch, Mat3, RigidMotion, Vec3};
-use swarmloc::protocol::leader_to_leader::{CriticalEdge, WireBearing};
+use swarmloc::protocol::leader_to_leader::{FusedEdge, WireBearing};
 use swarmloc::protocol::wire::{SubgraphSolution, WirePose};
 use swarmloc::solve::PriorPose;
 
@@ -109,7 +109,7 @@ enum Tie {
 
 impl Tie {
     /// The critical edge `e` from a node of `a` to one of `b` (as `local` places them).
-    fn critical(a: usize, b: usize, e: &CriticalEdge, local: &[FxHashMap<&str, PriorPose>]) -> Tie {
+    fn critical(a: usize, b: usize, e: &FusedEdge, local: &[FxHashMap<&str, PriorPose>]) -> Tie {
         Tie::Critical {
             a,
             b,
@@ -659,11 +659,14 @@ mod tests {
                         let v = (rot_z(yaw).transpose() * u.normalize() + rng.vec(0.03)).normalize();
                         Some(WireBearing { u_body: [v.x, v.y, v.z], std_rad: 0.05 })
                     };
-                    critical.push(CriticalEdge {
+                    critical.push(FusedEdge {
                         from: ids[from].clone(),
                         to: ids[to].clone(),
                         range_m,
                         range_std_m: 0.05,
+                        los: None,
+                        nlos_reports: 0,
+                        reports: 10,
                         bearing_from: seen(d, yaw[from], &mut rng),
                         bearing_to: seen(-d, yaw[to], &mut rng),
                     });
@@ -685,6 +688,7 @@ mod tests {
                     round_edges: 0,
                     round_latency_ms: 0.0,
                     links: None,
+                    network: None,
                 }
             })
             .collect();

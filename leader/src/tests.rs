@@ -12,34 +12,44 @@ use swarmloc::solve::PriorPose;
 use swarmloc::protocol::wire::{encode, WireRange};
 
 #[test]
-fn a_basin_check_is_adopted_only_when_it_moves_a_node_beyond_the_tolerance() {
+fn a_basin_check_is_adopted_only_when_it_is_cheaper_by_the_margin() {
     let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
     let map: HashMap<String, PriorPose> = (0..5).map(|i| (format!("n{i}"), pose(i as f64))).collect();
-    let mut check = map.clone();
-    check.insert("n2".into(), pose(2.5));
-    assert!(same_basin(&check, &map, 2.0), "half a metre is noise and motion");
-    check.remove("n4");
-    assert!(same_basin(&check, &map, 2.0), "a node that joined after the check does not count");
-    check.insert("n1".into(), pose(6.0));
-    assert!(!same_basin(&check, &map, 2.0), "a node 5 m away is another basin");
-    let mut new_node = map.clone();
-    new_node.insert("n9".into(), pose(0.0));
-    assert!(!same_basin(&new_node, &map, 2.0), "a node the map lacks is news");
-    assert!(!same_basin(&map, &HashMap::new(), 2.0), "no map yet: adopt");
-    // the same shape in another frame (a subgraph's frame is free) is the same basin
-    let turned =
-        |p: &PriorPose| PriorPose { position: Vec3::new(10.0 - p.position.y, 5.0 + p.position.x, 1.0), rotation: None };
-    let square: HashMap<String, PriorPose> = [(0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)]
+    let result = |poses: &HashMap<String, PriorPose>, cost: f64| BasinResult {
+        subgraph: 0,
+        round: 1,
+        poses: poses.clone(),
+        cost,
+        map_cost: 100.0,
+    };
+    let adopted = |r: &BasinResult, map: &HashMap<String, PriorPose>| adopts(r, map, 0.02, 2.0);
+    assert!(!adopted(&result(&map, 100.0), &map), "the map itself");
+    let mut moved = map.clone();
+    moved.insert("n1".into(), pose(6.0));
+    assert!(adopted(&result(&moved, 90.0), &map), "10 % cheaper with a node 5 m away: another basin");
+    assert!(!adopted(&result(&moved, 99.0), &map), "1 % cheaper is noise");
+    let mut near = map.clone();
+    near.insert("n2".into(), pose(2.5));
+    assert!(!adopted(&result(&near, 90.0), &map), "cheaper, but half a metre is the same basin");
+    let turn = |p: PriorPose, yaw: f64| PriorPose { rotation: Some(swarmloc::model::geometry::rot_z(yaw)), ..p };
+    let facing: HashMap<String, PriorPose> = map.iter().map(|(id, p)| (id.clone(), turn(*p, 0.0))).collect();
+    let mut flipped = facing.clone();
+    flipped.insert("n3".into(), turn(facing["n3"], 3.0));
+    assert!(adopted(&result(&flipped, 90.0), &facing), "a node turned round in the same place: another basin");
+    let mut fewer = map.clone();
+    fewer.remove("n4");
+    assert!(!adopted(&result(&fewer, 100.0), &map), "a node that joined after the check does not count");
+    let mut more = map.clone();
+    more.insert("n9".into(), pose(0.0));
+    assert!(adopted(&result(&more, 100.0), &map), "a node the map lacks is news");
+    assert!(adopted(&result(&map, 100.0), &HashMap::new()), "no map yet: adopt");
+    // the whole map's check, adopted, keeps the map's frame
+    let turned: HashMap<String, PriorPose> = map
         .iter()
-        .enumerate()
-        .map(|(i, &(x, y))| (format!("s{i}"), PriorPose { position: Vec3::new(x, y, 0.0), rotation: None }))
+        .map(|(id, p)| (id.clone(), PriorPose { position: Vec3::new(3.0, 1.0 + p.position.x, 0.5), rotation: None }))
         .collect();
-    let moved: HashMap<String, PriorPose> = square.iter().map(|(id, p)| (id.clone(), turned(p))).collect();
-    assert!(same_basin(&moved, &square, 0.1));
-    // ... but one corner folded across the diagonal is not
-    let mut folded = moved.clone();
-    folded.insert("s2".into(), turned(&PriorPose { position: Vec3::new(0.4, 0.1, 0.0), rotation: None }));
-    assert!(!same_basin(&folded, &square, 2.0));
+    let back = onto_map(&turned, &map);
+    assert!(back.iter().all(|(id, p)| (p.position - map[id].position).norm() < 1e-9), "{back:?}");
 }
 
 /// Agreeing checks space a subgraph's next ones out (×2 up to the maximum); an adopted one
@@ -58,7 +68,7 @@ fn basin_checks_back_off_while_they_agree() {
     serving(&mut l);
     let pose = |x: f64| PriorPose { position: Vec3::new(x, 0.0, 0.0), rotation: None };
     l.prior = (0..3).map(|i| (format!("n{i}"), pose(i as f64))).collect();
-    let agree = BasinResult { subgraph: 0, round: 1, poses: l.prior.clone() };
+    let agree = BasinResult { subgraph: 0, round: 1, poses: l.prior.clone(), cost: 10.0, map_cost: 10.0 };
     let mut intervals = Vec::new();
     for _ in 0..4 {
         l.on_basin_result(agree.clone());
@@ -67,12 +77,12 @@ fn basin_checks_back_off_while_they_agree() {
     assert_eq!(intervals, [20, 40, 40, 40]);
     let mut moved = l.prior.clone();
     moved.insert("n1".into(), pose(9.0));
-    l.on_basin_result(BasinResult { subgraph: 0, round: 2, poses: moved.clone() });
+    l.on_basin_result(BasinResult { subgraph: 0, round: 2, poses: moved.clone(), cost: 8.0, map_cost: 10.0 });
     assert_eq!((l.basins[&0].interval, l.counters.basin_adopted, l.counters.basin_agreed), (10, 1, 4));
     assert_eq!(l.basins[&0].found.as_ref(), Some(&moved), "the next solve starts from it");
     // a check of a subgraph this process no longer serves is dropped
     l.plan = None;
-    l.on_basin_result(BasinResult { subgraph: 0, round: 3, poses: l.prior.clone() });
+    l.on_basin_result(BasinResult { subgraph: 0, round: 3, poses: l.prior.clone(), cost: 1.0, map_cost: 10.0 });
     assert_eq!((l.counters.basin_adopted, l.counters.basin_agreed), (1, 4));
 }
 

@@ -34,7 +34,7 @@ pub struct SubgraphSolution {
     pub levelled: bool,
     /// The fused measurements between this subgraph's core and the nodes other subgraphs own
     /// (its halo): what the aggregator stitches the subgraphs' frames through.
-    pub critical: Vec<CriticalEdge>,
+    pub critical: Vec<FusedEdge>,
     /// Core nodes this leader has not heard from for its `silent_rounds`: the aggregator,
     /// which does not hear them, reports them lost.
     pub silent: Vec<String>,
@@ -45,6 +45,20 @@ pub struct SubgraphSolution {
     /// Every link this leader has seen measured, on every `links_every_solves`-th solve: what
     /// the aggregator, which hears only its own subgraphs, partitions the swarm from.
     pub links: Option<SeenLinks>,
+    /// The subgraph's fused network as this solve saw it, on the same solves as `links`: what
+    /// the aggregator, which does not hear the measurements, checks the whole map's basin on.
+    pub network: Option<SubgraphNetwork>,
+}
+
+/// A subgraph's network as its leader fused it: every edge with an end in its core (an edge to
+/// a halo node is its neighbour's too), and its core's anchors and IMU attitudes.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct SubgraphNetwork {
+    pub edges: Vec<FusedEdge>,
+    /// (node, position, std_m): 0 for a surveyed anchor.
+    pub anchors: Vec<(String, [f64; 3], f64)>,
+    /// (node, roll, pitch).
+    pub attitudes: Vec<(String, f64, f64)>,
 }
 
 /// Links seen measured: node ids and undirected links between them as index pairs.
@@ -54,14 +68,18 @@ pub struct SeenLinks {
     pub pairs: Vec<(u32, u32)>,
 }
 
-/// One measured link between a core node of a subgraph (`from`) and a node another subgraph
-/// owns (`to`), fused over the solve's window.
+/// One measured link fused over a solve's window: as a critical edge, between a core node of a
+/// subgraph (`from`) and a node another subgraph owns (`to`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct CriticalEdge {
+pub struct FusedEdge {
     pub from: String,
     pub to: String,
     pub range_m: f64,
     pub range_std_m: f64,
+    /// `Some(false)` when a report flagged it NLOS; how many of its reports did, of how many.
+    pub los: Option<bool>,
+    pub nlos_reports: u32,
+    pub reports: u32,
     /// `from`'s angle of arrival of `to` (a unit vector in `from`'s body frame), and `to`'s of
     /// `from`.
     pub bearing_from: Option<WireBearing>,

@@ -6,7 +6,7 @@
 //! so no receiver sees an unchecked message.
 
 use super::keys::check_chunk;
-use super::leader_to_leader::CriticalEdge;
+use super::leader_to_leader::FusedEdge;
 use super::wire::{MeasBatch, Message, Plan, PoseTable, Schedule, SubgraphSolution, WirePose};
 use crate::model::format::RecordErrorKind;
 use crate::model::network::RangeReport;
@@ -223,7 +223,7 @@ fn solution(c: &Ctx, s: &SubgraphSolution) -> Check {
     c.id("leader", &s.leader)?;
     poses(c, &s.poses)?;
     c.at_most("critical", s.critical.len(), MAX_NODES)?;
-    s.critical.iter().try_for_each(|e| critical_edge(c, e))?;
+    s.critical.iter().try_for_each(|e| fused_edge(c, e))?;
     c.at_most("silent", s.silent.len(), MAX_NODES)?;
     s.silent.iter().try_for_each(|n| c.id("silent", n))?;
     c.rule("round_latency_ms", rules::finite(s.round_latency_ms))?;
@@ -237,10 +237,28 @@ fn solution(c: &Ctx, s: &SubgraphSolution) -> Check {
             return Err(c.fail("links.pairs", "not a link between two of its ids", why));
         }
     }
+    if let Some(net) = &s.network {
+        c.at_most("network.edges", net.edges.len(), MAX_NODES * 64)?;
+        net.edges.iter().try_for_each(|e| fused_edge(c, e))?;
+        c.at_most("network.anchors", net.anchors.len(), MAX_NODES)?;
+        for (id, p, std) in &net.anchors {
+            c.id("network.anchors", id)?;
+            p.iter().try_for_each(|v| c.rule("network.anchors.position", rules::finite(*v)).map(|_| ()))?;
+            let non_negative =
+                rules::finite(*std).and_then(|s| if s < 0.0 { Err(RecordErrorKind::Negative(s)) } else { Ok(s) });
+            c.rule("network.anchors.std_m", non_negative)?;
+        }
+        c.at_most("network.attitudes", net.attitudes.len(), MAX_NODES)?;
+        for (id, roll, pitch) in &net.attitudes {
+            c.id("network.attitudes", id)?;
+            c.rule("network.attitudes.roll", rules::azimuth(*roll))?;
+            c.rule("network.attitudes.pitch", rules::elevation(*pitch).map(|(v, _)| v))?;
+        }
+    }
     Ok(())
 }
 
-fn critical_edge(c: &Ctx, e: &CriticalEdge) -> Check {
+fn fused_edge(c: &Ctx, e: &FusedEdge) -> Check {
     c.id("critical.from", &e.from)?;
     c.id("critical.to", &e.to)?;
     if e.from == e.to {

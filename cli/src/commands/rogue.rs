@@ -300,6 +300,7 @@ impl Rogue {
                     round_edges: 0,
                     round_latency_ms: 0.0,
                     links: None,
+                    network: None,
                 };
                 return (self.keys.subgraph(subgraph), wire::encode(&Message::Subgraph(Box::new(s))));
             }
