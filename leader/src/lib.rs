@@ -1,14 +1,17 @@
 //! A leader candidate of the semi-distributed runtime (Locate3D), and, when elected, the
 //! aggregator.
 //!
-//! Agents publish one measurement batch per node and round; leader candidates all receive
-//! every batch; the aggregator (the lowest live leader id) partitions the swarm into subgraphs
-//! with a halo of shared nodes ([`partition`]); subgraph `k` is served by the `k mod n`-th live
-//! leader in id order, a rule every process evaluates from the same liveliness view; leaders
-//! solve their subgraphs (in parallel, warm-started from the last map) and publish their
-//! solutions with the critical edges across their boundaries; the aggregator stitches them into
-//! one frame through their shared nodes and critical edges ([`stitch`]: one rigid transform per
-//! subgraph) and publishes the pose table.
+//! Agents publish one measurement batch per node and round; the aggregator (the lowest live
+//! leader id) partitions the swarm into subgraphs with a halo of shared nodes ([`partition`]);
+//! subgraph `k` is served by the `k mod n`-th live leader in id order, a rule every process
+//! evaluates from the same liveliness view. Once planned, each batch goes under the keys of the
+//! subgraphs that solve it, and each leader hears only the subgraphs it serves
+//! ([`LeaderCore::hearing`]); leaders solve their subgraphs (in parallel, warm-started from the
+//! last map) and publish their solutions with the critical edges across their boundaries (and,
+//! now and then, the links and the network they have seen, which the aggregator partitions and
+//! checks the whole map's basin on: [`basin`]); the aggregator stitches them into one frame
+//! through their shared nodes and critical edges ([`stitch`]: one rigid transform per subgraph)
+//! and publishes the pose table.
 //!
 //! [`LeaderCore`] is the state machine: it takes messages, liveliness changes and clock readings
 //! (µs since the Unix epoch) and returns what to publish, free of I/O. [`process`] runs it over
