@@ -170,6 +170,8 @@ pub struct LeaderCore {
     /// serves (see [`LeaderCore::hearing`]).
     pub(crate) heard_patterns: Vec<String>,
     pub(crate) served_core: HashSet<String>,
+    /// The plan those were made for.
+    pub(crate) heard_plan: Option<Arc<Plan>>,
     /// The plan the aggregator last stitched under, and which subgraph owns each node in it.
     pub(crate) owners: Option<(Arc<Plan>, rustc_hash::FxHashMap<String, u32>)>,
     /// When each subgraph's current solution arrived (µs).
@@ -235,6 +237,7 @@ impl LeaderCore {
             reported_links: BTreeMap::new(),
             heard_patterns: Vec::new(),
             served_core: HashSet::new(),
+            heard_plan: None,
             owners: None,
             solution_arrived_us: BTreeMap::new(),
             stats: WireStats::default(),
@@ -272,31 +275,45 @@ impl LeaderCore {
         vec![self.keys.plan(), self.keys.subgraph_all(), self.keys.poses()]
     }
 
-    /// The measurement keys this process is to hear, when they changed since it last asked:
-    /// before a plan every node's; then those of the subgraphs it serves (their cores and
-    /// halos), and the aggregator's also the nodes no plan names yet. Its inbound counters start
-    /// again with each change.
+    /// The measurement keys this process is to hear, when they or the partition changed since it
+    /// last asked: before a plan every node's; then those of the subgraphs it serves (their
+    /// cores and halos), and the aggregator's also the nodes no plan names yet. Its inbound
+    /// counters start again with each change.
     pub fn hearing(&mut self) -> Option<Vec<String>> {
+        let plan = self.plan.clone();
+        let served: Vec<u32> = plan.as_ref().map_or(Vec::new(), |p| {
+            (0..p.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)).collect()
+        });
         let mut patterns = Vec::new();
-        let mut core = HashSet::new();
-        let mut halo = 0;
-        match self.plan.clone() {
+        match &plan {
             // every node, planned or not: a leader that (re)starts among others learns the
             // swarm before it may aggregate
             None => patterns.push(self.keys.meas_any()),
-            Some(plan) => {
+            Some(_) => {
                 if self.is_aggregator() || self.aggregating.is_some() {
                     patterns.push(self.keys.meas_all());
                 }
-                for k in (0..plan.core.len() as u32).filter(|&k| self.leader_of(k) == Some(&self.id)) {
-                    patterns.push(self.keys.meas_part_all(k));
-                    core.extend(plan.core[k as usize].iter().cloned());
-                    halo += plan.halo[k as usize].len();
-                }
+                patterns.extend(served.iter().map(|&k| self.keys.meas_part_all(k)));
             }
         }
-        if patterns == self.heard_patterns {
+        // (a plan published again is the same partition; a new one may serve other nodes under
+        // the same keys)
+        let same_plan = match (&plan, &self.heard_plan) {
+            (Some(a), Some(b)) => Arc::ptr_eq(a, b) || a.core == b.core,
+            (None, None) => true,
+            _ => false,
+        };
+        self.heard_plan = plan.clone();
+        if patterns == self.heard_patterns && same_plan {
             return None;
+        }
+        let mut core = HashSet::new();
+        let mut halo = 0;
+        if let Some(p) = &plan {
+            for &k in &served {
+                core.extend(p.core[k as usize].iter().cloned());
+                halo += p.halo[k as usize].len();
+            }
         }
         let c = &mut self.counters;
         (c.inbound_meas_messages, c.inbound_meas_bytes, c.core_batch_bytes) = (0, 0, 0);
