@@ -166,10 +166,17 @@ pub fn run(a: LeaderArgs) -> Result<()> {
     }
     let mut core = LeaderCore::new(&a.id, cfg)?;
     let stop = stop_signal(a.stop_on_stdin_eof);
+    // without the local table a leader still serves its subgraphs and the zenoh streams
     let shm = if a.no_shm {
         None
     } else {
-        Some(PoseTablePublisher::new(a.shm_prefix.as_deref(), &core.keys().shm_service())?)
+        match PoseTablePublisher::new(a.shm_prefix.as_deref(), &core.keys().shm_service()) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::error!(error = %e, "no shared-memory pose table from this leader: local readers get none while it aggregates");
+                None
+            }
+        }
     };
     let record = a.record.as_deref().map(|d| Recorder::create(&d.join(&a.id))).transpose()?;
     core.emit_handled = record.is_some();

@@ -87,6 +87,9 @@ fn config(prefix: Option<&str>) -> Result<Config, ShmError> {
     Ok(c)
 }
 
+/// Publishers the pose table's service admits: the leader candidates of one machine.
+pub const MAX_PUBLISHERS: usize = 64;
+
 type Factory = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [ShmPose], ShmHeader>;
 
 /// Opens or creates the service (one helper, so creator and openers agree on the QoS).
@@ -100,7 +103,8 @@ fn service(node: &Node<ipc::Service>, name: &str) -> Result<Factory, ShmError> {
             .user_header::<ShmHeader>()
             .history_size(1)
             .subscriber_max_buffer_size(2)
-            .max_publishers(4)
+            // every leader candidate on the machine holds a publisher (the one aggregating writes)
+            .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(16)
             .open_or_create()
         {
@@ -269,5 +273,14 @@ mod tests {
         assert_eq!(got.poses[1].id(), "n01");
         assert_eq!(got.poses[1].position, [-1.0, 2.0, 3.0]);
         assert!(got.poses[0].ypr[0].is_nan() && (got.poses[0].ypr[1] - 0.1).abs() < 1e-12);
+    }
+
+    /// Eight leader candidates on one machine each hold a publisher of the swarm's table (a
+    /// swarm of more than four once stopped its fifth leader at start).
+    #[test]
+    fn every_leader_of_a_large_swarm_gets_a_publisher() {
+        let name = format!("swarmloc/test-{}-many/poses/v1", std::process::id());
+        let publishers: Vec<_> = (0..8).map(|_| PoseTablePublisher::new(None, &name)).collect();
+        assert!(publishers.iter().all(Result::is_ok), "{:?}", publishers.iter().find_map(|p| p.as_ref().err()));
     }
 }
