@@ -514,16 +514,8 @@ mod hostile {
                     leader: leader(l),
                     subgraph,
                     round,
-                    oldest_sent_unix_us: 0,
-                    solve_us: 0,
                     poses: (0..world.node_count()).map(|i| pose(node(world, i), 1e6)).collect(),
-                    levelled: false,
-                    critical: Vec::new(),
-                    silent: Vec::new(),
-                    round_edges: 0,
-                    round_latency_ms: 0.0,
-                    links: None,
-                    network: None,
+                    ..Default::default()
                 };
                 (k("subgraph", &format!("{subgraph:04}")), Message::Subgraph(Box::new(s)))
             }

@@ -85,21 +85,13 @@ pub const WHOLE_MAP: u32 = u32::MAX;
 /// anchors and attitudes.
 pub fn whole_network(parts: &[&SubgraphNetwork]) -> Network {
     let mut net = Network::default();
-    let intern = |net: &mut Network, id: &str| -> usize {
-        if let Some(&i) = net.index.get(id) {
-            return i;
-        }
-        net.ids.push(id.to_string());
-        net.index.insert(id.to_string(), net.ids.len() - 1);
-        net.ids.len() - 1
-    };
     let bearing = |b: &Option<WireBearing>| {
         b.map(|b| Bearing { u_body: Vec3::new(b.u_body[0], b.u_body[1], b.u_body[2]), std_rad: b.std_rad })
     };
     let mut seen = std::collections::HashSet::new();
     for part in parts {
         for e in &part.edges {
-            let (f, t) = (intern(&mut net, &e.from), intern(&mut net, &e.to));
+            let (f, t) = (net.intern(&e.from), net.intern(&e.to));
             if f == t || !seen.insert((f.min(t), f.max(t))) {
                 continue;
             }
@@ -121,11 +113,11 @@ pub fn whole_network(parts: &[&SubgraphNetwork]) -> Network {
             });
         }
         for (id, p, std_m) in &part.anchors {
-            let i = intern(&mut net, id);
+            let i = net.intern(id);
             net.anchors.insert(i, Anchor { position: Vec3::new(p[0], p[1], p[2]), std_m: *std_m });
         }
         for (id, roll, pitch) in &part.attitudes {
-            let i = intern(&mut net, id);
+            let i = net.intern(id);
             net.attitude.insert(i, (*roll, *pitch));
         }
     }

@@ -574,7 +574,6 @@ mod tests {
     use std::collections::{BTreeSet, HashSet};
     use swarmloc::model::geometry::rot_z;
     use swarmloc::protocol::convert::quaternion_of;
-    use swarmloc::protocol::wire::Term;
 
     /// Normal draws from a fixed seed (xorshift and Box–Muller).
     struct Noise(u64);
@@ -675,20 +674,13 @@ mod tests {
                     owner.insert(id.clone(), s as u32);
                 }
                 SubgraphSolution {
-                    plan: Term::default(),
                     leader: "leader-0".into(),
                     subgraph: s as u32,
                     round: 1,
-                    oldest_sent_unix_us: 0,
-                    solve_us: 0,
                     poses,
                     levelled,
                     critical,
-                    silent: Vec::new(),
-                    round_edges: 0,
-                    round_latency_ms: 0.0,
-                    links: None,
-                    network: None,
+                    ..Default::default()
                 }
             })
             .collect();

@@ -149,7 +149,8 @@ impl Network {
         self.ids.len()
     }
 
-    fn intern(&mut self, id: &str) -> usize {
+    /// The index of node `id`, added when it is new.
+    pub fn intern(&mut self, id: &str) -> usize {
         if let Some(&i) = self.index.get(id) {
             return i;
         }

@@ -18,7 +18,7 @@ pub struct Plan {
 }
 
 /// A leader's solution of one subgraph for one round.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SubgraphSolution {
     /// The plan this subgraph belongs to.
     pub plan: Term,

@@ -291,16 +291,8 @@ impl Rogue {
                     leader: self.leader(),
                     subgraph,
                     round: self.round(),
-                    oldest_sent_unix_us: 0,
-                    solve_us: 0,
                     poses: self.poses(),
-                    levelled: false,
-                    critical: Vec::new(),
-                    silent: Vec::new(),
-                    round_edges: 0,
-                    round_latency_ms: 0.0,
-                    links: None,
-                    network: None,
+                    ..Default::default()
                 };
                 return (self.keys.subgraph(subgraph), wire::encode(&Message::Subgraph(Box::new(s))));
             }
